@@ -1,0 +1,51 @@
+# synbench root config. Every key has a default and a one-line comment; groups live in conf/<group>/.
+defaults:
+  - model: ltc          # neuron/synapse model: ltc ctrnn sltc sctrnn eec mixed cfc lstm
+  - wiring: ncp         # ncp | fully | random
+  - data: default       # reader settings for ingest (crop, resize, vehicle constants)
+  - roadsim: default    # the embedded driving world (roads, camera, car, expert)
+  - augment: default    # photometric augmentation and Guided Policy Learning
+  - train: default      # training recipe (SPEC §4)
+  - simulate: default   # closed-loop evaluation (SPEC §5)
+  - sim: roadsim        # closed-loop backend: roadsim | replay | vista
+  - saliency: default   # VisualBackprop and SSIM (SPEC §5)
+  - report: default     # report stage
+  - bench: default      # benchmarks
+  - _self_
+  - experiment: default # preset: smoke | default | paper (selects the *scale* of the groups above)
+
+source: sim             # ingest reader: sim udacity video vista ncp_h5
+path: null              # ingest: the recording (file or folder) for real sources
+size: 19                # network size in neurons: 19 or 64 select the NCP presets; any int for fully/random
+season: summer          # summer | winter | all (all = both seasons, e.g. for training)
+noise: 0.0              # camera noise level: std of Gaussian noise on [0,1] pixels (SPEC §5)
+seed: 0                 # one seed for every generator of a run
+device: auto            # auto (CUDA if present) | cpu | cuda
+threads: 2              # CPU threads for torch and OpenCV (0 = library default)
+precision: auto         # auto (bf16 autocast where the hardware has it) | fp32 | bf16
+memory_format: auto     # auto (channels_last where it helps) | channels_last | contiguous
+root: .                 # every artifact of a run goes under this folder
+overwrite: false        # replace finished outputs instead of refusing
+resume: false           # train: continue an interrupted run from its last checkpoint
+checkpoint: null        # evaluate/simulate/saliency: checkpoint path (default: the run of model/wiring/size/seed)
+run_name: ${model.name}-${wiring.name}${size}-s${seed}   # folder name of a training run under paths.runs
+paths:
+  data: ${root}/data        # ingested and augmented recordings
+  runs: ${root}/runs        # training runs and their closed-loop/saliency outputs
+  results: ${root}/results  # the report
+cli:
+  json: false           # print one JSON object as the last line
+  table: false          # wiring: print the paper's Table I for all five networks
+
+hydra:
+  job:
+    chdir: false
+    config:
+      override_dirname:
+        exclude_keys: [root, overwrite, resume, threads, device]
+  run:
+    dir: ${root}/outputs/${now:%Y-%m-%d_%H-%M-%S}
+  sweep:
+    dir: ${root}/multirun
+    subdir: ${hydra.job.override_dirname}
+  output_subdir: .hydra

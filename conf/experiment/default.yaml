@@ -1,0 +1,15 @@
+# @package _global_
+# The README's main job: the whole study in <= 30 min on a 2-core CPU.
+defaults:
+  - override /roadsim: default
+  - override /train: default
+  - override /simulate: default
+  - override /saliency: default
+experiment_name: default    # name of this preset (shown in the report)
+seeds: [0]                  # training seeds per network
+networks:                   # the paper's five networks (Table I)
+  - {model: ltc, wiring: ncp, size: 19}
+  - {model: ltc, wiring: fully, size: 19}
+  - {model: ctrnn, wiring: ncp, size: 19}
+  - {model: ctrnn, wiring: ncp, size: 64}
+  - {model: ctrnn, wiring: fully, size: 64}

@@ -1,0 +1,15 @@
+# @package _global_
+# The paper's scale: 5 seeds per network, 100 epochs, 125 episodes per condition, 78x200 frames.
+defaults:
+  - override /roadsim: paper
+  - override /train: paper
+  - override /simulate: paper
+  - override /saliency: paper
+experiment_name: paper      # name of this preset (shown in the report)
+seeds: [0, 1, 2, 3, 4]      # training seeds per network
+networks:                   # the paper's five networks (Table I)
+  - {model: ltc, wiring: ncp, size: 19}
+  - {model: ltc, wiring: fully, size: 19}
+  - {model: ctrnn, wiring: ncp, size: 19}
+  - {model: ctrnn, wiring: ncp, size: 64}
+  - {model: ctrnn, wiring: fully, size: 64}

@@ -1,0 +1,15 @@
+# @package _global_
+# Tiny: the whole pipeline in <= 3 min (the end-to-end test).
+defaults:
+  - override /roadsim: smoke
+  - override /train: smoke
+  - override /simulate: smoke
+  - override /saliency: smoke
+experiment_name: smoke      # name of this preset (shown in the report)
+seeds: [0]                  # training seeds per network
+networks:                   # the paper's five networks (Table I)
+  - {model: ltc, wiring: ncp, size: 19}
+  - {model: ltc, wiring: fully, size: 19}
+  - {model: ctrnn, wiring: ncp, size: 19}
+  - {model: ctrnn, wiring: ncp, size: 64}
+  - {model: ctrnn, wiring: fully, size: 64}

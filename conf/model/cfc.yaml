@@ -1,0 +1,1 @@
+name: cfc            # registry name of the cell (synbench.neurons)

@@ -1,0 +1,1 @@
+name: ctrnn            # registry name of the cell (synbench.neurons)

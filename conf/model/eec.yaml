@@ -1,0 +1,1 @@
+name: eec            # registry name of the cell (synbench.neurons)

@@ -1,0 +1,1 @@
+name: lstm            # registry name of the cell (synbench.neurons)

@@ -1,0 +1,1 @@
+name: ltc            # registry name of the cell (synbench.neurons)

@@ -1,0 +1,1 @@
+name: mixed            # registry name of the cell (synbench.neurons)

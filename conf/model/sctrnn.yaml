@@ -1,0 +1,1 @@
+name: sctrnn            # registry name of the cell (synbench.neurons)

@@ -1,0 +1,1 @@
+name: sltc            # registry name of the cell (synbench.neurons)

@@ -1,0 +1,1 @@
+# roadsim settings at the default (README main job) scale

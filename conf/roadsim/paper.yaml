@@ -1,0 +1,4 @@
+# roadsim settings at the paper scale
+defaults:
+  - default
+  - _self_

@@ -1,0 +1,4 @@
+# roadsim settings at the smoke scale
+defaults:
+  - default
+  - _self_

@@ -1,0 +1,1 @@
+# saliency settings at the default (README main job) scale

@@ -1,0 +1,4 @@
+# saliency settings at the paper scale
+defaults:
+  - default
+  - _self_

@@ -1,0 +1,4 @@
+# saliency settings at the smoke scale
+defaults:
+  - default
+  - _self_

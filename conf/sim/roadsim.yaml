@@ -1,0 +1,1 @@
+name: roadsim        # closed-loop backend

@@ -1,0 +1,1 @@
+# simulate settings at the default (README main job) scale

@@ -1,0 +1,4 @@
+# simulate settings at the paper scale
+defaults:
+  - default
+  - _self_

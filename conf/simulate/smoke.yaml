@@ -1,0 +1,4 @@
+# simulate settings at the smoke scale
+defaults:
+  - default
+  - _self_

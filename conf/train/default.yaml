@@ -1,0 +1,1 @@
+# train settings at the default (README main job) scale

@@ -1,0 +1,4 @@
+# train settings at the paper scale
+defaults:
+  - default
+  - _self_

@@ -1,0 +1,4 @@
+# train settings at the smoke scale
+defaults:
+  - default
+  - _self_

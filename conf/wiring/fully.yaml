@@ -1,0 +1,1 @@
+name: fully            # registry name of the wiring (synbench.neurons.wirings)

@@ -1,0 +1,1 @@
+name: ncp            # registry name of the wiring (synbench.neurons.wirings)

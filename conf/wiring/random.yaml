@@ -1,0 +1,1 @@
+name: random            # registry name of the wiring (synbench.neurons.wirings)

@@ -1,0 +1,2 @@
+# Placeholder: the reproduce/report issue writes the full stage graph here.
+stages: {}
