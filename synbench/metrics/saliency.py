@@ -1,0 +1,55 @@
+"""SSIM between clean and noisy saliency maps of the same frame (SPEC §5), and its summaries."""
+from __future__ import annotations
+
+import numpy as np
+import pandas as pd
+from skimage.metrics import structural_similarity
+
+from synbench.errors import UserError
+
+#: the SPEC §5 settings (Wang et al. 2004: Gaussian window sigma 1.5, population covariances)
+SSIM_SETTINGS = {"data_range": 1.0, "gaussian_weights": True, "sigma": 1.5, "use_sample_covariance": False}
+#: side of the Gaussian window skimage uses for sigma 1.5 (truncate 3.5): maps must be at least this big
+MIN_SIDE = 2 * int(3.5 * SSIM_SETTINGS["sigma"] + 0.5) + 1
+
+
+def map_ssim(clean: np.ndarray, noisy: np.ndarray) -> float:
+    """Mean SSIM of two saliency maps (H, W) with values in [0, 1]; 1 means identical."""
+    clean, noisy = np.asarray(clean, dtype=np.float64), np.asarray(noisy, dtype=np.float64)
+    if clean.shape != noisy.shape or clean.ndim != 2:
+        raise ValueError(f"SSIM needs two maps of the same (H, W) shape, got {clean.shape} and {noisy.shape}")
+    if min(clean.shape) < MIN_SIDE:
+        raise UserError(f"saliency maps of {clean.shape} are smaller than the {MIN_SIDE}x{MIN_SIDE} SSIM window")
+    return float(structural_similarity(clean, noisy, **SSIM_SETTINGS))
+
+
+def ssim_table(maps: np.ndarray, index: pd.DataFrame) -> pd.DataFrame:
+    """SSIM of every noisy map against its clean twin (same season and frame, noise == 0).
+
+    maps: float (K, H, W); index: one row per map with ``season``, ``noise``, ``frame``, ``map_index``.
+    Returns one row per noisy map: season, noise, frame, ssim (sorted). A noisy map without a clean
+    twin is a UserError naming it.
+    """
+    clean = index[index["noise"] == 0].set_index(["season", "frame"])["map_index"]
+    if clean.index.has_duplicates:
+        raise UserError("saliency.parquet: more than one clean map for a (season, frame)")
+    rows = []
+    for r in index[index["noise"] > 0].itertuples(index=False):
+        key = (r.season, r.frame)
+        if key not in clean.index:
+            raise UserError(f"saliency.parquet: no clean (noise 0) map for season {r.season!r} frame {r.frame}")
+        rows.append((r.season, float(r.noise), int(r.frame),
+                     map_ssim(maps[int(clean.loc[key])], maps[int(r.map_index)])))
+    out = pd.DataFrame(rows, columns=["season", "noise", "frame", "ssim"])
+    return out.sort_values(["season", "noise", "frame"], kind="stable").reset_index(drop=True)
+
+
+def summarize(table: pd.DataFrame) -> pd.DataFrame:
+    """Per season and noise level: n frames, mean SSIM, its standard deviation over frames (ddof 1)
+    and the standard error of the mean; also the 2.5 / 97.5 % quantiles of the per-frame SSIM."""
+    g = table.groupby(["season", "noise"], sort=True)["ssim"]
+    out = g.agg(n="count", ssim_mean="mean", ssim_std="std",
+                ssim_q025=lambda s: s.quantile(0.025), ssim_q975=lambda s: s.quantile(0.975)).reset_index()
+    out["ssim_std"] = out["ssim_std"].fillna(0.0)           # one frame: no spread to report
+    out["ssim_sem"] = out["ssim_std"] / np.sqrt(out["n"])
+    return out
