@@ -1,10 +1,21 @@
-"""Statistics used across stages: confidence intervals for rates (more tests for the report below)."""
+"""Statistics for the report: rate intervals, exact tests on crash counts, intervals over seeds and
+bootstrap intervals on metric differences.
+
+Conventions: a "rate" is k events in n trials; ``alternative="less"`` means the claim p1 < p2 (or
+mean(a) < mean(b)); every interval is two-sided at ``conf`` (0.95 by default).
+"""
 from __future__ import annotations
 
 import math
+from typing import Callable, Sequence
+
+import numpy as np
+
+Z95 = 1.959963984540054
+ALTERNATIVES = ("less", "greater", "two-sided")
 
 
-def wilson_interval(k: int, n: int, z: float = 1.959963984540054) -> tuple[float, float]:
+def wilson_interval(k: int, n: int, z: float = Z95) -> tuple[float, float]:
     """Wilson score interval for k successes in n trials (95 % by default); (0, 1) when n == 0."""
     if n <= 0:
         return 0.0, 1.0
@@ -13,3 +24,194 @@ def wilson_interval(k: int, n: int, z: float = 1.959963984540054) -> tuple[float
     centre = (p + z * z / (2 * n)) / denom
     half = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / denom
     return max(0.0, centre - half), min(1.0, centre + half)
+
+
+def _check(k1: int, n1: int, k2: int, n2: int, alternative: str) -> None:
+    if alternative not in ALTERNATIVES:
+        raise ValueError(f"alternative must be one of {ALTERNATIVES}, got {alternative!r}")
+    if not (0 <= k1 <= n1 and 0 <= k2 <= n2):
+        raise ValueError(f"need 0 <= k <= n, got {k1}/{n1} and {k2}/{n2}")
+
+
+def _log_comb(n: int) -> np.ndarray:
+    """log C(n, k) for k = 0..n."""
+    k = np.arange(n + 1)
+    return np.array([math.lgamma(n + 1) - math.lgamma(i + 1) - math.lgamma(n - i + 1) for i in k])
+
+
+# ------------------------------------------------------------------------------ exact 2x2 tests
+def fisher_exact(k1: int, n1: int, k2: int, n2: int, alternative: str = "two-sided") -> float:
+    """Fisher's exact test of p1 = k1/n1 against p2 = k2/n2 (conditional on the total k1 + k2).
+
+    Under H0, k1 is hypergeometric: drawing n1 of n1 + n2 trials, k1 + k2 of which are events.
+    "less": P(K1 <= k1); "greater": P(K1 >= k1); two-sided: sum of the tables no likelier than
+    the observed one (relative tolerance 1e-7, as R and SciPy do). Returns the p-value.
+    """
+    _check(k1, n1, k2, n2, alternative)
+    m, n = k1 + k2, n1 + n2
+    lo, hi = max(0, m - n2), min(m, n1)
+    support = np.arange(lo, hi + 1)
+    lc1, lc2, lcn = _log_comb(n1), _log_comb(n2), math.lgamma(n + 1) - math.lgamma(m + 1) - math.lgamma(n - m + 1)
+    logp = lc1[support] + lc2[m - support] - lcn
+    p = np.exp(logp - logp.max())
+    p /= p.sum()
+    i = k1 - lo
+    if alternative == "less":
+        return float(min(1.0, p[: i + 1].sum()))
+    if alternative == "greater":
+        return float(min(1.0, p[i:].sum()))
+    return float(min(1.0, p[p <= p[i] * (1 + 1e-7)].sum()))
+
+
+def barnard_exact(k1: int, n1: int, k2: int, n2: int, alternative: str = "two-sided",
+                  grid: int = 2001) -> float:
+    """Barnard's unconditional exact test with the pooled Wald statistic (SciPy's default).
+
+    T = (p1 - p2) / sqrt(p (1 - p) (1/n1 + 1/n2)), p the pooled rate; the p-value is the supremum
+    over the common rate pi in [0, 1] of P_pi(T <= T_obs) ("less"), P_pi(T >= T_obs) ("greater")
+    or P_pi(|T| >= |T_obs|), with K1 ~ Bin(n1, pi), K2 ~ Bin(n2, pi) independent. The supremum is
+    found on a ``grid`` of pi values and refined by golden-section search around the best one.
+    More powerful than Fisher's test when the row totals (episodes) are fixed by design, as here.
+    """
+    _check(k1, n1, k2, n2, alternative)
+    if n1 == 0 or n2 == 0:
+        return 1.0
+    x1 = np.arange(n1 + 1)[:, None]
+    x2 = np.arange(n2 + 1)[None, :]
+    p1, p2 = x1 / n1, x2 / n2
+    pooled = (x1 + x2) / (n1 + n2)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        t = (p1 - p2) / np.sqrt(pooled * (1 - pooled) * (1 / n1 + 1 / n2))
+    t[p1 == p2] = 0.0  # 0/0 where both rates are equal
+    t_obs = t[k1, k2]
+    eps = 1e-12  # ties in T count as "at least as extreme"
+    if alternative == "less":
+        extreme = t <= t_obs + eps
+    elif alternative == "greater":
+        extreme = t >= t_obs - eps
+    else:
+        extreme = np.abs(t) >= abs(t_obs) - eps
+    logc = (_log_comb(n1)[:, None] + _log_comb(n2)[None, :])[extreme]
+    s = (x1 + x2 + np.zeros_like(x2))[extreme]          # events in the table
+    f = (n1 + n2) - s                                      # non-events
+
+    def pvalue(pi: float) -> float:
+        if pi <= 0.0:
+            return float(np.sum(s == 0) > 0)  # only the all-zero table has probability 1
+        if pi >= 1.0:
+            return float(np.sum(f == 0) > 0)
+        return float(np.exp(logc + s * math.log(pi) + f * math.log1p(-pi)).sum())
+
+    pis = np.linspace(0.0, 1.0, grid)
+    vals = np.array([pvalue(p) for p in pis])
+    j = int(np.argmax(vals))
+    a, b = pis[max(j - 1, 0)], pis[min(j + 1, grid - 1)]
+    g = (math.sqrt(5) - 1) / 2
+    for _ in range(60):  # golden-section search for the local maximum in [a, b]
+        c, d = b - g * (b - a), a + g * (b - a)
+        if pvalue(c) >= pvalue(d):
+            b = d
+        else:
+            a = c
+    return float(min(1.0, max(vals[j], pvalue((a + b) / 2))))
+
+
+CRASH_TESTS: dict[str, Callable[..., float]] = {"barnard": barnard_exact, "fisher": fisher_exact}
+
+
+# ------------------------------------------------------------------------------ over seeds
+def mean_std(x: Sequence[float]) -> tuple[float, float]:
+    """Mean and sample standard deviation (ddof = 1; NaN when fewer than 2 values)."""
+    a = np.asarray(x, dtype=float)
+    a = a[np.isfinite(a)]
+    if a.size == 0:
+        return math.nan, math.nan
+    return float(a.mean()), float(a.std(ddof=1)) if a.size > 1 else math.nan
+
+
+def t_interval(x: Sequence[float], conf: float = 0.95) -> tuple[float, float]:
+    """Student-t confidence interval of the mean (e.g. over training seeds); NaNs below 2 values."""
+    from scipy.stats import t as student_t
+
+    a = np.asarray(x, dtype=float)
+    a = a[np.isfinite(a)]
+    if a.size < 2:
+        return math.nan, math.nan
+    half = student_t.ppf(0.5 + conf / 2, a.size - 1) * a.std(ddof=1) / math.sqrt(a.size)
+    return float(a.mean() - half), float(a.mean() + half)
+
+
+def welch_interval(a: Sequence[float], b: Sequence[float], conf: float = 0.95) -> tuple[float, float]:
+    """Welch (unequal-variance) t interval for mean(a) - mean(b); NaNs when a group has < 2 values."""
+    from scipy.stats import t as student_t
+
+    a = np.asarray(a, dtype=float)
+    b = np.asarray(b, dtype=float)
+    if a.size < 2 or b.size < 2:
+        return math.nan, math.nan
+    va, vb = a.var(ddof=1) / a.size, b.var(ddof=1) / b.size
+    se = math.sqrt(va + vb)
+    d = float(a.mean() - b.mean())
+    if se == 0:
+        return d, d
+    dof = (va + vb) ** 2 / (va ** 2 / (a.size - 1) + vb ** 2 / (b.size - 1))
+    half = student_t.ppf(0.5 + conf / 2, dof) * se
+    return d - half, d + half
+
+
+# ------------------------------------------------------------------------------ bootstrap
+def _resample_mean(groups: list[np.ndarray], rng: np.random.Generator, n_boot: int) -> np.ndarray:
+    """Two-level bootstrap of the pooled mean: resample runs (seeds), then values within each run.
+
+    With one run this is the ordinary bootstrap of the mean. Returns (n_boot,) replicates.
+    """
+    out = np.empty(n_boot)
+    sizes = np.array([g.size for g in groups])
+    for r in range(n_boot):
+        pick = rng.integers(0, len(groups), len(groups)) if len(groups) > 1 else np.zeros(1, dtype=int)
+        total, count = 0.0, 0
+        for i in pick:
+            g = groups[i]
+            total += g[rng.integers(0, g.size, g.size)].sum()
+            count += sizes[i]
+        out[r] = total / count
+    return out
+
+
+def _groups(x: np.ndarray | Sequence[np.ndarray]) -> list[np.ndarray]:
+    """A flat array is one run; a list of arrays is one array per run. NaNs are dropped."""
+    gs = [np.asarray(x, dtype=float)] if np.ndim(x[0] if len(x) else 0) == 0 else [np.asarray(g, float) for g in x]
+    gs = [g[np.isfinite(g)] for g in gs]
+    return [g for g in gs if g.size]
+
+
+def bootstrap_mean_ci(x, n_boot: int = 2000, conf: float = 0.95, seed: int = 0) -> tuple[float, float, float]:
+    """(mean, lo, hi): percentile bootstrap interval of the pooled mean of ``x`` (array or list of runs)."""
+    gs = _groups(x)
+    if not gs:
+        return math.nan, math.nan, math.nan
+    reps = _resample_mean(gs, np.random.default_rng(seed), n_boot)
+    mean = float(np.concatenate(gs).mean())
+    lo, hi = np.quantile(reps, [(1 - conf) / 2, (1 + conf) / 2])
+    return mean, float(lo), float(hi)
+
+
+def bootstrap_diff(a, b, n_boot: int = 2000, conf: float = 0.95, seed: int = 0) -> dict:
+    """Percentile bootstrap of mean(a) - mean(b), each side an array or a list of per-run arrays.
+
+    Returns {"diff", "lo", "hi", "p_less", "p_greater", "n_a", "n_b"}: p_less is the bootstrap
+    share of replicates with diff >= 0 (small when the data say mean(a) < mean(b)), p_greater
+    the share with diff <= 0. NaNs when a side is empty.
+    """
+    ga, gb = _groups(a), _groups(b)
+    if not ga or not gb:
+        return {"diff": math.nan, "lo": math.nan, "hi": math.nan, "p_less": math.nan,
+                "p_greater": math.nan, "n_a": 0, "n_b": 0}
+    rng = np.random.default_rng(seed)
+    reps = _resample_mean(ga, rng, n_boot) - _resample_mean(gb, rng, n_boot)
+    diff = float(np.concatenate(ga).mean() - np.concatenate(gb).mean())
+    lo, hi = np.quantile(reps, [(1 - conf) / 2, (1 + conf) / 2])
+    return {"diff": diff, "lo": float(lo), "hi": float(hi),
+            "p_less": float((np.sum(reps >= 0) + 1) / (n_boot + 1)),
+            "p_greater": float((np.sum(reps <= 0) + 1) / (n_boot + 1)),
+            "n_a": int(sum(g.size for g in ga)), "n_b": int(sum(g.size for g in gb))}

@@ -1,0 +1,106 @@
+"""Statistics of the report against reference implementations (SciPy) and analytic results."""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from scipy import stats as sps
+
+from synbench.metrics.stats import (barnard_exact, bootstrap_diff, bootstrap_mean_ci, fisher_exact,
+                                    mean_std, t_interval, welch_interval, wilson_interval)
+
+TABLES = [(0, 125, 0, 125), (0, 125, 9, 125), (14, 125, 25, 125), (1, 10, 7, 10), (3, 7, 1, 12),
+          (5, 5, 0, 5), (0, 20, 1, 20), (85, 125, 25, 125), (2, 250, 11, 250)]
+
+
+def _table(k1, n1, k2, n2):
+    return [[k1, k2], [n1 - k1, n2 - k2]]  # SciPy: each column is one binomial sample
+
+
+@pytest.mark.parametrize("k1,n1,k2,n2", TABLES)
+@pytest.mark.parametrize("alt", ["less", "greater", "two-sided"])
+def test_fisher_matches_scipy(k1, n1, k2, n2, alt):
+    ref = sps.fisher_exact(_table(k1, n1, k2, n2), alternative=alt).pvalue
+    assert fisher_exact(k1, n1, k2, n2, alt) == pytest.approx(ref, rel=1e-9, abs=1e-12)
+
+
+@pytest.mark.parametrize("k1,n1,k2,n2", [t for t in TABLES if t[1] <= 125])
+@pytest.mark.parametrize("alt", ["less", "greater", "two-sided"])
+def test_barnard_matches_scipy(k1, n1, k2, n2, alt):
+    ref = sps.barnard_exact(_table(k1, n1, k2, n2), alternative=alt, n=64).pvalue
+    ours = barnard_exact(k1, n1, k2, n2, alt)
+    # ours maximises on a fine grid + refinement; SciPy's shgo can only undershoot the supremum
+    assert ours == pytest.approx(ref, rel=1e-4, abs=1e-9) or ours > ref
+
+
+def test_barnard_hand_computed():
+    # 1/1 vs 0/1: T_obs = +sqrt(2) is the largest; P(T >= T_obs) = pi (1 - pi), maximum 1/4 at pi = 1/2
+    assert barnard_exact(1, 1, 0, 1, "greater") == pytest.approx(0.25, abs=1e-12)
+    # two-sided adds the mirror table (0, 1): 2 pi (1 - pi) -> 1/2
+    assert barnard_exact(1, 1, 0, 1, "two-sided") == pytest.approx(0.5, abs=1e-12)
+
+
+def test_exact_tests_direction_and_ties():
+    assert barnard_exact(0, 125, 20, 125, "less") < 1e-4          # far fewer crashes in sample 1
+    assert barnard_exact(0, 125, 20, 125, "greater") == pytest.approx(1.0)
+    assert fisher_exact(0, 125, 0, 125, "less") == 1.0 and barnard_exact(0, 125, 0, 125, "less") == 1.0
+    with pytest.raises(ValueError):
+        fisher_exact(5, 3, 0, 3)
+
+
+def test_wilson_known_values():
+    lo, hi = wilson_interval(0, 125)
+    z2 = 1.959963984540054 ** 2   # k = 0: the interval is [0, z^2 / (n + z^2)]
+    assert lo == pytest.approx(0.0, abs=1e-15) and hi == pytest.approx(z2 / (125 + z2))
+    lo, hi = wilson_interval(10, 20)  # symmetric about 1/2
+    assert lo + hi == pytest.approx(1.0)
+
+
+def test_mean_std_and_t_interval_match_scipy():
+    x = np.array([0.173, 0.151, 0.198, 0.160, 0.183])
+    m, s = mean_std(x)
+    assert m == pytest.approx(x.mean()) and s == pytest.approx(np.std(x, ddof=1))
+    ref = sps.t.interval(0.95, df=4, loc=x.mean(), scale=sps.sem(x))
+    assert t_interval(x) == pytest.approx(ref, rel=1e-12)
+    assert math.isnan(mean_std([1.0])[1]) and all(map(math.isnan, t_interval([1.0])))
+
+
+def test_welch_matches_scipy():
+    rng = np.random.default_rng(3)
+    a, b = rng.normal(0.2, 0.03, 5), rng.normal(0.17, 0.01, 7)
+    ref = sps.ttest_ind(a, b, equal_var=False).confidence_interval(0.95)
+    assert welch_interval(a, b) == pytest.approx((ref.low, ref.high), rel=1e-10)
+
+
+def test_bootstrap_degenerate_is_exact():
+    r = bootstrap_diff(np.full(30, 0.5), np.full(40, 0.2), n_boot=200)
+    assert r["diff"] == pytest.approx(0.3) and r["lo"] == pytest.approx(0.3) and r["hi"] == pytest.approx(0.3)
+    assert r["p_greater"] < 0.01 and r["p_less"] == pytest.approx(1.0)
+
+
+def test_bootstrap_diff_approaches_normal_theory():
+    # large samples: the percentile interval equals diff +- z sqrt(s_a^2/n_a + s_b^2/n_b) to ~5 %
+    rng = np.random.default_rng(7)
+    a, b = rng.normal(1.0, 2.0, 3000), rng.normal(0.8, 1.0, 2000)
+    r = bootstrap_diff(a, b, n_boot=3000, seed=1)
+    half = 1.959963984540054 * math.sqrt(a.var(ddof=1) / a.size + b.var(ddof=1) / b.size)
+    d = a.mean() - b.mean()
+    assert r["diff"] == pytest.approx(d)
+    assert r["lo"] == pytest.approx(d - half, abs=0.05 * half)
+    assert r["hi"] == pytest.approx(d + half, abs=0.05 * half)
+
+
+def test_hierarchical_bootstrap_widens_with_seed_spread():
+    # two runs whose means differ a lot: resampling runs must widen the interval of the pooled mean
+    rng = np.random.default_rng(0)
+    runs = [rng.normal(0.0, 0.1, 200), rng.normal(1.0, 0.1, 200)]
+    _, lo1, hi1 = bootstrap_mean_ci(np.concatenate(runs), n_boot=1000)
+    m, lo2, hi2 = bootstrap_mean_ci(runs, n_boot=1000)
+    assert m == pytest.approx(np.concatenate(runs).mean())
+    assert (hi2 - lo2) > 5 * (hi1 - lo1)
+
+
+def test_bootstrap_empty_side_is_nan():
+    r = bootstrap_diff([], [1.0, 2.0])
+    assert math.isnan(r["diff"]) and r["n_a"] == 0
