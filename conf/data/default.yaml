@@ -1,2 +1,37 @@
-# Reader settings for `synbench ingest` (the reader is chosen by the top-level `source=`).
+# Reader settings for `synbench ingest` (the reader is chosen by the top-level `source=`, the recording by `path=`).
 name: null              # dataset folder under paths.data (null: <source>-<season>)
+season: other           # season label written for real recordings: summer | winter | other
+crop: null              # [x0, y0, x1, y1] box in raw pixels (x1, y1 exclusive) cut before resizing; null = whole frame
+size: [66, 200]         # [H, W] of the stored frames after crop+resize (the head's input); null = keep the crop size
+interpolation: area     # resize filter: area | linear | cubic | nearest
+val_fraction: 0.2       # fraction of episodes (whole segments) held out as split=val
+max_gap_s: 0.5          # a timestamp gap longer than this (s) starts a new episode
+max_frames: null        # read at most this many frames (null = all), for quick looks at long recordings
+vehicle:
+  wheelbase_m: 2.78     # L_v in alpha = S_v*arctan(L_v*kappa) (VISTA default), m
+  steering_ratio: 14.7  # S_v: steering-wheel angle / road-wheel angle (VISTA default)
+camera:                 # intrinsics of the RAW frames (before crop/resize); used for view synthesis
+  fx: null              # focal length x, px (null: from hfov_deg)
+  fy: null              # focal length y, px (null: = fx)
+  cx: null              # principal point x, px, pixel-centre convention (null: image centre)
+  cy: null              # principal point y, px (null: image centre)
+  hfov_deg: 60.0        # horizontal field of view used when fx is null, degrees
+  height_m: 1.4         # camera height above the road, m
+  pitch_rad: 0.0524     # camera pitch, rad, + = looking down (3 degrees)
+udacity:
+  camera: center        # driving_log.csv / interpolated.csv camera: center | left | right
+  log_steering_to_wheel_rad: 6.414   # driving_log steering in [-1, 1] x this = steering-wheel angle, rad (25 deg road wheel x 14.7)
+  log_steering_sign: -1.0            # driving_log steering is + to the right; synbench curvature is + to the left
+  log_fps: 10.0                      # driving_log.csv has no timestamps: frame rate assumed, Hz
+  speed_to_mps: 0.44704              # driving_log speed unit (mph) -> m/s
+  angle_sign: 1.0                    # interpolated.csv angle (steering wheel, rad) sign: + = left
+video:
+  csv: null             # label CSV beside the video (null: <video stem>.csv)
+  label: auto           # auto | curvature | steering | yaw_rate (auto: the first of curvature, steering_angle, yaw_rate present)
+  steering_unit: rad    # unit of a steering_angle column: rad | deg
+ncp_h5:
+  images_key: camera_front   # h5 dataset of uint8 (N, H, W, 3) frames
+  time_key: timestamp        # h5 dataset of timestamps, s
+  label_key: inverse_r       # h5 dataset of curvature, 1/m
+  speed_key: null            # h5 dataset of speed, m/s (null: use speed_mps)
+  speed_mps: 10.0            # speed when the h5 has none, m/s

@@ -1,0 +1,222 @@
+"""Helpers every real-recording reader shares: images, CSVs, labels, crop/resize, episodes.
+
+Conventions: images are uint8 RGB (H, W, 3); curvature kappa in 1/m (+ = left turn); intrinsics
+``{fx, fy, cx, cy, height_m, pitch_rad}`` in pixels with OpenCV's pixel-centre convention (the
+centre of the top-left pixel is (0, 0)); pitch is positive when the camera looks down.
+Every error is a one-line UserError naming the file and the row (1-based, as a spreadsheet
+counts them, header included) or the column.
+"""
+from __future__ import annotations
+
+import math
+from pathlib import Path
+from typing import Any, Sequence
+
+import cv2
+import numpy as np
+import pandas as pd
+
+from synbench.data.recording import Recording
+from synbench.errors import UserError
+
+INTERPOLATIONS = {"area": cv2.INTER_AREA, "linear": cv2.INTER_LINEAR, "cubic": cv2.INTER_CUBIC,
+                  "nearest": cv2.INTER_NEAREST}
+
+
+# ------------------------------------------------------------------------------------ steering
+def curvature_from_steering(alpha: np.ndarray, wheelbase_m: float, steering_ratio: float) -> np.ndarray:
+    """Steering-wheel angle alpha (rad) -> curvature (1/m): the inverse of alpha = S_v*arctan(L_v*kappa)."""
+    return np.tan(np.asarray(alpha, dtype=np.float64) / steering_ratio) / wheelbase_m
+
+
+def steering_from_curvature(kappa: np.ndarray, wheelbase_m: float, steering_ratio: float) -> np.ndarray:
+    """Curvature (1/m) -> steering-wheel angle (rad), alpha = S_v*arctan(L_v*kappa) (SPEC §4)."""
+    return steering_ratio * np.arctan(wheelbase_m * np.asarray(kappa, dtype=np.float64))
+
+
+# ------------------------------------------------------------------------------------ images
+def read_image(path: Path, where: str) -> np.ndarray:
+    """Decode an image file fully -> uint8 RGB (H, W, 3). ``where`` names the CSV row that listed it.
+
+    PIL is used (not cv2.imread) because it raises on a truncated file instead of returning a
+    half-grey picture.
+    """
+    from PIL import Image
+
+    if not path.is_file():
+        raise UserError(f"{where}: image {path} does not exist")
+    try:
+        with Image.open(path) as im:
+            im.load()
+            return np.asarray(im.convert("RGB"), dtype=np.uint8)
+    except Exception as e:  # noqa: BLE001 - PIL raises many types for broken files
+        raise UserError(f"{where}: image {path} is unreadable or truncated ({type(e).__name__}: {e})") from None
+
+
+def check_same_size(shape: tuple, first: tuple, where: str, what: str) -> None:
+    """Mixed image sizes: a recording has one camera resolution."""
+    if tuple(shape) != tuple(first):
+        raise UserError(f"{where}: {what} is {shape[1]}x{shape[0]} but the first frame is {first[1]}x{first[0]} "
+                        "(mixed image sizes)")
+
+
+def crop_box(data_cfg: Any, raw_hw: tuple[int, int], origin: str) -> tuple[int, int, int, int]:
+    """data.crop [x0, y0, x1, y1] (pixels, x1/y1 exclusive) checked against the raw size; null = whole frame."""
+    h, w = raw_hw
+    crop = data_cfg.get("crop")
+    if crop is None:
+        return 0, 0, w, h
+    x0, y0, x1, y1 = (int(v) for v in crop)
+    if not (0 <= x0 < x1 <= w and 0 <= y0 < y1 <= h):
+        raise UserError(f"{origin}: data.crop={list(crop)} does not fit inside the {w}x{h} frames")
+    return x0, y0, x1, y1
+
+
+def out_size(data_cfg: Any, box: tuple[int, int, int, int]) -> tuple[int, int]:
+    """data.size [H, W] after cropping (null = keep the crop's size)."""
+    size = data_cfg.get("size")
+    if size is None:
+        return box[3] - box[1], box[2] - box[0]
+    return int(size[0]), int(size[1])
+
+
+def crop_resize(img: np.ndarray, box: tuple[int, int, int, int], size: tuple[int, int],
+                interpolation: str = "area") -> np.ndarray:
+    """uint8 (H, W, 3) -> crop to box, resize to size (H, W)."""
+    x0, y0, x1, y1 = box
+    c = img[y0:y1, x0:x1]
+    if c.shape[:2] == tuple(size):
+        return np.ascontiguousarray(c)
+    if interpolation not in INTERPOLATIONS:
+        raise UserError(f"data.interpolation={interpolation!r} is not valid; valid: {', '.join(INTERPOLATIONS)}")
+    return cv2.resize(c, (size[1], size[0]), interpolation=INTERPOLATIONS[interpolation])
+
+
+def intrinsics_after(intr: dict, box: tuple[int, int, int, int], size: tuple[int, int]) -> dict:
+    """Intrinsics of the raw frames -> of the cropped, resized frames (cv2.resize maps pixel centres
+    u' = (u + 0.5) * s - 0.5)."""
+    x0, y0, x1, y1 = box
+    sx, sy = size[1] / (x1 - x0), size[0] / (y1 - y0)
+    return {**intr, "fx": intr["fx"] * sx, "fy": intr["fy"] * sy,
+            "cx": (intr["cx"] - x0 + 0.5) * sx - 0.5, "cy": (intr["cy"] - y0 + 0.5) * sy - 0.5}
+
+
+def camera_intrinsics(data_cfg: Any, raw_hw: tuple[int, int]) -> dict:
+    """data.camera -> intrinsics of the raw frames; fx null means: from hfov_deg, principal point centred."""
+    cam = data_cfg.camera
+    h, w = raw_hw
+    fx = cam.get("fx")
+    if fx is None:
+        fx = (w / 2) / math.tan(math.radians(float(cam.hfov_deg)) / 2)
+    fy = cam.get("fy") if cam.get("fy") is not None else fx
+    cx = cam.get("cx") if cam.get("cx") is not None else (w - 1) / 2
+    cy = cam.get("cy") if cam.get("cy") is not None else (h - 1) / 2
+    return {"fx": float(fx), "fy": float(fy), "cx": float(cx), "cy": float(cy),
+            "height_m": float(cam.height_m), "pitch_rad": float(cam.pitch_rad)}
+
+
+# ------------------------------------------------------------------------------------ tables
+def read_csv(path: Path, header: Any = "infer", names: Sequence[str] | None = None) -> pd.DataFrame:
+    """Read a CSV; a missing, empty or malformed file is a UserError naming it."""
+    if not path.is_file():
+        raise UserError(f"{path}: no such file")
+    try:
+        return pd.read_csv(path, header=header, names=names, skipinitialspace=True)
+    except pd.errors.EmptyDataError:
+        raise UserError(f"{path}: empty file (no rows)") from None
+    except (pd.errors.ParserError, UnicodeDecodeError, ValueError) as e:
+        raise UserError(f"{path}: not a readable CSV ({' '.join(str(e).split())})") from None
+
+
+def require_columns(df: pd.DataFrame, columns: Sequence[str], path: Path) -> None:
+    missing = [c for c in columns if c not in df.columns]
+    if missing:
+        raise UserError(f"{path}: missing column {missing[0]!r} (has: {', '.join(map(str, df.columns))})")
+
+
+def numeric_column(df: pd.DataFrame, col: Any, path: Path, header_rows: int = 1, name: str | None = None) -> np.ndarray:
+    """Column as float64; non-numbers, NaN or inf are a UserError naming the row and column."""
+    name = name or str(col)
+    v = pd.to_numeric(df[col], errors="coerce").to_numpy(dtype=np.float64)
+    bad = ~np.isfinite(v)
+    if bad.any():
+        i = int(np.flatnonzero(bad)[0])
+        raise UserError(f"{path}: row {i + 1 + header_rows}: column {name!r} is {df[col].iloc[i]!r} "
+                        "(not a finite number)")
+    return v
+
+
+def check_increasing(t: np.ndarray, path: Path, header_rows: int = 1, name: str = "timestamp") -> None:
+    """Timestamps must strictly increase; equal ones are duplicate frames."""
+    d = np.diff(t)
+    if (d <= 0).any():
+        i = int(np.flatnonzero(d <= 0)[0]) + 1
+        row = i + 1 + header_rows
+        if d[i - 1] == 0:
+            raise UserError(f"{path}: row {row}: duplicate frame: {name} {t[i]!r} equals the previous row's")
+        raise UserError(f"{path}: row {row}: timestamps out of order: {name} {t[i]!r} < {t[i - 1]!r} "
+                        "on the previous row")
+
+
+def check_unique(values: Sequence[Any], path: Path, name: str, header_rows: int = 1) -> None:
+    seen: dict[Any, int] = {}
+    for i, v in enumerate(values):
+        if v in seen:
+            raise UserError(f"{path}: row {i + 1 + header_rows}: duplicate frame: column {name!r} = {v!r} "
+                            f"already on row {seen[v] + 1 + header_rows}")
+        seen[v] = i
+
+
+# ------------------------------------------------------------------------------------ assembly
+def segments(t: np.ndarray, max_gap_s: float) -> np.ndarray:
+    """Episode id per frame: a new episode starts after a timestamp gap > max_gap_s (s)."""
+    return np.concatenate([[0], np.cumsum(np.diff(t) > max_gap_s)]).astype(np.int32)
+
+
+def assign_splits(n_episodes: int, val_fraction: float, seed: int) -> list[str]:
+    """Seeded train/val split of whole episodes (val never empty when there are >= 2 episodes)."""
+    rng = np.random.default_rng([int(seed), 4])
+    n_val = int(round(val_fraction * n_episodes))
+    if n_episodes >= 2 and val_fraction > 0:
+        n_val = min(max(n_val, 1), n_episodes - 1)
+    val = set(rng.permutation(n_episodes)[:n_val].tolist())
+    return ["val" if e in val else "train" for e in range(n_episodes)]
+
+
+def make_recording(images: np.ndarray, t: np.ndarray, curvature: np.ndarray, speed: np.ndarray,
+                   cfg: Any, origin: str, intrinsics: dict, extra_meta: dict | None = None) -> Recording:
+    """Assemble a Recording: split into episodes at gaps, per-episode t from 0, unknown pose NaN.
+
+    images uint8 (N, H, W, 3); t (N,) s absolute; curvature (N,) 1/m; speed (N,) m/s.
+    """
+    n = len(t)
+    d = cfg.data
+    ep = segments(np.asarray(t, np.float64), float(d.max_gap_s))
+    frame = np.zeros(n, np.int32)
+    t_rel = np.zeros(n, np.float64)
+    rows = []
+    splits = assign_splits(int(ep.max()) + 1 if n else 0, float(d.val_fraction), int(cfg.seed))
+    for e in range(int(ep.max()) + 1 if n else 0):
+        idx = np.flatnonzero(ep == e)
+        frame[idx] = np.arange(len(idx))
+        t_rel[idx] = t[idx] - t[idx[0]]
+        ds = np.diff(t[idx]) * 0.5 * (speed[idx][1:] + speed[idx][:-1])   # trapezoid, m
+        rows.append({"episode": e, "split": splits[e], "n_frames": len(idx), "season": str(d.season),
+                     "source": str(cfg.source), "road_id": -1, "length_m": float(ds.sum())})
+    nan = np.full(n, np.nan)
+    columns = {"episode": ep, "frame": frame, "t": t_rel, "curvature": np.asarray(curvature, np.float64),
+               "speed": np.asarray(speed, np.float64), "x": nan, "y": nan, "yaw": nan,
+               "lateral_offset": nan, "heading_error": nan, "season": str(d.season)}
+    episodes = pd.DataFrame(rows, columns=["episode", "split", "n_frames", "season", "source", "road_id", "length_m"])
+    meta = {"camera": "front", "intrinsics": intrinsics, **(extra_meta or {})}
+    return Recording(images=images, columns=columns, episodes=episodes, meta=meta, origin=origin)
+
+
+def recording_path(cfg: Any) -> Path:
+    """Top-level path= as a Path; real sources need it."""
+    if cfg.get("path") in (None, ""):
+        raise UserError(f"source={cfg.source} needs path=<recording> (a file or folder)")
+    p = Path(str(cfg.path)).expanduser()
+    if not p.exists():
+        raise UserError(f"{p}: no such file or folder (path=)")
+    return p
