@@ -1,0 +1,218 @@
+"""A driving policy: the SPEC §3 conv head feeding any cell on any wiring (SPEC §1-2).
+
+``build_policy(cfg, input_size)`` makes one from a composed config; ``load_policy(path)`` rebuilds a
+trained one from its checkpoint. Two APIs over the same weights:
+
+- sequence (training): ``forward_sequence(frames)`` with frames float (B, T, 3, H, W) in [0, 1]
+  -> scaled prediction (B, T) (curvature x label_scale) and every neuron's state (B, T, neurons);
+- stateful step (closed loop): ``reset(B)`` then ``step(frames_uint8)`` per control step
+  -> curvature (B,) in 1/m (float64) and neuron states (B, neurons) (float32).
+
+The head may run under bf16 autocast and channels_last (synbench.perception.precision); its features
+are cast to float32 before the cell, so the ODE state is always integrated in fp32.
+"""
+from __future__ import annotations
+
+import contextlib
+from pathlib import Path
+from typing import Any, Mapping
+
+import numpy as np
+import torch
+from torch import nn
+
+from synbench.errors import UserError
+from synbench.perception.head import ConvHead, frames_to_tensor
+from synbench.perception.noise import add_noise
+
+DEFAULT_LABEL_SCALE = 1000.0
+
+
+def build_network(model_cfg, wiring_cfg, size, sensory_size=64, output_size=1, seed=0):
+    """synbench.neurons.build_network, looked up at call time (tests may substitute a stand-in)."""
+    from synbench.neurons import build_network as _build
+    return _build(model_cfg, wiring_cfg, size, sensory_size=sensory_size, output_size=output_size, seed=seed)
+
+
+class _Fp32Perf:
+    """The plain fp32 / contiguous path: what resolve_perf gives for precision=fp32."""
+    dtype = None
+    channels_last = False
+
+    def prepare(self, module):
+        return module
+
+    def prepare_input(self, x):
+        return x
+
+    def autocast(self):
+        return contextlib.nullcontext()
+
+    def describe(self):
+        return "fp32, contiguous"
+
+
+def resolve_perf(precision: str, memory_format: str, device: torch.device):
+    """synbench.perception.precision.resolve_perf; fp32 when that module is absent."""
+    try:
+        from synbench.perception.precision import resolve_perf as _resolve
+    except ImportError:
+        if str(precision) == "bf16" or str(memory_format) == "channels_last":
+            raise UserError(f"precision={precision} memory_format={memory_format} needs "
+                            "synbench.perception.precision, which this install lacks") from None
+        return _Fp32Perf()
+    return _resolve(str(precision), str(memory_format), device)
+
+
+class Policy(nn.Module):
+    """ConvHead -> (float32) -> cell network -> scaled curvature. See the module docstring."""
+
+    def __init__(self, head: ConvHead, net: nn.Module, label_scale: float = DEFAULT_LABEL_SCALE, perf=None):
+        super().__init__()
+        self.head = head
+        self.net = net
+        self.label_scale = float(label_scale)
+        self.perf = perf or _Fp32Perf()
+        self._state: torch.Tensor | None = None
+
+    # ------------------------------------------------------------------ description
+    @property
+    def input_size(self) -> tuple[int, int]:
+        """(H, W) of the frames the head takes."""
+        return self.head.input_size
+
+    @property
+    def neurons(self) -> list[tuple[str, str]]:
+        """(name, layer) per neuron, name ``x_<i>`` as in steps.parquet; a neuron listed in several
+        layers (fully: "all" and "motor") gets the most specific one."""
+        layer_of = ["" for _ in range(int(self.net.neurons))]
+        for layer, idx in sorted(self.net.layers.items(), key=lambda kv: -len(kv[1])):
+            for i in idx:
+                layer_of[int(i)] = str(layer)
+        return [(f"x_{i}", layer_of[i]) for i in range(len(layer_of))]
+
+    def describe(self) -> str:
+        c = self.net.counts() if hasattr(self.net, "counts") else {}
+        h, w = self.input_size
+        head_params = sum(p.numel() for p in self.head.parameters())
+        return (f"{type(self.net).__name__} with {self.net.neurons} neurons ({', '.join(f'{k} {len(v)}' for k, v in self.net.layers.items())}), "
+                f"{c.get('synapses', '?')} synapses, {c.get('params', '?')} cell params; "
+                f"ConvHead {h}x{w} -> {self.head.out_features} features ({head_params} params); "
+                f"output = curvature x {self.label_scale:g}; head path: {self.perf.describe()}")
+
+    # ------------------------------------------------------------------ sequence API (training)
+    def features(self, frames: torch.Tensor) -> torch.Tensor:
+        """frames float (N, 3, H, W) in [0, 1] -> sensory features float32 (N, head.out_features)."""
+        with self.perf.autocast():
+            u = self.head(self.perf.prepare_input(frames))
+        return u.float()   # cells integrate in fp32 whatever the head's precision
+
+    def forward_sequence(self, frames: torch.Tensor, state: torch.Tensor | None = None,
+                         return_state: bool = False):
+        """frames float (B, T, 3, H, W) in [0, 1] -> y (B, T) scaled curvature, xs (B, T, neurons)
+        [, final state (B, state_size)]. ``state=None`` starts from zeros."""
+        b, t = frames.shape[:2]
+        u = self.features(frames.reshape(b * t, *frames.shape[2:])).reshape(b, t, -1)
+        y, xs, state = self.net(u, state)
+        return (y[..., 0], xs, state) if return_state else (y[..., 0], xs)
+
+    forward = forward_sequence
+
+    # ------------------------------------------------------------------ step API (closed loop)
+    def reset(self, batch_size: int) -> None:
+        """Zero state for ``batch_size`` independent cars."""
+        p = next(self.net.parameters())
+        self._state = self.net.initial_state(int(batch_size), device=p.device, dtype=torch.float32)
+
+    @torch.no_grad()
+    def step(self, frames, noise_std: float = 0.0, generators: list[torch.Generator] | None = None):
+        """frames uint8 (B, H, W, 3) RGB (numpy or torch) -> kappa (B,) float64 1/m, x (B, neurons) float32.
+
+        Noise N(0, noise_std^2) is added to the [0, 1] frame before standardisation (per-row
+        ``generators`` make a car's noise independent of its batch). Call ``reset(B)`` first.
+        """
+        if tuple(frames.shape[1:3]) != self.input_size or frames.ndim != 4 or frames.shape[-1] != 3:
+            raise ValueError(f"frames of shape {tuple(frames.shape)} do not match the policy's input size "
+                             f"{self.input_size} (expected uint8 (B, {self.input_size[0]}, {self.input_size[1]}, 3))")
+        if self._state is None or self._state.shape[0] != frames.shape[0]:
+            raise ValueError(f"call reset({frames.shape[0]}) before step() "
+                             f"(state is for {None if self._state is None else self._state.shape[0]} cars)")
+        p = next(self.net.parameters())
+        x = frames_to_tensor(frames, device=p.device)
+        x = add_noise(x, float(noise_std), generators)
+        y, xs, self._state = self.net.step(self.features(x), self._state)
+        kappa = y[:, 0].double().cpu().numpy() / self.label_scale
+        return kappa, xs.float().cpu().numpy()
+
+
+# ---------------------------------------------------------------------- construction
+def head_from_cfg(cfg, input_size) -> ConvHead:
+    """ConvHead with cfg.train.head's layers and k (SPEC §3 defaults when the keys are absent)."""
+    hc = cfg.get("train", {}).get("head", {}) or {}
+    kwargs: dict[str, Any] = {}
+    if hc.get("layers") is not None:
+        kwargs["layers"] = [tuple(int(v) for v in l) for l in hc["layers"]]
+    if hc.get("k") is not None:
+        kwargs["k"] = int(hc["k"])
+    return ConvHead(input_size=input_size, **kwargs)
+
+
+def build_policy(cfg, input_size, device: torch.device | str = "cpu") -> Policy:
+    """Head + build_network(cfg.model, cfg.wiring, cfg.size, seed=cfg.seed) on ``device``.
+
+    Seeds torch from cfg.seed first, so the same config gives the same initial weights.
+    """
+    torch.manual_seed(int(cfg.seed))
+    device = torch.device(device)
+    head = head_from_cfg(cfg, input_size)
+    net = build_network(cfg.model, cfg.wiring, int(cfg.size), sensory_size=head.out_features, output_size=1,
+                        seed=int(cfg.seed))
+    label_scale = float(cfg.get("train", {}).get("label_scale", DEFAULT_LABEL_SCALE))
+    perf = resolve_perf(cfg.get("precision", "fp32"), cfg.get("memory_format", "contiguous"), device)
+    policy = Policy(head, net, label_scale, perf).to(device)
+    policy.head = perf.prepare(policy.head)
+    return policy
+
+
+def wiring_lists(net) -> list | None:
+    """The network's adjacency as nested lists (for the checkpoint), None if it has no wiring."""
+    w = getattr(net, "wiring", None)
+    adj = getattr(w, "adjacency", None)
+    return None if adj is None else np.asarray(adj).astype(int).tolist()
+
+
+def load_policy(path: str | Path, device: torch.device | str = "cpu", precision: str | None = None,
+                memory_format: str | None = None) -> Policy:
+    """Rebuild the policy stored in a train checkpoint (checkpoint.pt or last.pt) on ``device``.
+
+    The head path (precision, memory_format) is the checkpoint's unless given. Raises UserError if the
+    file is missing or not a synbench checkpoint, or if the rebuilt wiring differs from the stored one.
+    """
+    from omegaconf import OmegaConf
+
+    path = Path(path)
+    if not path.exists():
+        raise UserError(f"{path}: no such checkpoint (train first, or pass checkpoint=...)")
+    try:
+        ckpt = torch.load(path, map_location="cpu", weights_only=True)
+    except Exception as e:  # noqa: BLE001 - any failure means an unreadable file
+        raise UserError(f"{path}: not a readable checkpoint ({type(e).__name__})") from None
+    missing = [k for k in ("model", "config", "input_size") if k not in ckpt]
+    if missing:
+        raise UserError(f"{path}: not a synbench checkpoint (lacks {', '.join(missing)})")
+    cfg = OmegaConf.create(ckpt["config"])
+    if precision is not None:
+        cfg.precision = precision
+    if memory_format is not None:
+        cfg.memory_format = memory_format
+    policy = build_policy(cfg, tuple(ckpt["input_size"]), device=device)
+    stored = ckpt.get("wiring")
+    if stored is not None and wiring_lists(policy.net) != stored:
+        raise UserError(f"{path}: the stored wiring differs from the one rebuilt from its config "
+                        "(was the checkpoint made by another synbench version?)")
+    policy.load_state_dict(_to_device(ckpt["model"], device))
+    return policy.eval()
+
+
+def _to_device(state: Mapping[str, torch.Tensor], device) -> dict:
+    return {k: v.to(device) for k, v in state.items()}

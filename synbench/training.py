@@ -1,0 +1,245 @@
+"""The training loop (SPEC §4): open-loop imitation on sequences, resumable to the bit.
+
+Recipe: sequences of T = 32 frames from a zero state, batch 32, AdamW (lr 1e-3, weight decay 1e-6)
+with the learning rate cosine-decayed to 0 over every optimiser step of the run, gradient-norm clip
+10, MSE on curvature x 1000. After each epoch the whole validation split is scored with the state
+carried across consecutive chunks of each episode; the epoch with the lowest validation MSE is kept.
+
+Files in the run folder (all written atomically):
+  last.pt          every epoch: weights + optimizer, scheduler, RNG state and history (for --resume)
+  checkpoint.pt    the best epoch so far (what evaluate / simulate / saliency load)
+  history.parquet  one row per epoch: epoch, train_loss, val_loss, val_wmse, lr, seconds, ...
+  metrics.json     written last; its presence marks the run finished
+A resumed run restarts at the epoch after last.pt's; since the batches depend only on (seed, epoch)
+and all optimiser state is restored, it ends with the same numbers as an uninterrupted run.
+"""
+from __future__ import annotations
+
+import json
+import math
+import time
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import torch
+from omegaconf import DictConfig, OmegaConf
+from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
+
+from synbench import console
+from synbench.errors import UserError
+from synbench.io import atomic_path, provenance, write_json, write_parquet
+from synbench.metrics.openloop import Accumulator, mse
+from synbench.policy import Policy, build_policy, wiring_lists
+from synbench.seeding import resolve_device, seed_everything
+from synbench.training_data import SequenceData, load_datasets, to_float_frames
+
+RUN_FILES = ("checkpoint.pt", "last.pt", "history.parquet", "metrics.json", "evaluate.parquet")
+#: config entries that must match for --resume to continue a run (they change the numbers)
+RECIPE_KEYS = ("model", "wiring", "size", "seed", "season", "source", "data", "precision", "memory_format")
+
+
+# ----------------------------------------------------------------------------- scoring
+@torch.no_grad()
+def score_episodes(policy: Policy, data: SequenceData, eps: np.ndarray, seq_len: int, group: int,
+                   alpha: float, weight_by: str, device: torch.device) -> dict[str, dict]:
+    """MSE / weighted MSE (scaled labels) over every frame of episodes ``eps``, each run from a zero
+    state with the state carried across consecutive chunks of ``seq_len`` frames.
+    Returns {"all": {...}, <season>: {...}} of {"mse", "wmse", "n_frames"}."""
+    policy.eval()
+    accs = {"all": Accumulator(alpha, weight_by)}
+    eps = eps[np.argsort(-data.episodes.length[eps], kind="stable")]   # similar lengths side by side
+    for g in data.episode_groups(eps, group):
+        length = data.episodes.length[g]
+        seasons = data.episodes.season[g]
+        state = None
+        for t0 in range(0, int(length.max()), seq_len):
+            t = min(seq_len, int(length.max()) - t0)
+            frames, labels = data.gather(g, np.full(len(g), t0), t)
+            valid = torch.from_numpy((t0 + np.arange(t))[None, :] < length[:, None])
+            pred, _, state = policy.forward_sequence(to_float_frames(frames, device), state, return_state=True)
+            pred, y = pred.float().cpu(), torch.from_numpy(labels)
+            accs["all"].add(pred, y, valid)
+            for s in np.unique(seasons):
+                m = valid & torch.from_numpy(seasons == s)[:, None]
+                accs.setdefault(str(s), Accumulator(alpha, weight_by)).add(pred, y, m)
+    return {k: a.result() for k, a in accs.items()}
+
+
+# ----------------------------------------------------------------------------- run folder
+def prepare_run_dir(cfg: DictConfig, out: Path) -> str:
+    """'fresh', 'resume' or 'finished'; refuses to touch a started or finished run unless told."""
+    finished, started = (out / "metrics.json").exists(), (out / "last.pt").exists()
+    if bool(cfg.overwrite):
+        for f in RUN_FILES:
+            (out / f).unlink(missing_ok=True)
+        return "fresh"
+    if bool(cfg.resume):
+        if finished:
+            return "finished"
+        if not started:
+            raise UserError(f"{out / 'last.pt'}: nothing to resume (run without --resume to start)")
+        return "resume"
+    if finished:
+        raise UserError(f"{out}: a finished run is there; pass overwrite=true to train it again")
+    if started:
+        raise UserError(f"{out}: an interrupted run is there; pass --resume to continue it or overwrite=true to restart")
+    return "fresh"
+
+
+def _recipe(cfg) -> dict:
+    c = OmegaConf.to_container(cfg, resolve=True) if not isinstance(cfg, dict) else cfg
+    train = {k: v for k, v in (c.get("train") or {}).items() if k != "progress"}
+    return {"train": train, **{k: c.get(k) for k in RECIPE_KEYS}}
+
+
+def dataset_dirs(cfg: DictConfig) -> list[tuple[Path, bool]]:
+    """(folder, is_augmented) of the datasets to train on: data.name, or <source>-<season> for the
+    season(s) asked (all = summer + winter), each with its -aug sibling when train.use_augmented."""
+    base = Path(cfg.paths.data)
+    seasons = ["summer", "winter"] if str(cfg.season) == "all" else [str(cfg.season)]
+    names = [str(cfg.data.name)] if cfg.data.get("name") else [f"{cfg.source}-{s}" for s in seasons]
+    out = []
+    for n in names:
+        out.append((base / n, False))
+        if bool(cfg.train.use_augmented) and (base / f"{n}-aug" / "frames.parquet").exists():
+            out.append((base / f"{n}-aug", True))
+    return out
+
+
+def _save(path: Path, obj: dict) -> None:
+    with atomic_path(path) as tmp:
+        torch.save(obj, tmp)
+
+
+# ----------------------------------------------------------------------------- the loop
+def train(cfg: DictConfig, out: Path) -> dict:
+    """Train the policy of ``cfg`` into ``out``; returns the figures of metrics.json."""
+    out = Path(out)
+    mode = prepare_run_dir(cfg, out)
+    if mode == "finished":
+        console.err.print(f"[green]{out}[/] is finished already; nothing to resume")
+        return json.loads((out / "metrics.json").read_text())
+    tc = cfg.train
+    T, B = int(tc.seq_len), int(tc.batch_size)
+    device = resolve_device(str(cfg.device))
+    dirs = dataset_dirs(cfg)
+    data = load_datasets([d for d, _ in dirs], float(tc.label_scale), [a for _, a in dirs])
+    train_eps, val_eps = data.select("train"), data.select("val")
+    where = ", ".join(str(d) for d, _ in dirs)
+    if len(val_eps) == 0:
+        raise UserError(f"{where}: no episode has split 'val' in episodes.parquet (needed to pick the best epoch)")
+    counts = [len(data.train_windows(train_eps, T, int(cfg.seed), e)) for e in range(int(tc.epochs))]
+    if not train_eps.size or min(counts) == 0:
+        raise UserError(f"{where}: no 'train' episode has train.seq_len={T} frames")
+    cap = int(tc.max_steps_per_epoch) if tc.get("max_steps_per_epoch") else None
+    steps = [min(math.ceil(n / B), cap or math.inf) for n in counts]
+    total = sum(steps)
+
+    seed_everything(int(cfg.seed))
+    policy = build_policy(cfg, data.input_size, device)
+    params = [p for p in policy.parameters() if p.requires_grad]
+    opt = torch.optim.AdamW(params, lr=float(tc.lr), weight_decay=float(tc.weight_decay))
+    # closed-form cosine (not the recursive CosineAnnealingLR) so lr(step) is exact after a resume
+    sched = torch.optim.lr_scheduler.LambdaLR(opt, lambda s: 0.5 * (1.0 + math.cos(math.pi * min(s, total) / total)))
+    history: list[dict] = []
+    best, best_epoch, start = math.inf, 0, 0
+    if mode == "resume":
+        last = torch.load(out / "last.pt", map_location="cpu", weights_only=True)
+        if _recipe(last["config"]) != _recipe(cfg):
+            raise UserError(f"{out / 'last.pt'}: was trained with another config (model/wiring/size/seed/train/"
+                            "data); resume with the same overrides or pass overwrite=true")
+        policy.load_state_dict({k: v.to(device) for k, v in last["model"].items()})
+        opt.load_state_dict(last["optimizer"])
+        sched.load_state_dict(last["scheduler"])
+        torch.set_rng_state(last["rng"]["torch"])
+        history, best, best_epoch, start = list(last["history"]), float(last["best_val_loss"]), int(last["best_epoch"]), int(last["epoch"])
+        console.err.print(f"resuming {out} after epoch {start} (best so far: epoch {best_epoch}, val {best:.5f})")
+
+    # plain JSON types only, so checkpoints load with torch.load(weights_only=True)
+    base = _plain({"config": OmegaConf.to_container(cfg, resolve=True), "input_size": list(data.input_size),
+                   "counts": dict(policy.net.counts()), "wiring": wiring_lists(policy.net),
+                   "layers": {k: [int(i) for i in v] for k, v in policy.net.layers.items()},
+                   "label_scale": policy.label_scale, "versions": provenance(),
+                   "n_train_frames": data.n_frames(train_eps), "n_val_frames": data.n_frames(val_eps)})
+    alpha, weight_by = float(tc.wmse_alpha), str(tc.wmse_weight_by)
+    console.err.print(f"training {out.name}: {policy.describe()}")
+    console.err.print(f"data: {where}; {len(train_eps)} train episodes ({base['n_train_frames']} frames), "
+                      f"{len(val_eps)} val ({base['n_val_frames']} frames); {total} steps of {B}x{T}")
+    t_run = time.perf_counter()
+    columns = [TextColumn("[bold]{task.description}"), BarColumn(), MofNCompleteColumn(),
+               TextColumn("loss {task.fields[loss]:.4f}"), TextColumn("{task.fields[fps]:.0f} frames/s"),
+               TextColumn("ETA"), TimeRemainingColumn()]
+    with Progress(*columns, console=console.err, disable=not bool(tc.progress)) as bar:
+        task = bar.add_task("", total=total, completed=sum(steps[:start]), loss=float("nan"), fps=0.0)
+        for epoch in range(start, int(tc.epochs)):
+            t0 = time.perf_counter()
+            lr0 = opt.param_groups[0]["lr"]
+            windows = data.train_windows(train_eps, T, int(cfg.seed), epoch)[: steps[epoch] * B]
+            policy.train()
+            losses = []
+            for b in range(steps[epoch]):
+                w = windows[b * B:(b + 1) * B]
+                frames, labels = data.gather(w[:, 0], w[:, 1], T)
+                pred, _ = policy.forward_sequence(to_float_frames(frames, device))
+                loss = mse(pred.float(), torch.from_numpy(labels).to(device))
+                _check_finite(loss, "training loss", epoch, b, out)
+                opt.zero_grad(set_to_none=True)
+                loss.backward()
+                gnorm = torch.nn.utils.clip_grad_norm_(params, float(tc.grad_clip))
+                _check_finite(gnorm, "gradient norm", epoch, b, out)
+                opt.step()
+                sched.step()
+                if hasattr(policy.net, "apply_constraints"):
+                    policy.net.apply_constraints()
+                losses.append(float(loss.detach()))
+                fps = (b + 1) * len(w) * T / (time.perf_counter() - t0)
+                bar.update(task, advance=1, loss=losses[-1], fps=fps,
+                           description=f"epoch {epoch + 1}/{tc.epochs} batch {b + 1}/{steps[epoch]}")
+            val = score_episodes(policy, data, val_eps, T, int(tc.val_batch), alpha, weight_by, device)["all"]
+            _check_finite(torch.tensor(val["mse"]), "validation loss", epoch, steps[epoch] - 1, out)
+            seconds = time.perf_counter() - t0
+            row = {"epoch": epoch + 1, "train_loss": float(np.mean(losses)), "val_loss": val["mse"],
+                   "val_wmse": val["wmse"], "lr": lr0, "seconds": seconds, "steps": steps[epoch],
+                   "train_frames_per_s": steps[epoch] * B * T / seconds}
+            history.append(row)
+            improved = val["mse"] < best
+            if improved:
+                best, best_epoch = val["mse"], epoch + 1
+                _save(out / "checkpoint.pt", {**base, "model": _cpu_state(policy), "epoch": epoch + 1,
+                                              "val_loss": val["mse"], "val_wmse": val["wmse"]})
+            _save(out / "last.pt", {**base, "model": _cpu_state(policy), "epoch": epoch + 1, "val_loss": val["mse"],
+                                    "val_wmse": val["wmse"], "optimizer": opt.state_dict(),
+                                    "scheduler": sched.state_dict(), "rng": {"torch": torch.get_rng_state()},
+                                    "history": history, "best_val_loss": best, "best_epoch": best_epoch})
+            write_parquet(pd.DataFrame(history), out / "history.parquet", {"kind": "history", **provenance()})
+            bar.console.print(f"epoch {epoch + 1}/{tc.epochs}: train {row['train_loss']:.5f}  val {val['mse']:.5f}  "
+                              f"wmse {val['wmse']:.5f}  lr {lr0:.2e}  {seconds:.1f} s" + ("  [green]best[/]" if improved else ""))
+    h = history[-1]
+    summary = {"run": out.name, "run_dir": str(out), "epochs": len(history), "best_epoch": best_epoch,
+               "best_val_loss": best, "best_val_wmse": history[best_epoch - 1]["val_wmse"],
+               "final_train_loss": h["train_loss"], "final_val_loss": h["val_loss"],
+               "seconds_this_session": time.perf_counter() - t_run,
+               "train_frames_per_s_median": float(np.median([r["train_frames_per_s"] for r in history])),
+               "counts": base["counts"], "n_train_frames": base["n_train_frames"], "n_val_frames": base["n_val_frames"],
+               "input_size": base["input_size"], "head_path": policy.perf.describe()}
+    write_json(summary, out / "metrics.json")
+    return summary
+
+
+def _plain(obj):
+    """JSON round trip: numpy scalars and version objects become plain ints, floats and strings."""
+    return json.loads(json.dumps(obj, default=lambda o: o.item() if hasattr(o, "item") else str(o)))
+
+
+def _cpu_state(policy: torch.nn.Module) -> dict:
+    return {k: v.detach().to("cpu", copy=True).contiguous() for k, v in policy.state_dict().items()}
+
+
+def _check_finite(value: torch.Tensor, what: str, epoch: int, batch: int, out: Path) -> None:
+    """Stop with the epoch and batch named (1-based), keeping the last good checkpoint."""
+    if bool(torch.isfinite(value).all()):
+        return
+    kept = f"{out / 'last.pt'} (epoch {epoch}) kept" if epoch > 0 else "no checkpoint written yet"
+    raise UserError(f"non-finite {what} ({float(value)}) at epoch {epoch + 1} batch {batch + 1}; stopped, {kept}; "
+                    "lower train.lr or check the labels")
