@@ -1,0 +1,82 @@
+"""Photometric augmentation with TensorFlow's semantics (SPEC §4), one set of factors per sequence.
+
+On float images in [0, 1], shape (..., H, W, 3):
+- brightness (tf.image.adjust_brightness): x + delta, delta ~ U[-0.4, 0.4];
+- contrast (tf.image.adjust_contrast): (x - mean_c) * f + mean_c, mean_c the per-image,
+  per-channel mean over H and W, f ~ U[0.6, 1.4];
+- saturation (tf.image.adjust_saturation): RGB -> HSV, S <- clip(S * f, 0, 1), HSV -> RGB, f ~ U[0.6, 1.4].
+Applied in that order; the result is clipped to [0, 1] after each step, because HSV is only
+defined on [0, 1] (TF leaves the range to the caller).
+
+Saturation without the HSV round trip: with V = max_c x_c and S = (V - min_c x_c) / V, every
+channel is x_c = V (1 - S w_c) with w_c in [0, 1] fixed by the hue alone, so changing S to S'
+gives x'_c = V - (V - x_c) S' / S exactly (grey pixels, S = 0, stay as they are).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+
+def adjust_brightness(x: np.ndarray, delta: float) -> np.ndarray:
+    return np.clip(x + delta, 0.0, 1.0)
+
+
+def adjust_contrast(x: np.ndarray, factor: float) -> np.ndarray:
+    mean = x.mean(axis=(-3, -2), keepdims=True)          # per image, per channel
+    return np.clip((x - mean) * factor + mean, 0.0, 1.0)
+
+
+def adjust_saturation(x: np.ndarray, factor: float) -> np.ndarray:
+    v = x.max(axis=-1, keepdims=True)
+    m = x.min(axis=-1, keepdims=True)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        s = np.where(v > 0, (v - m) / v, 0.0)
+        s_new = np.clip(s * factor, 0.0, 1.0)
+        ratio = np.where(s > 0, s_new / s, 1.0)
+    return np.clip(v - (v - x) * ratio, 0.0, 1.0)
+
+
+@dataclass(frozen=True)
+class Factors:
+    """One draw of the three photometric factors."""
+    brightness: float   # additive delta on [0, 1] pixels
+    contrast: float     # contrast factor
+    saturation: float   # saturation factor
+
+    def apply(self, x: np.ndarray) -> np.ndarray:
+        """float (..., H, W, 3) in [0, 1] -> same shape, brightness then contrast then saturation."""
+        return adjust_saturation(adjust_contrast(adjust_brightness(x, self.brightness), self.contrast),
+                                 self.saturation)
+
+
+def draw_factors(rng: np.random.Generator, pcfg: Any) -> Factors:
+    """Factors from the ranges in cfg.augment.photometric (brightness +-max_delta, [lo, hi] factors)."""
+    b = float(pcfg.brightness)
+    return Factors(brightness=float(rng.uniform(-b, b)),
+                   contrast=float(rng.uniform(*[float(v) for v in pcfg.contrast])),
+                   saturation=float(rng.uniform(*[float(v) for v in pcfg.saturation])))
+
+
+def sequence_starts(n_frames: int, seq_len: int) -> np.ndarray:
+    """First frame of each sequence: consecutive chunks of seq_len frames (the last may be shorter)."""
+    return np.arange(0, n_frames, max(int(seq_len), 1))
+
+
+def augment_episode(images: np.ndarray, seq_len: int, pcfg: Any, seed: int, episode: int) -> tuple[np.ndarray, list[Factors]]:
+    """uint8 (T, H, W, 3) of one episode -> augmented uint8 (T, H, W, 3) and the factors per sequence.
+
+    The generator is seeded from (seed, episode), so one episode's draws do not depend on the
+    others; every frame of a sequence gets the same factors, as in the paper's training.
+    """
+    rng = np.random.default_rng([int(seed), int(episode), 7])
+    out = np.empty_like(images)
+    factors = []
+    for start in sequence_starts(len(images), seq_len):
+        f = draw_factors(rng, pcfg)
+        chunk = images[start:start + seq_len].astype(np.float32) / 255.0
+        out[start:start + seq_len] = np.rint(f.apply(chunk) * 255.0).astype(np.uint8)
+        factors.append(f)
+    return out, factors
