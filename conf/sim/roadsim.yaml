@@ -1,1 +1,1 @@
-name: roadsim        # closed-loop backend
+name: roadsim        # closed-loop backend: the embedded roadsim world on its test roads

@@ -2,3 +2,5 @@
 defaults:
   - default
   - _self_
+episodes: 3                # a handful of cars per condition
+seconds: 4.0               # short episodes

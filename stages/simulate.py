@@ -1,0 +1,129 @@
+"""simulate stage: drive a checkpoint in closed loop over seasons x noise levels (SPEC §5).
+
+Reads runs/<run>/checkpoint.pt (or checkpoint=...), writes runs/<run>/simulate/ with steps.parquet,
+episodes.parquet, conditions.parquet, summary.json and the figures, all at once (atomic folder).
+Returns one summary row per condition (crash rate and Wilson interval, metric means).
+"""
+from __future__ import annotations
+
+import math
+import time
+
+import pandas as pd
+from omegaconf import DictConfig, OmegaConf
+
+from synbench import console
+from synbench.errors import UserError
+from synbench.io import atomic_path, provenance, refuse_overwrite, write_json, write_parquet
+from synbench.metrics.activity import CONSTANT_POLICIES
+from synbench.paths import checkpoint_path, run_dir
+from synbench.perception.noise import noise_std
+from synbench.seeding import resolve_device, seed_everything
+from synbench.sim.closedloop import conditions_table, drive, episode_rows
+from synbench.sim.worlds import WORLDS
+
+SUMMARY_KEYS = ("season", "noise", "episodes", "crashes", "crash_rate", "wilson_lo", "wilson_hi",
+                "lipschitz_mean", "similarity_mean", "activity_corr_mean")
+
+
+def simulate_policy(cfg: DictConfig, policy, device) -> tuple[pd.DataFrame, pd.DataFrame, pd.DataFrame, dict]:
+    """Drive ``policy`` on every world of cfg.sim -> (steps, episodes, conditions, timing)."""
+    sc = cfg.simulate
+    levels = [float(v) for v in sc.noise_levels]
+    if len(set(levels)) != len(levels) or any(v < 0 for v in levels):
+        raise UserError(f"config key simulate.noise_levels={levels}: levels must be distinct and >= 0")
+    if str(sc.constant_neuron) not in CONSTANT_POLICIES:
+        raise UserError(f"config key simulate.constant_neuron={sc.constant_neuron!r}; valid: {', '.join(CONSTANT_POLICIES)}")
+    try:
+        stds = [noise_std(v, str(sc.noise_parameter)) for v in levels]
+    except ValueError:
+        raise UserError(f"config key simulate.noise_parameter={sc.noise_parameter!r}; valid: std, variance") from None
+    if 0.0 not in levels:
+        console.out.print("[yellow]warning[/] simulate.noise_levels has no 0.0: similarity and position gap are NaN")
+    layers = {k: list(v) for k, v in getattr(policy.net, "layers", {}).items()}
+    steps, episodes = [], []
+    t0, n_steps, n_eps = time.perf_counter(), 0, 0
+    for spec in WORLDS.get(str(cfg.sim.name))(cfg, policy.input_size, levels):
+        try:
+            ro = drive(spec.world, policy, stds, spec.episodes, spec.steps, spec.dt, int(cfg.seed), device)
+        except ValueError as e:  # the policy names both sizes when a world's frames do not fit it
+            raise UserError(f"sim={cfg.sim.name}: {e}") from None
+        s, e = episode_rows(ro, spec.season, levels, spec.episodes, int(cfg.seed), layers, str(sc.constant_neuron))
+        if not bool(sc.write_steps):
+            s = s.iloc[0:0]
+        steps.append(s)
+        episodes.append(e)
+        n_steps += int(ro.alive.sum())
+        n_eps += len(e)
+    wall = time.perf_counter() - t0
+    if not episodes:
+        raise UserError(f"sim={cfg.sim.name}: no episodes to drive (check simulate.seasons / the recording)")
+    eps = pd.concat(episodes, ignore_index=True)
+    timing = {"wall_s": wall, "episodes": n_eps, "car_steps": n_steps,
+              "episodes_per_s": n_eps / wall if wall > 0 else math.nan,
+              "car_steps_per_s": n_steps / wall if wall > 0 else math.nan}
+    return pd.concat(steps, ignore_index=True), eps, conditions_table(eps), timing
+
+
+def run(cfg: DictConfig) -> dict:
+    out = run_dir(cfg) / "simulate"
+    refuse_overwrite(out, bool(cfg.overwrite))
+    if str(cfg.sim.name) == "vista":
+        from synbench.sim.vista_adapter import vista_missing
+        why = vista_missing()
+        if why:
+            console.out.print(f"[yellow]skipped[/] sim=vista: {why}")
+            return {"skipped": True, "reason": why, "sim": "vista"}
+    seed_everything(int(cfg.seed))
+    device = resolve_device(str(cfg.device))
+    from synbench.policy import load_policy
+    ckpt = checkpoint_path(cfg)
+    policy = load_policy(ckpt, device=device)
+    steps, eps, conds, timing = simulate_policy(cfg, policy, device)
+    meta = {**provenance(cfg), "checkpoint": str(ckpt), "sim": str(cfg.sim.name),
+            "noise_parameter": str(cfg.simulate.noise_parameter), "neurons": policy.neurons}
+    with atomic_path(out) as tmp:   # every output appears together or not at all
+        tmp.mkdir()
+        write_parquet(steps, tmp / "steps.parquet", {**meta, "kind": "sim_steps"})
+        write_parquet(eps, tmp / "episodes.parquet", {**meta, "kind": "sim_episodes"})
+        write_parquet(conds, tmp / "conditions.parquet", {**meta, "kind": "sim_conditions"})
+        figures = _figures(cfg, steps, conds, tmp) if bool(cfg.simulate.figures) else []
+        summary = {"out": str(out), "checkpoint": str(ckpt), "sim": str(cfg.sim.name), **timing,
+                   "figures": [str(out / f) for f in figures],
+                   "conditions": [{k: _plain(r[k]) for k in SUMMARY_KEYS} for r in conds.to_dict("records")]}
+        write_json({**summary, "config": OmegaConf.to_container(cfg, resolve=True)}, tmp / "summary.json")
+    for c in summary["conditions"]:
+        console.out.print(f"{c['season']:>7} noise {c['noise']:<4g} crashes {c['crashes']}/{c['episodes']} "
+                          f"({_f(c['crash_rate'])}, 95% {_f(c['wilson_lo'])}-{_f(c['wilson_hi'])}) "
+                          f"lipschitz {_f(c['lipschitz_mean'], '.4g')} similarity {_f(c['similarity_mean'])} "
+                          f"activity {_f(c['activity_corr_mean'])}")
+    console.out.print(f"[green]simulated[/] {timing['episodes']} episodes in {timing['wall_s']:.1f} s "
+                      f"({timing['episodes_per_s']:.1f} episodes/s) -> {out}")
+    return summary
+
+
+def _figures(cfg, steps: pd.DataFrame, conds: pd.DataFrame, folder) -> list[str]:
+    from synbench.sim.figures import activity_figure, crash_bars
+
+    names = []
+    crash_bars(conds, folder / "crash_likelihood.png", title=f"{cfg.run_name}: crash likelihood")
+    names.append("crash_likelihood.png")
+    sc = cfg.simulate
+    season = str(sc.figure_season) if (steps["season"] == str(sc.figure_season)).any() else None
+    season = season or (str(steps["season"].iloc[0]) if len(steps) else None)
+    if season is not None and (steps["noise"] == 0.0).any():
+        activity_figure(steps, folder / "activity.png", season, int(sc.figure_episode), 0.0,
+                        None if sc.figure_neuron is None else int(sc.figure_neuron),
+                        title=f"{cfg.run_name}: {season}, episode {int(sc.figure_episode)}")
+        names.append("activity.png")
+    return names
+
+
+def _f(v, spec: str = ".3f") -> str:
+    return "n/a" if v is None else format(v, spec)
+
+
+def _plain(v):
+    if hasattr(v, "item"):
+        v = v.item()
+    return None if isinstance(v, float) and math.isnan(v) else v

@@ -1,0 +1,154 @@
+"""Batched closed loop: one render, one policy step per noise group, one vehicle step for all cars.
+
+A *world* is any object with the Fleet protocol of ``synbench.roadsim.Fleet`` (the replay and VISTA
+adapters provide it too)::
+
+    world.observe() -> uint8 (N, H, W, 3)     world.step(kappa (N,))     world.state() -> dict of (N,)
+
+with state keys t, x, y, yaw, lateral_offset, heading_error, road_curvature, crashed (sticky) and
+distance, and optionally ``done`` (the car reached the end of its road or recording).
+
+The N cars are G noise groups of E episodes: car g*E + e drives episode e at noise level g, from
+the same spawn and with the same per-episode noise stream (``episode_generator(seed, e)``) in every
+group, so the clean and noisy runs of an episode differ by the noise alone.
+"""
+from __future__ import annotations
+
+import copy
+from dataclasses import dataclass
+
+import numpy as np
+import pandas as pd
+import torch
+
+from synbench.metrics.activity import activity_correlation
+from synbench.metrics.driving import crash_likelihood, lipschitz, mean_std, position_gap, trajectory_similarity
+from synbench.perception.noise import episode_generator
+
+#: per-step fields recorded from the world's state (before the action of that step)
+STATE_FIELDS = ("t", "x", "y", "yaw", "lateral_offset", "heading_error", "road_curvature")
+
+
+@dataclass
+class Rollout:
+    """What one batched drive recorded. Arrays are (T, N) unless noted; N = G * E cars.
+
+    ``alive[t, i]``: car i was on the road (not crashed, not done) when it acted at step t, so its
+    episode is the rows where alive is true; ``crash_step[i]``: the step whose action crashed it
+    (-1 if none); ``distance[i]``: metres driven; ``states``: (T, N, neurons) float32.
+    """
+    fields: dict[str, np.ndarray]
+    kappa_pred: np.ndarray
+    states: np.ndarray
+    alive: np.ndarray
+    crash_step: np.ndarray
+    distance: np.ndarray
+    dt: float
+
+
+def drive(world, policy, noise_stds, episodes: int, steps: int, dt: float, seed: int,
+          device: torch.device | str = "cpu") -> Rollout:
+    """Drive G = len(noise_stds) groups of ``episodes`` cars for at most ``steps`` steps of ``dt`` s.
+
+    ``policy`` is copied once per group (each copy holds its group's recurrent state), so a single
+    render serves every noise level. Stops early once every car has crashed or finished.
+    """
+    stds = [float(s) for s in noise_stds]
+    n = len(stds) * episodes
+    policies = [copy.deepcopy(policy) for _ in stds]
+    gens = [[episode_generator(seed, e, device=device) for e in range(episodes)] for _ in stds]
+    for p in policies:
+        p.reset(episodes)
+    fields = {k: np.full((steps, n), np.nan) for k in STATE_FIELDS}
+    kappa_pred = np.full((steps, n), np.nan)
+    states = None
+    alive = np.zeros((steps, n), dtype=bool)
+    crash_step = np.full(n, -1, dtype=np.int64)
+    on_road = np.ones(n, dtype=bool)
+    distance = np.zeros(n)
+    for t in range(steps):
+        st = world.state()
+        for k in STATE_FIELDS:
+            fields[k][t] = st[k]
+        alive[t] = on_road
+        frames = world.observe()
+        kappa = np.empty(n)
+        xs = []
+        for g, (p, std) in enumerate(zip(policies, stds)):
+            sl = slice(g * episodes, (g + 1) * episodes)
+            k_g, x_g = p.step(frames[sl], noise_std=std, generators=gens[g] if std > 0 else None)
+            kappa[sl] = k_g
+            xs.append(np.asarray(x_g, dtype=np.float32))
+        x_all = np.concatenate(xs, axis=0)
+        if states is None:
+            states = np.full((steps, n, x_all.shape[1]), np.nan, dtype=np.float32)
+        states[t] = x_all
+        kappa_pred[t] = kappa
+        world.step(kappa)
+        after = world.state()
+        crashed_now = on_road & np.asarray(after["crashed"], dtype=bool)
+        crash_step[crashed_now] = t
+        distance[on_road] = np.asarray(after["distance"], dtype=np.float64)[on_road]
+        on_road &= ~np.asarray(after["crashed"], dtype=bool)
+        if "done" in after:
+            on_road &= ~np.asarray(after["done"], dtype=bool)
+        if not on_road.any():
+            steps = t + 1
+            break
+    cut = slice(0, steps)
+    return Rollout({k: v[cut] for k, v in fields.items()}, kappa_pred[cut],
+                   states[cut] if states is not None else np.zeros((0, n, 0), np.float32),
+                   alive[cut], crash_step, distance, float(dt))
+
+
+def episode_rows(ro: Rollout, season: str, noise_levels, episodes: int, seed: int,
+                 layers: dict | None = None, constant: str = "zero") -> tuple[pd.DataFrame, pd.DataFrame]:
+    """(steps table, episodes table) of one rollout; columns as CONTRIBUTING's artifact list.
+
+    Similarity and position gap compare each episode with the same episode at noise 0 (the clean
+    run, itself included: 1 and 0); without a noise-0 group they are NaN.
+    """
+    levels = [float(v) for v in noise_levels]
+    clean = levels.index(0.0) if 0.0 in levels else None
+    ep_rows, step_frames = [], []
+    n_neurons = ro.states.shape[2]
+
+    def series(i):
+        rows = np.flatnonzero(ro.alive[:, i])
+        return rows, ro.kappa_pred[rows, i], np.stack([ro.fields["x"][rows, i], ro.fields["y"][rows, i]], 1)
+
+    for g, level in enumerate(levels):
+        for e in range(episodes):
+            i = g * episodes + e
+            rows, kp, xy = series(i)
+            row = {"season": season, "noise": level, "episode": e, "crashed": bool(ro.crash_step[i] >= 0),
+                   "steps": int(rows.size), "time_s": rows.size * ro.dt, "distance_m": float(ro.distance[i]),
+                   "lipschitz": lipschitz(kp, ro.dt), "similarity": np.nan, "position_gap_m": np.nan}
+            if clean is not None:
+                _, kc, xyc = series(clean * episodes + e)
+                row["similarity"] = trajectory_similarity(kc, kp)
+                row["position_gap_m"] = position_gap(xyc, xy)
+            row.update(activity_correlation(ro.states[rows, i], ro.fields["road_curvature"][rows, i], layers, constant))
+            row["seed"] = int(seed)
+            ep_rows.append(row)
+            cols = {"season": season, "noise": level, "episode": np.full(rows.size, e, np.int32),
+                    "t": ro.fields["t"][rows, i], "x": xy[:, 0], "y": xy[:, 1], "yaw": ro.fields["yaw"][rows, i],
+                    "lateral_offset": ro.fields["lateral_offset"][rows, i],
+                    "heading_error": ro.fields["heading_error"][rows, i], "kappa_pred": kp,
+                    "kappa_road": ro.fields["road_curvature"][rows, i], "crashed": rows == ro.crash_step[i]}
+            cols.update({f"x_{j}": ro.states[rows, i, j] for j in range(n_neurons)})
+            step_frames.append(pd.DataFrame(cols))
+    steps = pd.concat(step_frames, ignore_index=True) if step_frames else pd.DataFrame()
+    return steps, pd.DataFrame(ep_rows)
+
+
+def conditions_table(episodes: pd.DataFrame) -> pd.DataFrame:
+    """One row per (season, noise): crash likelihood with Wilson interval and metric means/stds."""
+    out = []
+    for (season, noise), d in episodes.groupby(["season", "noise"], sort=False):
+        row = {"season": season, "noise": float(noise), **crash_likelihood(d["crashed"].to_numpy())}
+        for m in ("lipschitz", "similarity", "activity_corr"):
+            mean, std, _ = mean_std(d[m].to_numpy())
+            row[f"{m}_mean"], row[f"{m}_std"] = mean, std
+        out.append(row)
+    return pd.DataFrame(out)
