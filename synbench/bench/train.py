@@ -1,0 +1,97 @@
+"""``synbench bench train``: training throughput per network and the cell's share of a train step.
+
+For each network of the experiment preset (cfg.networks; the paper's five by default) one full train
+step (head + cell forward, backward, grad clip, AdamW step) on a batch of train.batch_size x
+train.seq_len random frames, against the same step with the head alone (head -> Linear(64, 1) per
+frame, the cell removed). Timed round-robin (medians over bench.repeats), so machine noise hits all
+alike. cell_overhead = (t_policy - t_head) / t_head; the target is <= 0.25.
+Input size: the ingested data/sim-summer frames if present, else roadsim.camera, else 78 x 200.
+"""
+from __future__ import annotations
+
+from pathlib import Path
+
+import torch
+from omegaconf import DictConfig, OmegaConf
+
+from synbench import console
+from synbench.bench.timing import interleaved_medians
+from synbench.io import read_meta
+from synbench.policy import build_policy
+from synbench.seeding import resolve_device
+
+FALLBACK_SIZE = (78, 200)
+
+
+def input_size(cfg: DictConfig) -> tuple[tuple[int, int], str]:
+    """(H, W) of the default dataset and where it came from."""
+    f = Path(cfg.paths.data) / f"{cfg.source}-summer" / "frames.parquet"
+    if f.exists():
+        m = read_meta(f)
+        return (int(m["height"]), int(m["width"])), str(f)
+    cam = cfg.get("roadsim", {}).get("camera", None)
+    if cam is not None and cam.get("height") and cam.get("width"):
+        return (int(cam.height), int(cam.width)), "roadsim.camera"
+    return FALLBACK_SIZE, "fallback (SPEC lineage crop)"
+
+
+def _step_fn(model, params, forward, labels):
+    opt = torch.optim.AdamW(params, lr=1e-3, weight_decay=1e-6)
+
+    def step():
+        opt.zero_grad(set_to_none=True)
+        loss = ((forward() - labels) ** 2).mean()
+        loss.backward()
+        torch.nn.utils.clip_grad_norm_(params, 10.0)
+        opt.step()
+    return step
+
+
+def run(cfg: DictConfig) -> dict:
+    device = resolve_device(str(cfg.device))
+    (h, w), source = input_size(cfg)
+    b, t = int(cfg.train.batch_size), int(cfg.train.seq_len)
+    g = torch.Generator().manual_seed(int(cfg.seed))
+    nhwc = (torch.rand(b * t, h, w, 3, generator=g) * 255).to(torch.uint8)
+    frames = nhwc.to(device).permute(0, 3, 1, 2).float().div_(255.0).reshape(b, t, 3, h, w)
+    labels = torch.randn(b, t, generator=g).to(device)
+    networks = list(cfg.get("networks") or [{"model": cfg.model.name, "wiring": cfg.wiring.name, "size": cfg.size}])
+    fns, info = {}, {}
+    base = OmegaConf.to_container(cfg, resolve=True)
+    head_policy = None
+    for n in networks:
+        c = OmegaConf.create({**base, "model": {**_group("model", n["model"]), **(base["model"] if n["model"] == cfg.model.name else {})},
+                              "wiring": _group("wiring", n["wiring"]), "size": int(n["size"])})
+        pol = build_policy(c, (h, w), device)
+        name = f"{n['model']}-{n['wiring']}{n['size']}"
+        fns[name] = _step_fn(pol, list(pol.parameters()), lambda p=pol: p.forward_sequence(frames)[0], labels)
+        info[name] = pol.net.counts()
+        head_policy = head_policy or pol
+    # the head alone: same head architecture and precision path, a per-frame Linear readout instead of a cell
+    head_only = build_policy(OmegaConf.create(base), (h, w), device)
+    readout = torch.nn.Linear(head_only.head.out_features, 1).to(device)
+    fns["head"] = _step_fn(head_only, list(head_only.head.parameters()) + list(readout.parameters()),
+                           lambda: readout(head_only.features(frames.reshape(b * t, 3, h, w))).reshape(b, t), labels)
+    reps = int(cfg.bench.repeats)
+    console.err.print(f"bench train: {len(fns)} train steps of {b}x{t} frames at {h}x{w} ({source}), "
+                      f"{reps} repeats each, {torch.get_num_threads()} threads, head path: {head_policy.perf.describe()}")
+    med = interleaved_medians(fns, repeats=reps, warmup=1)
+    t_head = med["head"]
+    rows = {}
+    for name in info:
+        tm = med[name]
+        rows[name] = {"step_s": tm, "frames_per_s": b * t / tm, "cell_overhead": (tm - t_head) / t_head,
+                      "cell_share": (tm - t_head) / tm, "params": info[name].get("params"),
+                      "meets_target": (tm - t_head) / t_head <= 0.25}
+        console.out.print(f"{name:16s} {b * t / tm:8.1f} frames/s  step {tm * 1e3:8.1f} ms  "
+                          f"cell +{100 * (tm - t_head) / t_head:5.1f} % over the head alone")
+    console.out.print(f"{'head alone':16s} {b * t / t_head:8.1f} frames/s  step {t_head * 1e3:8.1f} ms")
+    return {"input_size": [h, w], "input_source": source, "batch": b, "seq_len": t, "repeats": reps,
+            "threads": torch.get_num_threads(), "device": str(device), "head_path": head_policy.perf.describe(),
+            "head_step_s": t_head, "head_frames_per_s": b * t / t_head, "networks": rows, "target_cell_overhead": 0.25}
+
+
+def _group(group: str, name: str) -> dict:
+    """The composed yaml of conf/<group>/<name>.yaml (its defaults for that option)."""
+    from synbench.config import compose
+    return OmegaConf.to_container(compose([f"{group}={name}"])[group], resolve=True)
