@@ -86,7 +86,8 @@ def crash_bars(conditions: pd.DataFrame, path: str | Path, title: str = "crash l
         d = conditions[conditions["season"] == s].set_index("noise").reindex(levels)
         pos = np.arange(len(levels)) + (j - (len(seasons) - 1) / 2) * width
         rate = d["crash_rate"].to_numpy(dtype=float)
-        err = np.stack([rate - d["wilson_lo"].to_numpy(float), d["wilson_hi"].to_numpy(float) - rate])
+        # clip: the interval's ends can sit ~1e-18 on the wrong side of the rate by rounding
+        err = np.clip(np.stack([rate - d["wilson_lo"].to_numpy(float), d["wilson_hi"].to_numpy(float) - rate]), 0, None)
         ax.bar(pos, rate, width, yerr=err, capsize=3, label=s)
     ax.set_xticks(np.arange(len(levels)), [f"{v:g}" for v in levels])
     ax.set_xlabel("noise level")
