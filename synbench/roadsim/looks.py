@@ -1,0 +1,114 @@
+"""Season looks: palettes, world-fixed textures and the per-camera sky/haze tables.
+
+Summer: green verge with bushes, blue sky, light haze, clean lines. Winter (as in the paper's
+winter recordings): snow over the verge and the shoulders, snow on the road between the wheel
+tracks, lines half covered, overcast sky, denser haze. Everything here is precomputed in numpy
+and handed to both renderer backends, so the per-pixel work has no transcendental functions and
+the numba and numpy paths agree bit for bit.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+from functools import lru_cache
+
+import numpy as np
+
+from synbench.errors import UserError
+from synbench.roadsim.camera import Camera
+
+TEX = 512          # coarse texture tile, texels (power of two: indices wrap by & (TEX-1))
+FINE = 256         # fine asphalt/snow texture tile, texels
+TREES = 4096       # tree-line samples over 360 deg of azimuth
+
+#: RGB 0..255 colours and shading knobs per season
+SEASONS: dict[str, dict] = {
+    "summer": dict(sky_top=(88, 138, 210), sky_horizon=(182, 203, 230), haze=(178, 194, 210),
+                   ground=(78, 122, 46), ground_dark=(44, 68, 28), road=(96, 96, 100), line=(232, 232, 222),
+                   trees=(34, 58, 30), ground_var=52.0, road_var=16.0, dark_from=0.68, haze_dist=260.0,
+                   line_cover=0.0, shoulder_snow=0.0, road_snow=0.0, tree_height=0.05),
+    "winter": dict(sky_top=(172, 179, 190), sky_horizon=(210, 214, 221), haze=(204, 208, 215),
+                   ground=(234, 237, 243), ground_dark=(104, 100, 96), road=(78, 80, 86), line=(214, 214, 210),
+                   trees=(66, 70, 74), ground_var=22.0, road_var=22.0, dark_from=0.8, haze_dist=140.0,
+                   line_cover=0.6, shoulder_snow=1.0, road_snow=0.75, tree_height=0.04),
+}
+PALETTE_ORDER = ("ground", "ground_dark", "road", "line", "haze", "trees")
+#: order of the scalar knobs in Look.knobs (the renderer indexes them by these positions)
+KNOB_ORDER = ("ground_var", "road_var", "dark_from", "line_cover", "shoulder_snow", "road_snow")
+
+
+def _octave_layers(n: int, octaves: tuple[int, ...], rng: np.random.Generator, dims: int = 2) -> list[np.ndarray]:
+    """Tileable value-noise layers ((n,) or (n, n)) in [0, 1]: smoothstep interpolation of a wrapped lattice."""
+    layers = []
+    for o in octaves:
+        g = rng.random((o,) * dims)
+        u = np.arange(n) * o / n
+        i0 = np.floor(u).astype(np.int64)
+        f = u - i0
+        f = f * f * (3 - 2 * f)
+        i1 = (i0 + 1) % o
+        if dims == 1:
+            layers.append(g[i0] * (1 - f) + g[i1] * f)
+            continue
+        rows = g[i0] * (1 - f)[:, None] + g[i1] * f[:, None]
+        layers.append(rows[:, i0] * (1 - f)[None, :] + rows[:, i1] * f[None, :])
+    return layers
+
+
+def _fbm(n: int, octaves: tuple[int, ...], keep: int, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
+    """Fractal noise and its low-pass version (octaves past ``keep`` replaced by their mean 0.5),
+    both mapped by the same affine map into [0, 1]: the low-pass one is the far-distance 'mip level'."""
+    layers = _octave_layers(n, octaves, rng)
+    amps = 0.6 ** np.arange(len(octaves))
+    full = sum(a * l for a, l in zip(amps, layers))
+    low = sum(a * (l if j < keep else 0.5) for j, (a, l) in enumerate(zip(amps, layers)))
+    lo, hi = full.min(), full.max()
+    return (full - lo) / (hi - lo), np.clip((low - lo) / (hi - lo), 0, 1)
+
+
+@dataclass(frozen=True)
+class Look:
+    """Everything season- and camera-specific the renderer needs (float64 arrays).
+
+    palette (6, 3): PALETTE_ORDER colours; knobs (6,): KNOB_ORDER; sky (P, 3): sky colour per pixel;
+    haze_w (G,): haze weight 1 - exp(-dist / haze_dist) per ground pixel; tex, tex_low (TEX, TEX):
+    verge texture and its low-pass; fine (FINE, FINE): asphalt/snow grain; treeline (TREES,): tree-top
+    elevation per azimuth, rad.
+    """
+
+    season: str
+    palette: np.ndarray
+    knobs: np.ndarray
+    sky: np.ndarray
+    haze_w: np.ndarray
+    tex: np.ndarray
+    tex_low: np.ndarray
+    fine: np.ndarray
+    treeline: np.ndarray
+
+
+@lru_cache(maxsize=16)
+def textures(seed: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """World-fixed textures shared by both seasons: (tex, tex_low, fine, treeline_unit in [0, 1])."""
+    rng = np.random.default_rng(np.random.SeedSequence([int(seed), 0x7E87]))
+    tex, tex_low = _fbm(TEX, (8, 16, 32, 64, 128, 256), 3, rng)
+    fine, _ = _fbm(FINE, (32, 64, 128, 256), 4, rng)
+    line = _octave_layers(TREES, (16, 64, 256, 1024), rng, dims=1)
+    tl = sum(0.55 ** j * l for j, l in enumerate(line))
+    return tex, tex_low, fine, (tl - tl.min()) / (tl.max() - tl.min())
+
+
+@lru_cache(maxsize=32)
+def look_for(cam: Camera, season: str, texture_seed: int = 0) -> Look:
+    """The Look of ``season`` (summer | winter) for camera ``cam``."""
+    if season not in SEASONS:
+        raise UserError(f"roadsim: unknown season {season!r}; valid: {', '.join(SEASONS)}")
+    p = SEASONS[season]
+    rays = cam.rays
+    t = np.clip(rays.elev / 0.35, 0, 1)[:, None]      # sky gradient: horizon colour -> zenith colour
+    sky = np.asarray(p["sky_horizon"], float) * (1 - t) + np.asarray(p["sky_top"], float) * t
+    haze_w = 1 - np.exp(-rays.dist / p["haze_dist"])
+    tex, tex_low, fine, tl = textures(int(texture_seed))
+    palette = np.array([p[k] for k in PALETTE_ORDER], dtype=np.float64)
+    palette[5] = 0.65 * palette[5] + 0.35 * palette[4]   # distant trees are seen through haze
+    return Look(season, palette, np.array([p[k] for k in KNOB_ORDER], np.float64), np.ascontiguousarray(sky),
+                haze_w, tex, tex_low, fine, 0.006 + p["tree_height"] * tl)

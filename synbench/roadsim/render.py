@@ -1,0 +1,228 @@
+"""Batched camera renderer: N cars, each on its own road, in one call (numpy or numba, bit-identical).
+
+Per ground pixel: car-frame ground point -> world point -> road Frenet (s, d) by foot-point
+iteration from s_car + forward distance -> analytic shading (asphalt grain, solid edge lines, dashed
+centre line, verge texture with bushes, snow on shoulders and between wheel tracks in winter, haze);
+other pixels get the sky gradient or the world-fixed tree line (rotates with yaw). Both backends
+run the same float64 operations in the same order (no FMA: numba runs without fastmath), so their
+images agree bit for bit; every transcendental function is precomputed in numpy (looks.py).
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from synbench.errors import UserError
+from synbench.roadsim.camera import Camera
+from synbench.roadsim.looks import FINE, TEX, TREES, Look
+from synbench.roadsim.road import RoadPack
+
+try:  # optional dependency: `pip install synbench[fast]`
+    import numba
+except ImportError:  # pragma: no cover - exercised where numba is absent
+    numba = None
+
+TEXEL = 0.1            # m per verge-texture texel (tile 51.2 m)
+FINE_TEXEL = 0.04      # m per asphalt/snow-grain texel (tile 10.24 m)
+LINE_W = 0.15          # painted line width, m
+DASH_PERIOD = 12.0     # centre-line dash period, m
+DASH_ON = 3.0          # painted part of each period, m
+TRACK_OFF = 0.85       # wheel tracks sit this far either side of a lane centre, m
+TRACK_W = 0.35         # half width of a wheel track, m
+FAR = 1.0e4            # lateral offset given to pixels whose foot point did not converge, m
+ITERS = 4              # foot-point iterations per pixel
+TREE_SCALE = TREES / (2 * np.pi)
+
+
+def geometry(road_cfg) -> np.ndarray:
+    """(half width of the pavement, lateral position of the edge lines, lane width), m."""
+    lw = float(road_cfg.lane_width_m)
+    return np.array([lw + float(road_cfg.shoulder_m), lw, lw])
+
+
+def backend_name(name: str) -> str:
+    """'auto' -> 'numba' when numba imports, else 'numpy'; 'numba' without numba is a UserError."""
+    if name == "auto":
+        return "numba" if numba is not None else "numpy"
+    if name == "numba" and numba is None:
+        raise UserError("roadsim.backend=numba but numba is not installed (pip install 'synbench[fast]'); "
+                        "use roadsim.backend=auto or numpy")
+    if name not in ("numba", "numpy"):
+        raise UserError(f"roadsim.backend={name!r} is not valid; valid: auto, numba, numpy")
+    return name
+
+
+def render(pack: RoadPack, cam: Camera, look: Look, geom: np.ndarray, x, y, yaw, s_hint,
+           backend: str = "auto") -> np.ndarray:
+    """Frames uint8 (N, H, W, 3) RGB of car n at world pose (x[n], y[n], yaw[n]) (m, m, rad) on
+    road n of ``pack``; ``s_hint`` (N,) is the car's arc length on its road (m), the foot-point guess."""
+    n = len(pack.count)
+    pose = [np.ascontiguousarray(np.broadcast_to(np.asarray(v, np.float64), (n,))) for v in (x, y, yaw, s_hint)]
+    out = np.empty((n, cam.height * cam.width, 3), np.uint8)
+    args = (cam.rays, look, pack, geom, *pose)
+    if backend_name(backend) == "numba":
+        _render_numba(out, cam.width, *args)
+    else:
+        chunk = max(1, (1 << 19) // max(1, len(cam.rays.gx)))   # bound the numpy temporaries (~4 MB each)
+        for a in range(0, n, chunk):
+            sl = slice(a, a + chunk)
+            _render_numpy(out[sl], cam.rays, look, pack, geom, *(p[sl] for p in pose), rows=np.arange(n)[sl])
+    return out.reshape(n, cam.height, cam.width, 3)
+
+
+# ------------------------------------------------------------------------------------ numpy
+def _clip01(v):
+    return np.minimum(np.maximum(v, 0.0), 1.0)
+
+
+def _render_numpy(out, rays, look, pack, geom, px, py, yaw, s_hint, rows):
+    pc, ps = np.cos(yaw)[:, None], np.sin(yaw)[:, None]
+    # sky and tree line everywhere first; ground pixels are overwritten below
+    it = np.floor((yaw[:, None] + rays.azim[None, :]) * TREE_SCALE).astype(np.int64) & (TREES - 1)
+    trees = (rays.elev[None, :] < look.treeline[it]) & (rays.elev[None, :] > -0.05)
+    col = np.where(trees[..., None], look.palette[5][None, None, :], look.sky[None, :, :])
+    out[:] = np.floor(np.minimum(np.maximum(col, 0.0), 255.0) + 0.5).astype(np.uint8)
+
+    gx, gy = rays.gx[None, :], rays.gy[None, :]
+    wx = px[:, None] + pc * gx - ps * gy
+    wy = py[:, None] + ps * gx + pc * gy
+    s = s_hint[:, None] + gx
+    r = rows[:, None]
+    hi = pack.count[rows][:, None] - 1
+    for _ in range(ITERS):
+        i = np.minimum(np.maximum(np.floor(s / pack.ds + 0.5).astype(np.int64), 0), hi)
+        dx = wx - pack.cx[r, i]
+        dy = wy - pack.cy[r, i]
+        t = dx * pack.cos_h[r, i] + dy * pack.sin_h[r, i]
+        s = i * pack.ds + t
+    sh, ch = pack.sin_h[r, i], pack.cos_h[r, i]
+    d = (-dx) * sh + dy * ch
+    d = np.where(np.abs(t) > pack.ds, FAR, d)
+    # |cos| of the angle between the viewing ray and the road normal: lines seen edge-on alias
+    # with the (long) depth footprint, lines seen across with the lateral one
+    q = np.abs((-(wx - px[:, None])) * sh + (wy - py[:, None]) * ch) / rays.dist[None, :]
+
+    fl, fd = rays.fp_lat[None, :], rays.fp_depth[None, :]
+    kn = look.knobs
+    tx = np.floor(wx / TEXEL).astype(np.int64) & (TEX - 1)
+    ty = np.floor(wy / TEXEL).astype(np.int64) & (TEX - 1)
+    nf = look.tex[ty, tx]
+    wm = _clip01(fd / 0.4)
+    nv = nf * (1.0 - wm) + look.tex_low[ty, tx] * wm
+    dark = _clip01((nv - kn[2]) * 8.0)
+    fx = np.floor(wx / FINE_TEXEL).astype(np.int64) & (FINE - 1)
+    fy = np.floor(wy / FINE_TEXEL).astype(np.int64) & (FINE - 1)
+    nr = 0.5 + (look.fine[fy, fx] - 0.5) * (1.0 - _clip01(fd / 0.2))
+    ad = np.abs(d)
+    aa = np.maximum(np.maximum(fl, fd * q), 1e-3)
+    fade = np.minimum(1.0, LINE_W / aa)
+    cov_e = _clip01((LINE_W * 0.5 - np.abs(ad - geom[1])) / aa + 0.5) * fade
+    sm = s - DASH_PERIOD * np.floor(s / DASH_PERIOD)
+    wf = _clip01(fd / DASH_ON)
+    dash = np.where(sm < DASH_ON, 1.0, 0.0) * (1.0 - wf) + (DASH_ON / DASH_PERIOD) * wf
+    cov_c = _clip01((LINE_W * 0.5 - ad) / aa + 0.5) * fade * dash
+    cov = np.maximum(cov_e, cov_c) * (1.0 - kn[3] * _clip01((nr - 0.35) * 3.0))
+    snow_sh = kn[4] * _clip01((ad - (geom[1] - 0.45 + 0.8 * (nf - 0.5))) / 0.12 + 0.5)
+    u = np.abs(ad - geom[2] * 0.5)
+    track = _clip01(1.0 - np.abs(u - TRACK_OFF) / TRACK_W)
+    snow = np.maximum(snow_sh, kn[5] * (1.0 - track) * _clip01((nf - 0.3) * 2.5))
+    on = _clip01((geom[0] - ad) / aa + 0.5)
+    h = look.haze_w[None, :]
+    pal = look.palette
+    g_idx = np.flatnonzero(rays.ground_index >= 0)
+    for c in range(3):
+        g = pal[0, c] + (nv - 0.5) * kn[0]
+        g = g * (1.0 - dark) + pal[1, c] * dark
+        rd = pal[2, c] + (nr - 0.5) * kn[1]
+        rd = rd * (1.0 - cov) + pal[3, c] * cov
+        rd = rd * (1.0 - snow) + g * snow
+        v = rd * on + g * (1.0 - on)
+        v = v * (1.0 - h) + pal[4, c] * h
+        out[:, g_idx, c] = np.floor(np.minimum(np.maximum(v, 0.0), 255.0) + 0.5).astype(np.uint8)
+
+
+# ------------------------------------------------------------------------------------ numba
+def _render_numba(out, width, rays, look, pack, geom, px, py, yaw, s_hint):
+    _kernel(out, width, rays.ground_index, rays.gx, rays.gy, rays.dist, rays.fp_lat, rays.fp_depth, rays.elev, rays.azim,
+            look.sky, look.haze_w, look.palette, look.knobs, look.tex, look.tex_low, look.fine, look.treeline,
+            pack.cx, pack.cy, pack.cos_h, pack.sin_h, pack.count, float(pack.ds), geom,
+            px, py, np.cos(yaw), np.sin(yaw), yaw, s_hint)
+
+
+def _kernel_py(out, width, gidx, gxa, gya, dist, fpl, fpd, elev, azim, sky, haze_w, pal, kn, tex, tex_low, fine,
+               treeline, rcx, rcy, rch, rsh, count, ds, geom, px, py, pc, ps, yaw, s_hint):
+    """Scalar twin of _render_numpy, one (car, image row) per parallel iteration."""
+    n_cars = out.shape[0]
+    height = out.shape[1] // width
+    for job in numba.prange(n_cars * height):
+        n = job // height
+        row = job - n * height
+        hi = count[n] - 1
+        for col in range(width):
+            p = row * width + col
+            k = gidx[p]
+            if k < 0:
+                it = int(np.floor((yaw[n] + azim[p]) * TREE_SCALE)) & (TREES - 1)
+                tree = elev[p] < treeline[it] and elev[p] > -0.05
+                for c in range(3):
+                    v = pal[5, c] if tree else sky[p, c]
+                    out[n, p, c] = np.uint8(np.floor(min(max(v, 0.0), 255.0) + 0.5))
+                continue
+            gx = gxa[k]
+            gy = gya[k]
+            wx = px[n] + pc[n] * gx - ps[n] * gy
+            wy = py[n] + ps[n] * gx + pc[n] * gy
+            s = s_hint[n] + gx
+            i = 0
+            dx = 0.0
+            dy = 0.0
+            t = 0.0
+            for _ in range(ITERS):
+                i = min(max(int(np.floor(s / ds + 0.5)), 0), hi)
+                dx = wx - rcx[n, i]
+                dy = wy - rcy[n, i]
+                t = dx * rch[n, i] + dy * rsh[n, i]
+                s = i * ds + t
+            sh = rsh[n, i]
+            ch = rch[n, i]
+            d = (-dx) * sh + dy * ch
+            if abs(t) > ds:
+                d = FAR
+            q = abs((-(wx - px[n])) * sh + (wy - py[n]) * ch) / dist[k]
+            fl = fpl[k]
+            fd = fpd[k]
+            tx = int(np.floor(wx / TEXEL)) & (TEX - 1)
+            ty = int(np.floor(wy / TEXEL)) & (TEX - 1)
+            nf = tex[ty, tx]
+            wm = min(max(fd / 0.4, 0.0), 1.0)
+            nv = nf * (1.0 - wm) + tex_low[ty, tx] * wm
+            dark = min(max((nv - kn[2]) * 8.0, 0.0), 1.0)
+            fx = int(np.floor(wx / FINE_TEXEL)) & (FINE - 1)
+            fy = int(np.floor(wy / FINE_TEXEL)) & (FINE - 1)
+            nr = 0.5 + (fine[fy, fx] - 0.5) * (1.0 - min(max(fd / 0.2, 0.0), 1.0))
+            ad = abs(d)
+            aa = max(max(fl, fd * q), 1e-3)
+            fade = min(1.0, LINE_W / aa)
+            cov_e = min(max((LINE_W * 0.5 - abs(ad - geom[1])) / aa + 0.5, 0.0), 1.0) * fade
+            sm = s - DASH_PERIOD * np.floor(s / DASH_PERIOD)
+            wf = min(max(fd / DASH_ON, 0.0), 1.0)
+            dash = (1.0 if sm < DASH_ON else 0.0) * (1.0 - wf) + (DASH_ON / DASH_PERIOD) * wf
+            cov_c = min(max((LINE_W * 0.5 - ad) / aa + 0.5, 0.0), 1.0) * fade * dash
+            cov = max(cov_e, cov_c) * (1.0 - kn[3] * min(max((nr - 0.35) * 3.0, 0.0), 1.0))
+            snow_sh = kn[4] * min(max((ad - (geom[1] - 0.45 + 0.8 * (nf - 0.5))) / 0.12 + 0.5, 0.0), 1.0)
+            u = abs(ad - geom[2] * 0.5)
+            track = min(max(1.0 - abs(u - TRACK_OFF) / TRACK_W, 0.0), 1.0)
+            snow = max(snow_sh, kn[5] * (1.0 - track) * min(max((nf - 0.3) * 2.5, 0.0), 1.0))
+            on = min(max((geom[0] - ad) / aa + 0.5, 0.0), 1.0)
+            h = haze_w[k]
+            for c in range(3):
+                g = pal[0, c] + (nv - 0.5) * kn[0]
+                g = g * (1.0 - dark) + pal[1, c] * dark
+                rd = pal[2, c] + (nr - 0.5) * kn[1]
+                rd = rd * (1.0 - cov) + pal[3, c] * cov
+                rd = rd * (1.0 - snow) + g * snow
+                v = rd * on + g * (1.0 - on)
+                v = v * (1.0 - h) + pal[4, c] * h
+                out[n, p, c] = np.uint8(np.floor(min(max(v, 0.0), 255.0) + 0.5))
+
+
+_kernel = numba.njit(parallel=True, cache=True)(_kernel_py) if numba is not None else None
