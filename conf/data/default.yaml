@@ -29,6 +29,9 @@ video:
   csv: null             # label CSV beside the video (null: <video stem>.csv)
   label: auto           # auto | curvature | steering | yaw_rate (auto: the first of curvature, steering_angle, yaw_rate present)
   steering_unit: rad    # unit of a steering_angle column: rad | deg
+vista:
+  min_speed_mps: 2.5         # frames slower than this are dropped (VISTA does the same), m/s
+  max_curvature: 0.3333      # frames with |yaw_rate/speed| >= this are dropped (VISTA: 1/3), 1/m
 ncp_h5:
   images_key: camera_front   # h5 dataset of uint8 (N, H, W, 3) frames
   time_key: timestamp        # h5 dataset of timestamps, s

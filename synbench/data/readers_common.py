@@ -134,37 +134,75 @@ def require_columns(df: pd.DataFrame, columns: Sequence[str], path: Path) -> Non
         raise UserError(f"{path}: missing column {missing[0]!r} (has: {', '.join(map(str, df.columns))})")
 
 
-def numeric_column(df: pd.DataFrame, col: Any, path: Path, header_rows: int = 1, name: str | None = None) -> np.ndarray:
-    """Column as float64; non-numbers, NaN or inf are a UserError naming the row and column."""
+def file_rows(df: pd.DataFrame, header_rows: int = 1) -> np.ndarray:
+    """1-based line numbers in the file of each DataFrame row (its index survives filtering)."""
+    return np.asarray(df.index, dtype=np.int64) + 1 + header_rows
+
+
+def numeric_column(df: pd.DataFrame, col: Any, path: Path, rows: np.ndarray, name: str | None = None) -> np.ndarray:
+    """Column as float64; a non-number, NaN or inf is a UserError naming the file row and column."""
     name = name or str(col)
     v = pd.to_numeric(df[col], errors="coerce").to_numpy(dtype=np.float64)
     bad = ~np.isfinite(v)
     if bad.any():
         i = int(np.flatnonzero(bad)[0])
-        raise UserError(f"{path}: row {i + 1 + header_rows}: column {name!r} is {df[col].iloc[i]!r} "
-                        "(not a finite number)")
+        raise UserError(f"{path}: row {rows[i]}: column {name!r} is {df[col].iloc[i]!r} (not a finite number)")
     return v
 
 
-def check_increasing(t: np.ndarray, path: Path, header_rows: int = 1, name: str = "timestamp") -> None:
-    """Timestamps must strictly increase; equal ones are duplicate frames."""
+def check_increasing(t: np.ndarray, path: Path, rows: np.ndarray, name: str = "timestamp") -> None:
+    """Timestamps must strictly increase; an equal one is a duplicate frame."""
     d = np.diff(t)
     if (d <= 0).any():
         i = int(np.flatnonzero(d <= 0)[0]) + 1
-        row = i + 1 + header_rows
         if d[i - 1] == 0:
-            raise UserError(f"{path}: row {row}: duplicate frame: {name} {t[i]!r} equals the previous row's")
-        raise UserError(f"{path}: row {row}: timestamps out of order: {name} {t[i]!r} < {t[i - 1]!r} "
-                        "on the previous row")
+            raise UserError(f"{path}: row {rows[i]}: duplicate frame: {name} {t[i]!r} equals row {rows[i - 1]}'s")
+        raise UserError(f"{path}: row {rows[i]}: timestamps out of order: {name} {t[i]!r} < {t[i - 1]!r} "
+                        f"on row {rows[i - 1]}")
 
 
-def check_unique(values: Sequence[Any], path: Path, name: str, header_rows: int = 1) -> None:
+def check_unique(values: Sequence[Any], path: Path, name: str, rows: np.ndarray) -> None:
+    """Each image file may appear once: a repeated one is a duplicate frame."""
     seen: dict[Any, int] = {}
     for i, v in enumerate(values):
         if v in seen:
-            raise UserError(f"{path}: row {i + 1 + header_rows}: duplicate frame: column {name!r} = {v!r} "
-                            f"already on row {seen[v] + 1 + header_rows}")
+            raise UserError(f"{path}: row {rows[i]}: duplicate frame: column {name!r} = {v!r} "
+                            f"already on row {rows[seen[v]]}")
         seen[v] = i
+
+
+class FrameSink:
+    """Collects raw frames, checks they share one size, crops and resizes them as data.* says.
+
+    The first frame fixes the raw size, the crop box, the output size and the intrinsics.
+    """
+
+    def __init__(self, cfg: Any, n: int, origin: str):
+        self.cfg, self.n, self.origin = cfg, n, origin
+        self.images: np.ndarray | None = None
+        self.raw_hw: tuple[int, int] | None = None
+
+    def add(self, i: int, raw: np.ndarray, where: str) -> None:
+        if raw.ndim != 3 or raw.shape[2] != 3:
+            raise UserError(f"{where}: frame has shape {raw.shape}, expected (H, W, 3) colour")
+        if self.raw_hw is None:
+            self.raw_hw = raw.shape[:2]
+            self.box = crop_box(self.cfg.data, self.raw_hw, self.origin)
+            self.size = out_size(self.cfg.data, self.box)
+            self.images = np.empty((self.n, *self.size, 3), np.uint8)
+        check_same_size(raw.shape[:2], self.raw_hw, where, "frame")
+        self.images[i] = crop_resize(raw, self.box, self.size, str(self.cfg.data.interpolation))
+
+    def intrinsics(self, raw_intrinsics: dict | None = None) -> dict:
+        """Intrinsics of the stored frames, from the raw ones (default: data.camera)."""
+        raw = raw_intrinsics or camera_intrinsics(self.cfg.data, self.raw_hw)
+        return intrinsics_after(raw, self.box, self.size)
+
+
+def limit(n: int, cfg: Any) -> int:
+    """data.max_frames caps how many frames a reader takes."""
+    m = cfg.data.get("max_frames")
+    return n if m is None else min(n, int(m))
 
 
 # ------------------------------------------------------------------------------------ assembly

@@ -1,0 +1,105 @@
+"""VISTA 2 trace folders: write one from frames, parse its params.xml.
+
+Layout (what vista 2.0.6 reads, see REFERENCES.md):
+  camera_front.avi   the frames (MJPG here: cv2 writes and reads it back, and VISTA's ffmpeg opens it)
+  camera_front.csv   header ``frame_num,timestamp``, then one row per frame, frame numbers 0..N-1
+  speed.csv          ``t,speed`` rows (s, m/s), no header
+  imu.csv            no header, 7 columns: t, then zeros except column 6 = yaw rate (rad/s)
+  params.xml         <sensors><camera name="camera_front"> properties; vectors comma-separated
+Timestamps are written gap-free (VISTA splits segments at gaps >= 0.2 s and mishandles several).
+The camera pose is VISTA's: position "0, height, 0" (y down) and a quaternion (x, y, z, w) whose
+ground-plane normal (VISTA's formula) is the pitched-down camera's (0, cos p, sin p).
+"""
+from __future__ import annotations
+
+import math
+import xml.etree.ElementTree as ET
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from synbench.errors import UserError
+
+CAMERA = "camera_front"
+
+
+def quaternion_for_pitch(pitch_rad: float) -> tuple[float, float, float, float]:
+    """VISTA quaternion (x, y, z, w) of a camera pitched down by pitch_rad (see module docstring)."""
+    return 0.0, 0.0, -math.sin(pitch_rad / 2), math.cos(pitch_rad / 2)
+
+
+def ground_normal(q: np.ndarray) -> np.ndarray:
+    """VISTA's ground-plane normal from its quaternion (CameraParams.__compute_ground_plane)."""
+    return np.array([2 * (q[1] * q[2] + q[3] * q[1]), 1 - 2 * (q[0] ** 2 + q[2] ** 2), 2 * (q[0] * q[1] - q[2] * q[3])])
+
+
+def params_xml(intr: dict, height: int, width: int) -> str:
+    q = quaternion_for_pitch(float(intr["pitch_rad"]))
+    props = {
+        "width": str(int(width)), "height": str(int(height)),
+        "fx": f"{intr['fx']:.6f}", "fy": f"{intr['fy']:.6f}",
+        # VISTA re-centres the principal point itself; write ours (pixel-centre convention)
+        "cx": f"{intr['cx']:.6f}", "cy": f"{intr['cy']:.6f}",
+        "distortion": "0,0,0,0,0", "quaternion": ",".join(f"{v:.10f}" for v in q),
+        "position": f"0,{float(intr['height_m']):.6f},0", "yaw": "0",
+        "roi": f"0,0,{int(height)},{int(width)}", "roi_angle": "0",
+    }
+    root = ET.Element("rig")
+    cam = ET.SubElement(ET.SubElement(root, "sensors"), "camera", name=CAMERA)
+    for k, v in props.items():
+        ET.SubElement(cam, "property", name=k, value=v)
+    ET.indent(root)
+    return '<?xml version="1.0"?>\n' + ET.tostring(root, encoding="unicode") + "\n"
+
+
+def read_params(path: Path) -> dict:
+    """params.xml -> {width, height, fx, fy, cx, cy, height_m, pitch_rad} of camera_front.
+
+    Tags and names are matched case-insensitively, as VISTA does; vectors may be comma- or
+    space-separated.
+    """
+    try:
+        root = ET.fromstring(path.read_text().lower())
+    except (OSError, ET.ParseError) as e:
+        raise UserError(f"{path}: not a readable params.xml ({e})") from None
+    cams = {c.get("name"): c for c in root.iter("camera")}
+    cam = cams.get(CAMERA) or (next(iter(cams.values())) if cams else None)
+    if cam is None:
+        raise UserError(f"{path}: no <camera> in <sensors>")
+    props = {p.get("name"): p.get("value") for p in cam.iter("property")}
+    out = {}
+    for key in ("width", "height", "fx", "fy", "cx", "cy", "position", "quaternion"):
+        if key not in props:
+            raise UserError(f"{path}: camera {cam.get('name')!r} lacks property {key!r}")
+        try:
+            vals = [float(v) for v in props[key].replace(",", " ").split()]
+        except ValueError:
+            raise UserError(f"{path}: property {key!r} = {props[key]!r} is not numeric") from None
+        out[key] = vals if key in ("position", "quaternion") else vals[0]
+    n = ground_normal(np.asarray(out.pop("quaternion")))
+    out["pitch_rad"] = float(math.atan2(n[2], n[1]))
+    out["height_m"] = float(out.pop("position")[1])
+    out["width"], out["height"] = int(out["width"]), int(out["height"])
+    return out
+
+
+def write_trace(folder: Path, images: np.ndarray, t: np.ndarray, speed: np.ndarray, curvature: np.ndarray,
+                intr: dict, fps: float) -> None:
+    """Write one trace: images uint8 (N, H, W, 3) RGB; t (N,) s (gap-free, increasing); speed (N,) m/s;
+    curvature (N,) 1/m (written as yaw rate = curvature * speed); intr at this resolution."""
+    n, h, w, _ = images.shape
+    folder.mkdir(parents=True, exist_ok=True)
+    vw = cv2.VideoWriter(str(folder / f"{CAMERA}.avi"), cv2.VideoWriter_fourcc(*"MJPG"), float(fps), (w, h))
+    if not vw.isOpened():
+        raise RuntimeError("cv2.VideoWriter cannot open an MJPG .avi here")
+    for img in images:
+        vw.write(np.ascontiguousarray(img[:, :, ::-1]))
+    vw.release()
+    t = np.asarray(t, np.float64)
+    yaw_rate = np.asarray(curvature, np.float64) * np.asarray(speed, np.float64)
+    lines = ["frame_num,timestamp"] + [f"{i},{t[i]:.6f}" for i in range(n)]
+    (folder / f"{CAMERA}.csv").write_text("\n".join(lines) + "\n")
+    (folder / "speed.csv").write_text("".join(f"{t[i]:.6f},{speed[i]:.6f}\n" for i in range(n)))
+    (folder / "imu.csv").write_text("".join(f"{t[i]:.6f},0,0,0,0,0,{yaw_rate[i]:.9f}\n" for i in range(n)))
+    (folder / "params.xml").write_text(params_xml(intr, h, w))
