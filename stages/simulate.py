@@ -72,7 +72,7 @@ def run(cfg: DictConfig) -> dict:
         from synbench.sim.vista_adapter import vista_missing
         why = vista_missing()
         if why:
-            console.out.print(f"[yellow]skipped[/] sim=vista: {why}")
+            console.out.print(f"[yellow]skipped[/] sim=vista: {why}", soft_wrap=True)
             return {"skipped": True, "reason": why, "sim": "vista"}
     seed_everything(int(cfg.seed))
     device = resolve_device(str(cfg.device))
@@ -96,9 +96,9 @@ def run(cfg: DictConfig) -> dict:
         console.out.print(f"{c['season']:>7} noise {c['noise']:<4g} crashes {c['crashes']}/{c['episodes']} "
                           f"({_f(c['crash_rate'])}, 95% {_f(c['wilson_lo'])}-{_f(c['wilson_hi'])}) "
                           f"lipschitz {_f(c['lipschitz_mean'], '.4g')} similarity {_f(c['similarity_mean'])} "
-                          f"activity {_f(c['activity_corr_mean'])}")
+                          f"activity {_f(c['activity_corr_mean'])}", soft_wrap=True)
     console.out.print(f"[green]simulated[/] {timing['episodes']} episodes in {timing['wall_s']:.1f} s "
-                      f"({timing['episodes_per_s']:.1f} episodes/s) -> {out}")
+                      f"({timing['episodes_per_s']:.1f} episodes/s) -> {out}", soft_wrap=True)
     return summary
 
 

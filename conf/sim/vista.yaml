@@ -10,3 +10,5 @@ camera: camera_front # camera name in the trace's params.xml
 camera_size: null    # [H, W] VISTA renders at (null: the policy's input size)
 speed: null          # m/s driven (null: the recorded human speed)
 bgr: true            # VISTA's frames are BGR: convert to RGB before the policy
+dt: 0.1              # control step, s (match the step the policy was trained at)
+season: summer       # season label of the traces in the output tables
