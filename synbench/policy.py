@@ -102,10 +102,12 @@ class Policy(nn.Module):
 
     # ------------------------------------------------------------------ sequence API (training)
     def features(self, frames: torch.Tensor) -> torch.Tensor:
-        """frames float (N, 3, H, W) in [0, 1] -> sensory features float32 (N, head.out_features)."""
+        """frames float (N, 3, H, W) in [0, 1] -> sensory features (N, head.out_features) in the cell's dtype (fp32)."""
+        frames = frames.to(next(self.head.parameters()).dtype)   # no-op for the usual fp32 head
         with self.perf.autocast():
             u = self.head(self.perf.prepare_input(frames))
-        return u.float()   # cells integrate in fp32 whatever the head's precision
+        # cells integrate in their own dtype (fp32) whatever the head's autocast precision
+        return u.to(next(self.net.parameters()).dtype)
 
     def forward_sequence(self, frames: torch.Tensor, state: torch.Tensor | None = None,
                          return_state: bool = False):
@@ -122,7 +124,7 @@ class Policy(nn.Module):
     def reset(self, batch_size: int) -> None:
         """Zero state for ``batch_size`` independent cars."""
         p = next(self.net.parameters())
-        self._state = self.net.initial_state(int(batch_size), device=p.device, dtype=torch.float32)
+        self._state = self.net.initial_state(int(batch_size), device=p.device, dtype=p.dtype)
 
     @torch.no_grad()
     def step(self, frames, noise_std: float = 0.0, generators: list[torch.Generator] | None = None):

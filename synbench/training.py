@@ -241,5 +241,5 @@ def _check_finite(value: torch.Tensor, what: str, epoch: int, batch: int, out: P
     if bool(torch.isfinite(value).all()):
         return
     kept = f"{out / 'last.pt'} (epoch {epoch}) kept" if epoch > 0 else "no checkpoint written yet"
-    raise UserError(f"non-finite {what} ({float(value)}) at epoch {epoch + 1} batch {batch + 1}; stopped, {kept}; "
+    raise UserError(f"non-finite {what} ({float(value.detach())}) at epoch {epoch + 1} batch {batch + 1}; stopped, {kept}; "
                     "lower train.lr or check the labels")
