@@ -54,3 +54,10 @@ def test_bad_shapes_and_policy_raise():
         neuron_correlations(np.zeros((10, 2)), np.zeros(9))
     with pytest.raises(ValueError):
         neuron_correlations(np.zeros((10, 2)), np.zeros(10), constant="nan")
+
+
+def test_matches_numpy_corrcoef_per_neuron():
+    rng = np.random.default_rng(3)
+    x = rng.normal(size=(T, 7)) + np.outer(KAPPA, rng.normal(size=7)) * 200
+    ref = [abs(np.corrcoef(x[:, i], KAPPA)[0, 1]) for i in range(7)]
+    np.testing.assert_allclose(neuron_correlations(x, KAPPA), ref, atol=1e-12)

@@ -5,7 +5,7 @@ noise_levels: [0.0, 0.1, 0.2]   # camera noise levels; 0.0 must be among them fo
 noise_parameter: std       # std: the level is the Gaussian's std (lineage) | variance: std = sqrt(level) (paper text)
 seconds: 20.0              # episode length in s (ignored when steps is set)
 steps: null                # episode length in control steps (null: seconds / dt)
-spawn_s_m: 0.0             # spawn arc length along each test road, m
+spawn_s_m: null            # spawn arc length along each test road, m (null: roadsim.spawn.s_m)
 spawn_lateral_m: 0.3       # spawn lateral offset drawn uniform in +-this, m (same per episode in every condition)
 spawn_yaw_rad: 0.03        # spawn yaw offset drawn uniform in +-this, rad
 constant_neuron: zero      # |corr| of a neuron with zero variance: zero (counts as 0) | skip (left out of the mean)

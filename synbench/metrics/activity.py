@@ -17,7 +17,7 @@ from typing import Mapping, Sequence
 
 import numpy as np
 
-from synbench.metrics.driving import is_constant, pearson
+from synbench.metrics.driving import CONSTANT_RTOL, is_constant
 
 CONSTANT_POLICIES = ("zero", "skip")
 
@@ -36,13 +36,17 @@ def neuron_correlations(states, kappa_road, constant: str = "zero") -> np.ndarra
     if x.ndim != 2 or x.shape[0] != k.size:
         raise ValueError(f"states must be (T, N) with T = len(kappa_road) = {k.size}, got {x.shape}")
     out = np.full(x.shape[1], math.nan)
-    if is_constant(k):
+    if is_constant(k) or x.shape[1] == 0:
         return out
-    for i in range(x.shape[1]):
-        if is_constant(x[:, i]):
-            out[i] = 0.0 if constant == "zero" else math.nan
-        else:
-            out[i] = abs(pearson(x[:, i], k))
+    # all neurons at once; the same constancy rule as metrics.driving.is_constant, column-wise
+    xc = x - x.mean(axis=0)
+    sd = np.sqrt((xc ** 2).mean(axis=0))
+    const = (sd <= CONSTANT_RTOL * np.maximum(1.0, np.abs(x).max(axis=0))) | (x.shape[0] < 2)
+    kc = k - k.mean()
+    with np.errstate(invalid="ignore", divide="ignore"):
+        r = np.abs(kc @ xc) / (np.sqrt(kc @ kc) * np.sqrt((xc ** 2).sum(axis=0)))
+    out = np.minimum(r, 1.0)   # rounding can step just above 1
+    out[const] = 0.0 if constant == "zero" else math.nan
     return out
 
 

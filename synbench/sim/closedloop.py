@@ -6,7 +6,8 @@ adapters provide it too)::
     world.observe() -> uint8 (N, H, W, 3)     world.step(kappa (N,))     world.state() -> dict of (N,)
 
 with state keys t, x, y, yaw, lateral_offset, heading_error, road_curvature, crashed (sticky) and
-distance, and optionally ``done`` (the car reached the end of its road or recording).
+distance, and optionally ``done`` or roadsim's ``at_end`` (the car reached the end of its road or
+recording: its episode ends there, without a crash).
 
 The N cars are G noise groups of E episodes: car g*E + e drives episode e at noise level g, from
 the same spawn and with the same per-episode noise stream (``episode_generator(seed, e)``) in every
@@ -90,8 +91,9 @@ def drive(world, policy, noise_stds, episodes: int, steps: int, dt: float, seed:
         crash_step[crashed_now] = t
         distance[on_road] = np.asarray(after["distance"], dtype=np.float64)[on_road]
         on_road &= ~np.asarray(after["crashed"], dtype=bool)
-        if "done" in after:
-            on_road &= ~np.asarray(after["done"], dtype=bool)
+        for key in ("done", "at_end"):
+            if key in after:
+                on_road &= ~np.asarray(after[key], dtype=bool)
         if not on_road.any():
             steps = t + 1
             break

@@ -60,8 +60,11 @@ def roadsim_worlds(cfg, input_size, noise_levels):
     dt = float(cfg.roadsim.dt)
     lat, yaw = spawn_offsets(int(cfg.seed), e, float(sc.spawn_lateral_m), float(sc.spawn_yaw_rad))
     for season in sc.seasons:
-        fleet = Fleet(roads * g, cam, cfg.roadsim, season=str(season), seed=int(cfg.seed))
-        fleet.reset(s0=np.full(e * g, float(sc.spawn_s_m)), lateral=np.tile(lat, g), yaw=np.tile(yaw, g))
+        # episodes= names car g*E + e as episode e, so its speed and streams match in every group
+        fleet = Fleet(roads * g, cam, cfg.roadsim, season=str(season), seed=int(cfg.seed),
+                      episodes=np.tile(np.arange(e), g))
+        s0 = None if sc.spawn_s_m is None else np.full(e * g, float(sc.spawn_s_m))
+        fleet.reset(s0=s0, lateral=np.tile(lat, g), yaw=np.tile(yaw, g))
         yield WorldSpec(str(season), fleet, e, episode_steps(sc, dt), dt, {"roads": "test"})
 
 

@@ -1,0 +1,75 @@
+"""``synbench bench simulate``: wall time of the closed-loop grid, networks x seasons x noise x episodes.
+
+Drives untrained policies of the preset's networks (``networks`` of the experiment; weights do not
+change the cost of a step) through exactly what ``synbench simulate`` computes — batched render,
+policy and vehicle steps, and every metric — without writing files. ``experiment=paper`` gives
+the paper grid: 5 networks x 2 seasons x 3 noise levels x 125 episodes at 78x200. Reports the wall
+time per network and in total, episodes/s and car-steps/s, and whether it meets the 10-minute target.
+"""
+from __future__ import annotations
+
+import time
+
+import torch
+from omegaconf import DictConfig, OmegaConf
+
+from synbench import console
+from synbench.config import CONF_DIR
+from synbench.errors import UserError
+from synbench.seeding import resolve_device, seed_everything
+
+TARGET_S = 600.0   # the issue's target for the paper grid on the 2-core machine
+
+
+def network_cfg(cfg: DictConfig, model: str, wiring: str, size: int) -> DictConfig:
+    """cfg with its model / wiring groups replaced by conf/model/<model>.yaml, conf/wiring/<wiring>.yaml."""
+    out = OmegaConf.create(OmegaConf.to_container(cfg, resolve=True))
+    for group, name in (("model", model), ("wiring", wiring)):
+        path = CONF_DIR / group / f"{name}.yaml"
+        if not path.exists():
+            raise UserError(f"networks: unknown {group} {name!r} ({path} missing)")
+        node = OmegaConf.load(path)
+        node.pop("defaults", None)
+        out[group] = node
+    out.size = int(size)
+    return out
+
+
+def run(cfg: DictConfig) -> dict:
+    from synbench.policy import build_policy
+    from synbench.roadsim import Camera
+    from synbench.stages.simulate import simulate_policy
+
+    seed_everything(int(cfg.seed))
+    device = resolve_device(str(cfg.device))
+    cam = Camera.from_cfg(cfg.roadsim.camera)
+    networks = list(cfg.get("networks") or [{"model": cfg.model.name, "wiring": cfg.wiring.name, "size": cfg.size}])
+    sc = cfg.simulate
+    rows, total, episodes, car_steps = [], 0.0, 0, 0
+    for net in networks:
+        ncfg = network_cfg(cfg, str(net["model"]), str(net["wiring"]), int(net["size"]))
+        ncfg.sim.name = "roadsim"
+        policy = build_policy(ncfg, (int(cam.height), int(cam.width)), device=device).eval()
+        t0 = time.perf_counter()
+        with torch.inference_mode():
+            _, eps, conds, timing = simulate_policy(ncfg, policy, device)
+        wall = time.perf_counter() - t0
+        name = f"{net['model']}-{net['wiring']}{net['size']}"
+        rows.append({"network": name, "wall_s": wall, "episodes": timing["episodes"],
+                     "car_steps": timing["car_steps"], "crash_rate": float(eps["crashed"].mean())})
+        total += wall
+        episodes += timing["episodes"]
+        car_steps += timing["car_steps"]
+        console.out.print(f"{name:>14}: {timing['episodes']} episodes, {timing['car_steps']} car-steps in {wall:.1f} s "
+                          f"({timing['episodes'] / wall:.1f} episodes/s, {timing['car_steps'] / wall:.0f} car-steps/s)",
+                          soft_wrap=True)
+    grid = f"{len(networks)} networks x {len(sc.seasons)} seasons x {len(sc.noise_levels)} noise x {int(sc.episodes)} episodes"
+    summary = {"grid": grid, "networks": rows, "wall_s": total, "episodes": episodes, "car_steps": car_steps,
+               "episodes_per_s": episodes / total, "car_steps_per_s": car_steps / total,
+               "steps_per_episode": int(round(float(sc.seconds) / float(cfg.roadsim.dt))) if not sc.steps else int(sc.steps),
+               "resolution": [int(cam.height), int(cam.width)], "device": str(device),
+               "threads": torch.get_num_threads(), "target_s": TARGET_S, "meets_target": total < TARGET_S}
+    console.out.print(f"[bold]grid[/] {grid} at {cam.height}x{cam.width} on {device}: {total:.1f} s, "
+                      f"{episodes / total:.1f} episodes/s, {car_steps / total:.0f} car-steps/s "
+                      f"(target < {TARGET_S:.0f} s: {'met' if total < TARGET_S else 'missed'})", soft_wrap=True)
+    return summary
