@@ -1,11 +1,19 @@
-"""SSIM between clean and noisy saliency maps of the same frame (SPEC §5), and its summaries."""
+"""SSIM between clean and noisy saliency maps of the same frame (SPEC §5), its summaries, and the
+reader of the saliency stage's artifacts (runs/<run>/saliency/saliency.parquet + maps.npz)."""
 from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
 
 import numpy as np
 import pandas as pd
 from skimage.metrics import structural_similarity
 
 from synbench.errors import UserError
+from synbench.io import read_meta, read_parquet
+
+#: columns of saliency.parquet that every reader relies on (the stage adds provenance columns)
+INDEX_COLUMNS = ("season", "noise", "frame", "map_file", "map_index")
 
 #: the SPEC §5 settings (Wang et al. 2004: Gaussian window sigma 1.5, population covariances)
 SSIM_SETTINGS = {"data_range": 1.0, "gaussian_weights": True, "sigma": 1.5, "use_sample_covariance": False}
@@ -53,3 +61,44 @@ def summarize(table: pd.DataFrame) -> pd.DataFrame:
     out["ssim_std"] = out["ssim_std"].fillna(0.0)           # one frame: no spread to report
     out["ssim_sem"] = out["ssim_std"] / np.sqrt(out["n"])
     return out
+
+
+# ---------------------------------------------------------------------- artifacts
+@dataclass
+class SaliencyRun:
+    """One run's saliency artifacts: ``maps`` float32 (K, H, W) in [0, 1], ``inputs`` uint8 (K, H, W, 3)
+    (each map's input frame as the network saw it, noise included), ``index`` one row per map
+    (INDEX_COLUMNS, ``map_index`` = row of ``maps``), ``label`` e.g. "LTC NCP-19", ``meta`` the
+    saliency.parquet metadata."""
+    label: str
+    index: pd.DataFrame
+    maps: np.ndarray
+    inputs: np.ndarray
+    meta: dict = field(default_factory=dict)
+    path: Path | None = None
+
+
+def load_saliency(run_dir: str | Path) -> SaliencyRun:
+    """Read runs/<run>/saliency/ (saliency.parquet + the npz it names); UserError if absent or broken."""
+    folder = Path(run_dir) / "saliency"
+    table = folder / "saliency.parquet"
+    if not table.exists():
+        raise UserError(f"{table}: no such file (run `synbench saliency` for this run first)")
+    index, meta = read_parquet(table), read_meta(table)
+    missing = [c for c in INDEX_COLUMNS if c not in index.columns]
+    if missing:
+        raise UserError(f"{table}: lacks column(s) {', '.join(missing)}")
+    files = index["map_file"].unique()
+    if len(files) != 1:
+        raise UserError(f"{table}: column 'map_file' names {len(files)} files; expected one")
+    npz = folder / str(files[0])
+    try:
+        with np.load(npz) as z:
+            maps, inputs = z["maps"], z["inputs"]
+    except (OSError, KeyError, ValueError) as e:
+        raise UserError(f"{npz}: not a readable saliency npz with 'maps' and 'inputs' ({e})") from None
+    bad = index.index[(index["map_index"] < 0) | (index["map_index"] >= len(maps))]
+    if len(bad):
+        raise UserError(f"{table}: row {int(bad[0])}: column 'map_index' outside the {len(maps)} maps of {npz.name}")
+    label = str(meta.get("label") or Path(run_dir).name)
+    return SaliencyRun(label, index, maps, inputs, meta, Path(run_dir))
