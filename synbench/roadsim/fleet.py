@@ -35,7 +35,16 @@ class Fleet:
         self.backend = backend_name(str(roadsim_cfg.backend))
         self.dt = float(roadsim_cfg.dt)
         self.lane = float(roadsim_cfg.road.lane_center_m)
-        car = roadsim_cfg.car
+        car, ex, cr = roadsim_cfg.car, roadsim_cfg.expert, roadsim_cfg.crash
+        # plain floats: OmegaConf attribute access costs microseconds, and step() runs thousands of times
+        self.wheelbase, self.ratio = float(car.wheelbase_m), float(car.steering_ratio)
+        self.max_steer, self.tau = float(car.max_steer_rad), float(car.steer_tau_s)
+        self.road_width, self.max_heading = float(cr.road_width_m), float(cr.max_heading_rad)
+        self.omega, self.zeta, self.preview = float(ex.omega), float(ex.zeta), float(ex.preview_s)
+        self.noise_kappa, self.wander, self.noise_tau = float(ex.noise_kappa), float(ex.wander_m), float(ex.noise_tau_s)
+        self.end_margin = float(roadsim_cfg.road.end_margin_m)
+        sp = roadsim_cfg.spawn
+        self.spawn = (float(sp.s_m), float(sp.lateral_m), float(sp.yaw_rad))
         spread = np.array([np.random.default_rng(np.random.SeedSequence([self.seed, int(e), 0x5BD])).uniform(-1, 1)
                            for e in self.episodes])
         self.speed = float(car.speed) + float(car.speed_spread) * spread       # (N,) m/s, fixed per episode
@@ -45,18 +54,17 @@ class Fleet:
     def reset(self, s0=None, lateral=None, yaw=None) -> None:
         """Spawn car n at arc length s0[n] (m), lateral[n] m left of its lane centre, yaw[n] rad off the
         road heading (None: roadsim.spawn defaults); tyres at the road's steady-state angle."""
-        sp = self.cfg.spawn
-        s0 = np.broadcast_to(np.asarray(sp.s_m if s0 is None else s0, np.float64), (self.n,)).copy()
-        lat = np.broadcast_to(np.asarray(sp.lateral_m if lateral is None else lateral, np.float64), (self.n,))
-        dyaw = np.broadcast_to(np.asarray(sp.yaw_rad if yaw is None else yaw, np.float64), (self.n,))
+        sp = self.spawn
+        s0 = np.broadcast_to(np.asarray(sp[0] if s0 is None else s0, np.float64), (self.n,)).copy()
+        lat = np.broadcast_to(np.asarray(sp[1] if lateral is None else lateral, np.float64), (self.n,))
+        dyaw = np.broadcast_to(np.asarray(sp[2] if yaw is None else yaw, np.float64), (self.n,))
         poses = np.array([r.pose(s, self.lane + d) for r, s, d in zip(self.roads, s0, lat)])   # (N, 3)
         self.x, self.y, self.yaw = poses[:, 0].copy(), poses[:, 1].copy(), poses[:, 2] + dyaw
-        L = float(self.cfg.car.wheelbase_m)
-        self.delta = np.arctan(L * self.pack.curvature(s0))
+        self.delta = np.arctan(self.wheelbase * self.pack.curvature(s0))
         self.t = np.zeros(self.n)
         self.distance = np.zeros(self.n)
         self.crashed = np.zeros(self.n, bool)
-        self.noise = OUNoise(self.seed, self.episodes, 2, self.dt, float(self.cfg.expert.noise_tau_s))
+        self.noise = OUNoise(self.seed, self.episodes, 2, self.dt, self.noise_tau)
         self._frenet(s0)
         self._check()
 
@@ -67,8 +75,7 @@ class Fleet:
         self.heading_error = wrap_angle(self.yaw - self.pack.heading_at(s))
 
     def _check(self) -> None:
-        c = self.cfg.crash
-        self.crashed |= crashed(self.lateral, self.heading_error, float(c.road_width_m), float(c.max_heading_rad))
+        self.crashed |= crashed(self.lateral, self.heading_error, self.road_width, self.max_heading)
 
     # ------------------------------------------------------------------------------- interface
     def observe(self) -> np.ndarray:
@@ -77,25 +84,22 @@ class Fleet:
 
     def expert(self, noisy: bool = True) -> np.ndarray:
         """(N,) the expert's curvature command, 1/m; ``noisy=False`` drops the human-like noise."""
-        e = self.cfg.expert
-        ahead = self.pack.curvature(self.s + self.speed * float(e.preview_s))
+        ahead = self.pack.curvature(self.s + self.speed * self.preview)
         wander = noise = 0.0
         if noisy:
-            wander = float(e.wander_m) * self.noise.value[:, 0]
-            noise = float(e.noise_kappa) * self.noise.value[:, 1]
-        return expert_command(ahead, self.lateral, self.heading_error, self.speed, float(e.omega), float(e.zeta),
+            wander = self.wander * self.noise.value[:, 0]
+            noise = self.noise_kappa * self.noise.value[:, 1]
+        return expert_command(ahead, self.lateral, self.heading_error, self.speed, self.omega, self.zeta,
                               wander, noise)
 
     def step(self, kappa_cmd) -> None:
         """Advance every live car by dt under commanded curvature kappa_cmd (N,) 1/m; crashed cars stay put."""
-        car = self.cfg.car
         kappa_cmd = np.broadcast_to(np.asarray(kappa_cmd, np.float64), (self.n,))
         if not np.all(np.isfinite(kappa_cmd)):
             raise ValueError("Fleet.step: kappa_cmd has NaN or inf entries")
         live = ~self.crashed
-        L = float(car.wheelbase_m)
-        delta = steer_step(self.delta, kappa_cmd, self.dt, L, float(car.max_steer_rad), float(car.steer_tau_s))
-        x, y, yaw = arc_step(self.x, self.y, self.yaw, np.tan(delta) / L, self.speed * self.dt)
+        delta = steer_step(self.delta, kappa_cmd, self.dt, self.wheelbase, self.max_steer, self.tau)
+        x, y, yaw = arc_step(self.x, self.y, self.yaw, np.tan(delta) / self.wheelbase, self.speed * self.dt)
         self.delta = np.where(live, delta, self.delta)
         self.x, self.y, self.yaw = (np.where(live, a, b) for a, b in ((x, self.x), (y, self.y), (yaw, self.yaw)))
         self.t = self.t + live * self.dt
@@ -108,14 +112,13 @@ class Fleet:
         """(N,) arrays: t (s), x, y (m), yaw (rad), s (m), lateral_offset (m, + left), heading_error (rad),
         road_curvature (1/m), speed (m/s), steering_angle (rad, S_v arctan(L_v kappa) of the tyre angle),
         crashed (bool, sticky), distance (m driven), at_end (bool: within end_margin_m of the road's end)."""
-        car = self.cfg.car
-        kappa = np.tan(self.delta) / float(car.wheelbase_m)
+        kappa = np.tan(self.delta) / self.wheelbase
         return {"t": self.t.copy(), "x": self.x.copy(), "y": self.y.copy(), "yaw": self.yaw.copy(),
                 "s": self.s.copy(), "lateral_offset": self.lateral.copy(), "heading_error": self.heading_error.copy(),
                 "road_curvature": self.pack.curvature(self.s), "speed": self.speed.copy(),
-                "steering_angle": steering_angle(kappa, float(car.wheelbase_m), float(car.steering_ratio)),
+                "steering_angle": steering_angle(kappa, self.wheelbase, self.ratio),
                 "crashed": self.crashed.copy(), "distance": self.distance.copy(),
-                "at_end": self.s > self.pack.length - float(self.cfg.road.end_margin_m)}
+                "at_end": self.s > self.pack.length - self.end_margin}
 
 
 def render_views(roads: list[Road], cam: Camera, x, y, yaw, season: str, roadsim_cfg=None,

@@ -94,7 +94,9 @@ def textures(seed: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]
     fine, _ = _fbm(FINE, (32, 64, 128, 256), 4, rng)
     line = _octave_layers(TREES, (16, 64, 256, 1024), rng, dims=1)
     tl = sum(0.55 ** j * l for j, l in enumerate(line))
-    return tex, tex_low, fine, (tl - tl.min()) / (tl.max() - tl.min())
+    # float32 halves the cache footprint of the per-pixel gathers; both backends widen to float64 exactly
+    f32 = lambda a: np.ascontiguousarray(a, np.float32)   # noqa: E731
+    return f32(tex), f32(tex_low), f32(fine), (tl - tl.min()) / (tl.max() - tl.min())
 
 
 @lru_cache(maxsize=32)

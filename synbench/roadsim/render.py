@@ -29,7 +29,7 @@ DASH_ON = 3.0          # painted part of each period, m
 TRACK_OFF = 0.85       # wheel tracks sit this far either side of a lane centre, m
 TRACK_W = 0.35         # half width of a wheel track, m
 FAR = 1.0e4            # lateral offset given to pixels whose foot point did not converge, m
-ITERS = 4              # foot-point iterations per pixel
+ITERS = 3              # foot-point iterations per pixel
 TREE_SCALE = TREES / (2 * np.pi)
 
 
@@ -90,11 +90,12 @@ def _render_numpy(out, rays, look, pack, geom, px, py, yaw, s_hint, rows):
     hi = pack.count[rows][:, None] - 1
     for _ in range(ITERS):
         i = np.minimum(np.maximum(np.floor(s / pack.ds + 0.5).astype(np.int64), 0), hi)
-        dx = wx - pack.cx[r, i]
-        dy = wy - pack.cy[r, i]
-        t = dx * pack.cos_h[r, i] + dy * pack.sin_h[r, i]
+        row = pack.table[r, i]
+        dx = wx - row[..., 0]
+        dy = wy - row[..., 1]
+        t = dx * row[..., 2] + dy * row[..., 3]
         s = i * pack.ds + t
-    sh, ch = pack.sin_h[r, i], pack.cos_h[r, i]
+    sh, ch = row[..., 3], row[..., 2]
     d = (-dx) * sh + dy * ch
     d = np.where(np.abs(t) > pack.ds, FAR, d)
     # |cos| of the angle between the viewing ray and the road normal: lines seen edge-on alias
@@ -144,12 +145,12 @@ def _render_numpy(out, rays, look, pack, geom, px, py, yaw, s_hint, rows):
 def _render_numba(out, width, rays, look, pack, geom, px, py, yaw, s_hint):
     _kernel(out, width, rays.ground_index, rays.gx, rays.gy, rays.dist, rays.fp_lat, rays.fp_depth, rays.elev, rays.azim,
             look.sky, look.haze_w, look.palette, look.knobs, look.tex, look.tex_low, look.fine, look.treeline,
-            pack.cx, pack.cy, pack.cos_h, pack.sin_h, pack.count, float(pack.ds), geom,
+            pack.table, pack.count, float(pack.ds), geom,
             px, py, np.cos(yaw), np.sin(yaw), yaw, s_hint)
 
 
 def _kernel_py(out, width, gidx, gxa, gya, dist, fpl, fpd, elev, azim, sky, haze_w, pal, kn, tex, tex_low, fine,
-               treeline, rcx, rcy, rch, rsh, count, ds, geom, px, py, pc, ps, yaw, s_hint):
+               treeline, road, count, ds, geom, px, py, pc, ps, yaw, s_hint):
     """Scalar twin of _render_numpy, one (car, image row) per parallel iteration."""
     n_cars = out.shape[0]
     height = out.shape[1] // width
@@ -178,12 +179,12 @@ def _kernel_py(out, width, gidx, gxa, gya, dist, fpl, fpd, elev, azim, sky, haze
             t = 0.0
             for _ in range(ITERS):
                 i = min(max(int(np.floor(s / ds + 0.5)), 0), hi)
-                dx = wx - rcx[n, i]
-                dy = wy - rcy[n, i]
-                t = dx * rch[n, i] + dy * rsh[n, i]
+                dx = wx - road[n, i, 0]
+                dy = wy - road[n, i, 1]
+                t = dx * road[n, i, 2] + dy * road[n, i, 3]
                 s = i * ds + t
-            sh = rsh[n, i]
-            ch = rch[n, i]
+            sh = road[n, i, 3]
+            ch = road[n, i, 2]
             d = (-dx) * sh + dy * ch
             if abs(t) > ds:
                 d = FAR

@@ -155,6 +155,7 @@ class RoadPack:
     heading: np.ndarray
     kappa: np.ndarray
     count: np.ndarray
+    table: np.ndarray     # (N, M, 4): cx, cy, cos_h, sin_h interleaved (the four above are views of it)
 
     @classmethod
     def of(cls, roads: list[Road]) -> "RoadPack":
@@ -162,12 +163,14 @@ class RoadPack:
         if any(r.ds != ds for r in roads):
             raise ValueError("all roads of a batch need the same sample spacing ds")
         m = max(len(r.s) for r in roads)
-        arrs = {k: np.zeros((len(roads), m)) for k in ("cx", "cy", "cos_h", "sin_h", "heading", "kappa")}
+        # the renderer reads cx, cy, cos_h, sin_h of one sample together: interleave them (one cache line)
+        table = np.zeros((len(roads), m, 4))
+        heading, kappa = np.zeros((len(roads), m)), np.zeros((len(roads), m))
         for n, r in enumerate(roads):
-            for k, v in (("cx", r.x), ("cy", r.y), ("cos_h", np.cos(r.heading)), ("sin_h", np.sin(r.heading)),
-                         ("heading", r.heading), ("kappa", r.kappa)):
-                arrs[k][n, :len(v)] = v
-        return cls(roads, ds, count=np.array([len(r.s) for r in roads], np.int64), **arrs)
+            table[n, :len(r.s)] = np.stack([r.x, r.y, np.cos(r.heading), np.sin(r.heading)], axis=1)
+            heading[n, :len(r.s)], kappa[n, :len(r.s)] = r.heading, r.kappa
+        return cls(roads, ds, table[..., 0], table[..., 1], table[..., 2], table[..., 3], heading, kappa,
+                   np.array([len(r.s) for r in roads], np.int64), table)
 
     @property
     def length(self) -> np.ndarray:
