@@ -20,13 +20,16 @@ DEFAULT_LAYERS: tuple[tuple[int, int, int], ...] = ((24, 5, 2), (36, 5, 2), (48,
 
 
 def standardize(x: torch.Tensor) -> torch.Tensor:
-    """Per-image standardisation: (x - mean) / max(std, 1/sqrt(N)) over all C*H*W values of each image."""
+    """Per-image standardisation: (x - mean) / max(std, 1/sqrt(N)) over all N = C*H*W values of each
+    image (population std, TensorFlow's per_image_standardization). x (B, C, H, W) -> same shape;
+    moments in float32 even under autocast."""
     n = x[0].numel()
-    flat = x.flatten(1)
-    mean = flat.mean(dim=1)
-    std = flat.std(dim=1, unbiased=False).clamp_min(1.0 / n ** 0.5)
-    shape = (-1,) + (1,) * (x.dim() - 1)
-    return (x - mean.view(shape)) / std.view(shape)
+    # one pass for both moments, reduced over (C, H, W) in place: flatten(1) would copy a
+    # channels_last tensor, and the result keeps the input's memory layout
+    dims = tuple(range(1, x.dim()))
+    var, mean = torch.var_mean(x.float(), dim=dims, correction=0, keepdim=True)
+    std = var.sqrt().clamp_min(1.0 / n ** 0.5)
+    return (x - mean) / std
 
 
 class Standardize(nn.Module):
