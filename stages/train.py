@@ -2,12 +2,14 @@
 
 ``synbench train model=ltc wiring=ncp size=19 season=all`` trains one policy (SPEC §4, synbench.training);
 ``--resume`` continues an interrupted run; ``-m model=ltc,ctrnn wiring=ncp,fully`` sweeps (Hydra multirun):
-each job trains into runs/<run_name>, and a job whose overrides change more than model/wiring/size/seed
-gets those overrides appended to its run name so that no two jobs share a folder.
+Hydra gives each job its own folder multirun/<overrides>/ (resolved config in .hydra/), and each job
+trains into runs/<run_name>; a sweep over more than model/wiring/size/seed (say train.lr=1e-3,1e-4)
+appends the swept key=value pairs to run_name, so no two jobs share a run folder.
 """
 from __future__ import annotations
 
 import re
+from pathlib import Path
 
 from omegaconf import DictConfig
 
@@ -21,21 +23,34 @@ NAMED_KEYS = {"model", "wiring", "size", "seed", "run_name", "root", "overwrite"
 
 
 def sweep_run_name(cfg: DictConfig) -> str:
-    """run_name, plus the job's other overrides when inside a Hydra multirun (else run_name as is)."""
+    """run_name, plus ``-key=value`` for each key the sweep varies beyond model/wiring/size/seed
+    when inside a Hydra multirun (the swept keys are read from the sweep's multirun.yaml)."""
     try:
         from hydra.core.hydra_config import HydraConfig
         from hydra.types import RunMode
         if not HydraConfig.initialized() or HydraConfig.get().mode != RunMode.MULTIRUN:
             return str(cfg.run_name)
-        overrides = list(HydraConfig.get().overrides.task)
+        hc = HydraConfig.get()
+        job = {o.split("=", 1)[0].lstrip("+~"): o for o in hc.overrides.task}
+        swept = _swept_keys(Path(hc.sweep.dir) / "multirun.yaml")
     except Exception:  # noqa: BLE001 - no Hydra context: a plain run
         return str(cfg.run_name)
-    keys = [o.split("=", 1)[0].lstrip("+~") for o in overrides]
-    if "run_name" in keys:
+    if "run_name" in job:
         return str(cfg.run_name)
-    extra = sorted(o for o, k in zip(overrides, keys) if k not in NAMED_KEYS and not k.startswith("hydra."))
-    suffix = ",".join(re.sub(r"[^A-Za-z0-9_.=+-]", "_", o) for o in extra)
+    keys = sorted(k for k in job if k not in NAMED_KEYS and not k.startswith("hydra") and (swept is None or k in swept))
+    suffix = ",".join(re.sub(r"[^A-Za-z0-9_.=+-]", "_", job[k]) for k in keys)
     return f"{cfg.run_name}-{suffix}" if suffix else str(cfg.run_name)
+
+
+def _swept_keys(path: Path) -> set[str] | None:
+    """Keys of the sweep overrides (a,b / range / choice) in Hydra's multirun.yaml; None if unreadable."""
+    from hydra.core.override_parser.overrides_parser import OverridesParser
+    from omegaconf import OmegaConf
+    if not path.exists():
+        return None
+    task = list(OmegaConf.load(path).hydra.overrides.task)
+    return {o.get_key_element().lstrip("+~") for o in OverridesParser.create().parse_overrides(task)
+            if o.is_sweep_override()}
 
 
 def run(cfg: DictConfig) -> dict:

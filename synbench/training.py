@@ -90,7 +90,7 @@ def prepare_run_dir(cfg: DictConfig, out: Path) -> str:
 def _recipe(cfg) -> dict:
     c = OmegaConf.to_container(cfg, resolve=True) if not isinstance(cfg, dict) else cfg
     train = {k: v for k, v in (c.get("train") or {}).items() if k != "progress"}
-    return {"train": train, **{k: c.get(k) for k in RECIPE_KEYS}}
+    return _plain({"train": train, **{k: c.get(k) for k in RECIPE_KEYS}})
 
 
 def dataset_dirs(cfg: DictConfig) -> list[tuple[Path, bool]]:
@@ -157,11 +157,13 @@ def train(cfg: DictConfig, out: Path) -> dict:
         console.err.print(f"resuming {out} after epoch {start} (best so far: epoch {best_epoch}, val {best:.5f})")
 
     # plain JSON types only, so checkpoints load with torch.load(weights_only=True)
-    base = _plain({"config": OmegaConf.to_container(cfg, resolve=True), "input_size": list(data.input_size),
+    # (the config keeps its own key types: wiring presets are keyed by int size)
+    base = _plain({"input_size": list(data.input_size),
                    "counts": dict(policy.net.counts()), "wiring": wiring_lists(policy.net),
                    "layers": {k: [int(i) for i in v] for k, v in policy.net.layers.items()},
                    "label_scale": policy.label_scale, "versions": provenance(),
                    "n_train_frames": data.n_frames(train_eps), "n_val_frames": data.n_frames(val_eps)})
+    base["config"] = OmegaConf.to_container(cfg, resolve=True)
     alpha, weight_by = float(tc.wmse_alpha), str(tc.wmse_weight_by)
     console.err.print(f"training {out.name}: {policy.describe()}")
     console.err.print(f"data: {where}; {len(train_eps)} train episodes ({base['n_train_frames']} frames), "

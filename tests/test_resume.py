@@ -1,0 +1,57 @@
+"""A real training process killed mid-run, then resumed, ends bit-identical to an uninterrupted run."""
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pandas as pd
+import torch
+
+from tests.conftest import run_cli
+from tests.test_train_support import make_dataset, tiny_overrides
+
+COLS = ["epoch", "train_loss", "val_loss", "val_wmse", "lr", "steps"]
+
+
+def _args(root):
+    return ["train", *tiny_overrides(root, "train.epochs=8", "train.max_steps_per_epoch=4", "run_name=r")]
+
+
+def test_killed_run_resumes_to_identical_metrics(tmp_path):
+    a, b = tmp_path / "a", tmp_path / "b"
+    for r in (a, b):
+        make_dataset(r, episodes=6, length=48)
+    run = a / "runs" / "r"
+    env = {**os.environ, "OMP_NUM_THREADS": "1"}
+    p = subprocess.Popen([sys.executable, "-m", "synbench.cli.main", *_args(a)], env=env,
+                         stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    deadline = time.time() + 300
+    while not (run / "last.pt").exists() and p.poll() is None and time.time() < deadline:
+        time.sleep(0.01)
+    p.send_signal(signal.SIGKILL)
+    p.wait()
+    assert not (run / "metrics.json").exists(), "the run finished before it could be killed"
+    killed_after = torch.load(run / "last.pt", weights_only=True)["epoch"]
+    assert 1 <= killed_after < 8
+
+    refused = run_cli(*_args(a))                                  # an interrupted run is not silently restarted
+    assert refused.returncode == 2 and "--resume" in refused.stderr
+    resumed = run_cli(*_args(a), "--resume")
+    assert resumed.returncode == 0, resumed.stderr
+    assert f"after epoch {killed_after}" in resumed.stderr
+    whole = run_cli(*_args(b))
+    assert whole.returncode == 0, whole.stderr
+
+    ha = pd.read_parquet(run / "history.parquet")[COLS]
+    hb = pd.read_parquet(b / "runs" / "r" / "history.parquet")[COLS]
+    pd.testing.assert_frame_equal(ha, hb, check_exact=True)
+    ca = torch.load(run / "checkpoint.pt", weights_only=True)
+    cb = torch.load(b / "runs" / "r" / "checkpoint.pt", weights_only=True)
+    assert ca["epoch"] == cb["epoch"] and ca["val_loss"] == cb["val_loss"]
+    for k in cb["model"]:
+        assert torch.equal(ca["model"][k], cb["model"][k]), k
+    again = run_cli(*_args(a), "--resume", "--json")               # resuming a finished run is a no-op
+    assert again.returncode == 0 and np.isclose(eval(again.stdout.splitlines()[-1].replace("true", "True")
+                                                     .replace("false", "False"))["best_val_loss"], cb["val_loss"])
