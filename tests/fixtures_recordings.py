@@ -88,7 +88,7 @@ def video(folder: Path, n: int = 8, label: str = "curvature", stem: str = "drive
 def vista_trace(folder: Path, n: int = 8, kappa: float = 0.01, speed: float = 10.0) -> Path:
     """A VISTA trace written by synbench's own writer (round trip) — frames 0..n-1 at FPS."""
     from synbench.data.vista_trace import write_trace
-    intr = {"fx": 52.0, "fy": 52.0, "cx": (W - 1) / 2, "cy": (H - 1) / 2, "height_m": 1.4, "pitch_rad": 0.05}
+    intr = {"fx": 52.0, "fy": 52.0, "cx": W / 2, "cy": H / 2, "height_m": 1.4, "pitch_rad": 0.05}
     images = np.stack([frame(i) for i in range(n)])
     t = 100.0 + np.arange(n) / FPS
     write_trace(folder, images, t, np.full(n, speed), np.full(n, kappa) * (1 + 0.1 * np.arange(n)), intr, FPS)
@@ -106,22 +106,23 @@ def ncp_h5(path: Path, n: int = 6, h: int = H, w: int = W) -> Path:
     return path
 
 
-def roadsim_views_pair(lateral: float, yaw: float):
-    """(exact, synthesised) views of one roadsim pose offset, for tests/test_synthesis.py."""
+def roadsim_views_pair(lateral: float, yaw: float, size=(66, 200), s0: float = 60.0, d0: float = -1.75):
+    """(exact, synthesised) uint8 (1, H, W, 3) views of one roadsim pose offset from (s0, d0) on a road:
+    exact = roadsim's render at the offset pose, synthesised = the render at (s0, d0) warped."""
     from synbench.config import compose
     from synbench.data.synthesis import synthesize_view
     from synbench.roadsim import Camera, make_roads, render_views
 
-    cfg = compose(["experiment=smoke"])
+    cfg = compose(["experiment=smoke", f"roadsim.camera.height={size[0]}", f"roadsim.camera.width={size[1]}"])
     roads = make_roads(cfg.roadsim, "train", 1, 0)
     cam = Camera.from_cfg(cfg.roadsim.camera)
     road = roads[0]
-    s0 = 60.0
     x0, y0, psi0 = _road_pose(road, s0)
-    base = render_views(roads, cam, np.array([x0]), np.array([y0]), np.array([psi0]), "summer")
+    x0, y0 = x0 - d0 * np.sin(psi0), y0 + d0 * np.cos(psi0)
+    base = render_views(roads, cam, np.array([x0]), np.array([y0]), np.array([psi0]), "summer", cfg.roadsim)
     nx, ny = -np.sin(psi0), np.cos(psi0)
     exact = render_views(roads, cam, np.array([x0 + lateral * nx]), np.array([y0 + lateral * ny]),
-                         np.array([psi0 + yaw]), "summer")
+                         np.array([psi0 + yaw]), "summer", cfg.roadsim)
     synth = synthesize_view(base, cam.intrinsics(), np.array([lateral]), np.array([yaw]))
     return exact, synth
 

@@ -68,18 +68,17 @@ def test_crop_resize_and_intrinsics(tmp_path):
     rec = read("udacity", tmp_path, "data.crop=[0,0,30,40]", "data.size=[10,15]")
     assert rec.images.shape == (3, 10, 15, 3)
     assert abs(int(np.median(rec.images[..., 2])) - 30) <= 3
-    intr = rec.meta["intrinsics"]
+    intr = rec.meta["camera"]
     f = (fx.W / 2) / math.tan(math.radians(30))       # hfov 60 deg on the raw 60-px width
     assert intr["fx"] == pytest.approx(f * 15 / 30) and intr["fy"] == pytest.approx(f * 10 / 40)
-    # the raw principal point (29.5, 19.5) is the crop's right edge / centre row
-    assert intr["cx"] == pytest.approx((29.5 + 0.5) * 0.5 - 0.5)
-    assert intr["cy"] == pytest.approx((19.5 + 0.5) * 0.25 - 0.5)
+    # the raw principal point (30, 20) is the crop's right edge and its centre row
+    assert intr["cx"] == pytest.approx(15.0) and intr["cy"] == pytest.approx(5.0)
 
 
 def test_intrinsics_after_pixel_centres():
-    # resizing 4 px -> 2 px: raw centres 0.5 and 2.5 become 0 and 1
-    out = intrinsics_after({"fx": 4.0, "fy": 4.0, "cx": 0.5, "cy": 2.5, "height_m": 1, "pitch_rad": 0}, (0, 0, 4, 4), (2, 2))
-    assert out["cx"] == pytest.approx(0.0) and out["cy"] == pytest.approx(1.0) and out["fx"] == 2.0
+    # cropping x 1..5 then halving: the raw point (3, 2.5) lands at ((3 - 1) / 2, 2.5 / 2)
+    out = intrinsics_after({"fx": 4.0, "fy": 4.0, "cx": 3.0, "cy": 2.5, "height_m": 1, "pitch_rad": 0}, (1, 0, 5, 4), (2, 2))
+    assert out["cx"] == pytest.approx(1.0) and out["cy"] == pytest.approx(1.25) and out["fx"] == 2.0
 
 
 @pytest.mark.parametrize("label, expected", [
@@ -102,7 +101,7 @@ def test_vista_reader_round_trip(tmp_path):
     assert rec.images.shape == (8, fx.H, fx.W, 3) and list(red(rec)) == list(range(8))
     np.testing.assert_allclose(rec.columns["curvature"], 0.01 * (1 + 0.1 * np.arange(8)), rtol=1e-6)
     np.testing.assert_allclose(rec.columns["speed"], 10.0)
-    intr = rec.meta["intrinsics"]
+    intr = rec.meta["camera"]
     assert intr["fx"] == pytest.approx(52.0) and intr["height_m"] == pytest.approx(1.4)
     assert intr["pitch_rad"] == pytest.approx(0.05, abs=1e-9)
 

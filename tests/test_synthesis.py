@@ -10,14 +10,14 @@ import pytest
 from synbench.data.synthesis import ground_homography, horizon_row, synthesize_view
 
 H, W = 66, 200
-INTR = {"fx": 115.0, "fy": 115.0, "cx": (W - 1) / 2, "cy": (H - 1) / 2, "height_m": 1.4, "pitch_rad": 0.06}
+INTR = {"fx": 115.0, "fy": 115.0, "cx": W / 2, "cy": H / 2, "height_m": 1.4, "pitch_rad": 0.06}
 LINES = (-1.75, 1.75, 5.25)       # lane-line centres, m, lateral (Y) in the recorded vehicle frame
 LINE_W = 0.3                      # m
 
 
 def ground_points(intr, lateral, yaw, h=H, w=W):
     """World (recorded-vehicle-frame) ground point (X, Y) per pixel for a camera at (0, lateral, yaw)."""
-    u, v = np.meshgrid(np.arange(w, dtype=float), np.arange(h, dtype=float))
+    u, v = np.meshgrid(np.arange(w) + 0.5, np.arange(h) + 0.5)      # pixel centres (roadsim convention)
     a = (u - intr["cx"]) / intr["fx"]
     b = (v - intr["cy"]) / intr["fy"]
     th = intr["pitch_rad"]
@@ -32,8 +32,7 @@ def ground_points(intr, lateral, yaw, h=H, w=W):
 def render(intr, lateral, yaw, ss=4):
     """Exact render (ray cast, ss x ss supersampled so thin far lines are not aliased): grey road,
     white lane lines, a dark transverse stripe every 5 m, flat sky."""
-    big = {**intr, "fx": intr["fx"] * ss, "fy": intr["fy"] * ss,
-           "cx": (intr["cx"] + 0.5) * ss - 0.5, "cy": (intr["cy"] + 0.5) * ss - 0.5}
+    big = {**intr, "fx": intr["fx"] * ss, "fy": intr["fy"] * ss, "cx": intr["cx"] * ss, "cy": intr["cy"] * ss}
     X, Y = ground_points(big, lateral, yaw, H * ss, W * ss)
     val = np.full(X.shape, 200.0)                       # sky
     ground = np.isfinite(X) & (X < 80)
@@ -46,31 +45,33 @@ def render(intr, lateral, yaw, ss=4):
     return np.repeat(np.rint(img)[..., None], 3, axis=2).astype(np.uint8)
 
 
-def source_inside(lateral, yaw):
-    """(H, W) bool: target pixels whose ground point is inside the recorded frame (not border fill)."""
-    u, v = np.meshgrid(np.arange(W, dtype=float), np.arange(H, dtype=float))
-    src = np.linalg.inv(ground_homography(INTR, lateral, yaw)) @ np.stack([u.ravel(), v.ravel(), np.ones(H * W)])
+def source_inside(lateral, yaw, intr=INTR, h=H, w=W):
+    """(h, w) bool: target pixels whose ground point is inside the recorded frame (not border fill)."""
+    u, v = np.meshgrid(np.arange(w) + 0.5, np.arange(h) + 0.5)
+    src = np.linalg.inv(ground_homography(intr, lateral, yaw)) @ np.stack([u.ravel(), v.ravel(), np.ones(h * w)])
     x, y = src[0] / src[2], src[1] / src[2]
-    return ((x >= 0) & (x <= W - 1) & (y >= 0) & (y <= H - 1)).reshape(H, W)
+    return ((x >= 0.5) & (x <= w - 0.5) & (y >= 0.5) & (y <= h - 0.5)).reshape(h, w)
 
 
-def line_centres(exact, other, row, inside=None):
-    """Sub-pixel centres (brightness centroids) of each lane line of ``exact`` along ``row``, in both images.
+def line_centres(exact, other, row, inside=None, bright=165, base=90):
+    """Sub-pixel centres (brightness centroids above ``base``) of each bright run (lane line) of
+    ``exact`` along ``row``, paired with the centroid of ``other`` in the same window.
 
-    Runs cut by the frame border are skipped: their true centre is not in the picture.
+    Runs near the frame border are skipped: their true centre is not in the picture.
     """
-    bright = exact[row, :, 0] > 165
+    w = exact.shape[1]
+    on_row = exact[row, :, 0] > bright
     pairs, start = [], None
-    for j in range(W + 1):
-        on = j < W and bright[j]
+    for j in range(w + 1):
+        on = j < w and on_row[j]
         if on and start is None:
             start = j
         if not on and start is not None:
             lo, hi = start - 3, j + 3
-            if lo > 0 and hi < W and (inside is None or inside[row, lo:hi].all()):
+            if lo > 0 and hi < w and (inside is None or inside[row, lo:hi].all()):
                 cols = np.arange(lo, hi)
-                wa = np.clip(exact[row, lo:hi, 0].astype(float) - 90, 0, None)
-                wb = np.clip(other[row, lo:hi, 0].astype(float) - 90, 0, None)
+                wa = np.clip(exact[row, lo:hi, 0].astype(float) - base, 0, None)
+                wb = np.clip(other[row, lo:hi, 0].astype(float) - base, 0, None)
                 if wb.sum() > 0:
                     pairs.append(((cols * wa).sum() / wa.sum(), (cols * wb).sum() / wb.sum()))
             start = None
@@ -107,9 +108,9 @@ def test_homography_maps_a_ground_point_exactly():
     Xt, Yt = ground_points(INTR, lateral, yaw)
     Hm = ground_homography(INTR, lateral, yaw)
     r, c = 50, 120
-    p = Hm @ np.array([c, r, 1.0])
-    p = p[:2] / p[2]
-    # the target pixel p sees the same world point (nearest-pixel check + analytic residual)
+    p = Hm @ np.array([c + 0.5, r + 0.5, 1.0])
+    p = p[:2] / p[2] - 0.5
+    # the target pixel p sees the same world point (nearest-pixel check)
     rr, cc = int(round(p[1])), int(round(p[0]))
     assert abs(Xt[rr, cc] - Xs[r, c]) < 0.5 and abs(Yt[rr, cc] - Ys[r, c]) < 0.05
 
@@ -122,16 +123,26 @@ def test_batch_shapes_and_bad_input():
         synthesize_view(src.astype(np.float32), INTR, np.zeros(3), np.zeros(3))
 
 
-def test_against_roadsim_render_views():
-    """Where the roadsim wing's exact renderer exists: synthesised vs rendered lane lines."""
+@pytest.mark.parametrize("lateral, yaw", [(0.5, 0.03), (-0.8, -0.05), (0.0, 0.08), (1.0, 0.0)])
+def test_against_roadsim_render_views(lateral, yaw):
+    """roadsim's exact renders of the offset pose vs the synthesised view: lane lines within ~1 px."""
     roadsim = pytest.importorskip("synbench.roadsim")
     if not hasattr(roadsim, "render_views"):
         pytest.skip("synbench.roadsim.render_views not there yet")
     from tests.fixtures_recordings import roadsim_views_pair
-    exact, synth = roadsim_views_pair(lateral=0.5, yaw=0.03)
-    # compare the bright (lane-marking) pixel columns row by row on the lower half
-    for r in range(exact.shape[1] // 2 + 5, exact.shape[1]):
-        a = np.flatnonzero(exact[0, r, :, 0] > 200)
-        b = np.flatnonzero(synth[0, r, :, 0] > 200)
-        if len(a) and len(b):
-            assert abs(a.mean() - b.mean()) <= 1.5
+    exact, synth = roadsim_views_pair(lateral=lateral, yaw=yaw, size=(66, 200))
+    exact, synth = exact[0], synth[0]
+    h, w = exact.shape[:2]
+    from synbench.config import compose
+    from synbench.roadsim import Camera
+    intr = Camera.from_cfg(compose(["roadsim.camera.height=66", "roadsim.camera.width=200"]).roadsim.camera).intrinsics()
+    inside = source_inside(lateral, yaw, intr, h, w)
+    rows = range(int(horizon_row(intr)) + 6, h)
+    err = np.concatenate([np.abs(np.diff(line_centres(exact, synth, r, inside, bright=160, base=110), axis=1)).ravel()
+                          for r in rows])
+    assert len(err) > 10
+    assert np.median(err) <= 0.35 and np.quantile(err, 0.95) <= 1.0, np.sort(err)[-5:]
+    # the road as a whole (asphalt, verge, lines) agrees where the recorded frame has the content
+    below = slice(int(horizon_row(intr)) + 6, h)
+    diff = np.abs(exact[below].astype(int) - synth[below].astype(int)).max(axis=-1)
+    assert np.mean(diff[inside[below]] > 40) < 0.03

@@ -234,5 +234,5 @@ def test_cli_ingest_writes_frames(tmp_path):
     assert r.returncode == 0, r.stderr
     from synbench.io import read_frames
     images, df, meta = read_frames(tmp_path / "data" / "ud" / "frames.parquet")
-    assert images.shape == (5, 20, 30, 3) and meta["intrinsics"]["height_m"] == 1.4
+    assert images.shape == (5, 20, 30, 3) and meta["camera"]["height_m"] == 1.4
     assert (tmp_path / "data" / "ud" / "episodes.parquet").is_file()

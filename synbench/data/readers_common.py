@@ -1,8 +1,9 @@
 """Helpers every real-recording reader shares: images, CSVs, labels, crop/resize, episodes.
 
 Conventions: images are uint8 RGB (H, W, 3); curvature kappa in 1/m (+ = left turn); intrinsics
-``{fx, fy, cx, cy, height_m, pitch_rad}`` in pixels with OpenCV's pixel-centre convention (the
-centre of the top-left pixel is (0, 0)); pitch is positive when the camera looks down.
+``{fx, fy, cx, cy, height_m, pitch_rad}`` in pixels with roadsim's convention (pixel (i, j) has
+its centre at (j + 0.5, i + 0.5), so a centred principal point is (W/2, H/2)); pitch is positive
+when the camera looks down.
 Every error is a one-line UserError naming the file and the row (1-based, as a spreadsheet
 counts them, header included) or the column.
 """
@@ -93,12 +94,12 @@ def crop_resize(img: np.ndarray, box: tuple[int, int, int, int], size: tuple[int
 
 
 def intrinsics_after(intr: dict, box: tuple[int, int, int, int], size: tuple[int, int]) -> dict:
-    """Intrinsics of the raw frames -> of the cropped, resized frames (cv2.resize maps pixel centres
-    u' = (u + 0.5) * s - 0.5)."""
+    """Intrinsics of the raw frames -> of the cropped, resized frames (with pixel centres at +0.5,
+    cropping shifts and resizing scales the coordinates: u' = (u - x0) * s)."""
     x0, y0, x1, y1 = box
     sx, sy = size[1] / (x1 - x0), size[0] / (y1 - y0)
     return {**intr, "fx": intr["fx"] * sx, "fy": intr["fy"] * sy,
-            "cx": (intr["cx"] - x0 + 0.5) * sx - 0.5, "cy": (intr["cy"] - y0 + 0.5) * sy - 0.5}
+            "cx": (intr["cx"] - x0) * sx, "cy": (intr["cy"] - y0) * sy}
 
 
 def camera_intrinsics(data_cfg: Any, raw_hw: tuple[int, int]) -> dict:
@@ -109,8 +110,8 @@ def camera_intrinsics(data_cfg: Any, raw_hw: tuple[int, int]) -> dict:
     if fx is None:
         fx = (w / 2) / math.tan(math.radians(float(cam.hfov_deg)) / 2)
     fy = cam.get("fy") if cam.get("fy") is not None else fx
-    cx = cam.get("cx") if cam.get("cx") is not None else (w - 1) / 2
-    cy = cam.get("cy") if cam.get("cy") is not None else (h - 1) / 2
+    cx = cam.get("cx") if cam.get("cx") is not None else w / 2
+    cy = cam.get("cy") if cam.get("cy") is not None else h / 2
     return {"fx": float(fx), "fy": float(fy), "cx": float(cx), "cy": float(cy),
             "height_m": float(cam.height_m), "pitch_rad": float(cam.pitch_rad)}
 
@@ -241,13 +242,34 @@ def make_recording(images: np.ndarray, t: np.ndarray, curvature: np.ndarray, spe
         ds = np.diff(t[idx]) * 0.5 * (speed[idx][1:] + speed[idx][:-1])   # trapezoid, m
         rows.append({"episode": e, "split": splits[e], "n_frames": len(idx), "season": str(d.season),
                      "source": str(cfg.source), "road_id": -1, "length_m": float(ds.sum())})
-    nan = np.full(n, np.nan)
-    columns = {"episode": ep, "frame": frame, "t": t_rel, "curvature": np.asarray(curvature, np.float64),
-               "speed": np.asarray(speed, np.float64), "x": nan, "y": nan, "yaw": nan,
-               "lateral_offset": nan, "heading_error": nan, "season": str(d.season)}
+    kappa = np.asarray(curvature, np.float64)
+    speed = np.asarray(speed, np.float64)
+    x, y, yaw = dead_reckon(ep, t_rel, speed, kappa)
+    zero = np.zeros(n)      # the recorded path is the reference path: the recording is on it
+    columns = {"episode": ep, "frame": frame, "t": t_rel, "curvature": kappa, "speed": speed, "x": x, "y": y,
+               "yaw": yaw, "lateral_offset": zero, "heading_error": zero, "season": str(d.season)}
     episodes = pd.DataFrame(rows, columns=["episode", "split", "n_frames", "season", "source", "road_id", "length_m"])
-    meta = {"camera": "front", "intrinsics": intrinsics, **(extra_meta or {})}
+    meta = {"camera": intrinsics, "pose": "dead-reckoned from speed and curvature, each episode from (0, 0, 0)",
+            **(extra_meta or {})}
     return Recording(images=images, columns=columns, episodes=episodes, meta=meta, origin=origin)
+
+
+def dead_reckon(episode: np.ndarray, t: np.ndarray, speed: np.ndarray, kappa: np.ndarray):
+    """Pose (x, y, yaw) per frame, each episode from (0, 0, 0): between frames the car drives an
+    exact arc of the earlier frame's curvature over the trapezoid distance. Arrays (N,); m, m, rad."""
+    x, y, yaw = np.zeros(len(t)), np.zeros(len(t)), np.zeros(len(t))
+    for i in range(1, len(t)):
+        if episode[i] != episode[i - 1]:
+            continue
+        d = (t[i] - t[i - 1]) * 0.5 * (speed[i] + speed[i - 1])
+        k, th = kappa[i - 1], yaw[i - 1]
+        if abs(k * d) < 1e-9:     # straight-line limit of the arc
+            x[i], y[i] = x[i - 1] + d * np.cos(th), y[i - 1] + d * np.sin(th)
+        else:
+            x[i] = x[i - 1] + (np.sin(th + k * d) - np.sin(th)) / k
+            y[i] = y[i - 1] - (np.cos(th + k * d) - np.cos(th)) / k
+        yaw[i] = th + k * d
+    return x, y, yaw
 
 
 def recording_path(cfg: Any) -> Path:

@@ -10,7 +10,9 @@ frame and d the camera height. Pixels above the horizon (and anything not on the
 as in VISTA; the road itself is exact up to resampling.
 
 Frames: vehicle X forward, Y left, Z up; camera (OpenCV) x right, y down, z forward, pitched
-down by ``pitch_rad``; intrinsics in OpenCV's pixel-centre convention.
+down by ``pitch_rad``. Intrinsics use roadsim's convention (synbench.roadsim.Camera.intrinsics):
+continuous image coordinates in which pixel (row i, column j) has its centre at (j + 0.5, i + 0.5),
+so a centred principal point is (W/2, H/2).
 """
 from __future__ import annotations
 
@@ -77,11 +79,11 @@ def synthesize_view(frames: np.ndarray, intrinsics: dict, lateral: np.ndarray, y
     n, h, w, _ = frames.shape
     lateral = np.broadcast_to(np.asarray(lateral, np.float64), (n,))
     yaw = np.broadcast_to(np.asarray(yaw, np.float64), (n,))
-    u, v = np.meshgrid(np.arange(w, dtype=np.float64), np.arange(h, dtype=np.float64))
+    u, v = np.meshgrid(np.arange(w) + 0.5, np.arange(h) + 0.5)           # pixel centres
     target = np.stack([u.ravel(), v.ravel(), np.ones(h * w)])            # (3, H*W)
     # Rows at or above the horizon have no ground point; warp them as a pure rotation (infinitely
     # far away), which is what the sky and distant scenery do under a yaw.
-    sky = v.ravel() <= horizon_row(intrinsics) + 0.5
+    sky = v.ravel() <= horizon_row(intrinsics) + 1.0
     out = np.empty_like(frames)
     for i in range(n):
         if lateral[i] == 0.0 and yaw[i] == 0.0:
@@ -93,7 +95,8 @@ def synthesize_view(frames: np.ndarray, intrinsics: dict, lateral: np.ndarray, y
         z = src[2]
         bad = z <= 1e-9                                                    # behind the camera
         z = np.where(bad, 1.0, z)
-        mx = (src[0] / z).astype(np.float32).reshape(h, w)
-        my = (src[1] / z).astype(np.float32).reshape(h, w)
+        # back to cv2.remap's pixel indices (centre of pixel j at j)
+        mx = (src[0] / z - 0.5).astype(np.float32).reshape(h, w)
+        my = (src[1] / z - 0.5).astype(np.float32).reshape(h, w)
         out[i] = cv2.remap(frames[i], mx, my, interpolation, borderMode=cv2.BORDER_REPLICATE)
     return out
