@@ -151,7 +151,9 @@ def _render_numba(out, width, rays, look, pack, geom, px, py, yaw, s_hint):
 
 def _kernel_py(out, width, gidx, gxa, gya, dist, fpl, fpd, elev, azim, sky, haze_w, pal, kn, tex, tex_low, fine,
                treeline, road, count, ds, geom, px, py, pc, ps, yaw, s_hint):
-    """Scalar twin of _render_numpy, one (car, image row) per parallel iteration."""
+    """Scalar twin of _render_numpy, one (car, image row) per parallel iteration. Its two shortcuts
+    (stop iterating once the foot-point sample repeats; skip the pavement terms where on == 0) give
+    exactly the values the full computation would."""
     n_cars = out.shape[0]
     height = out.shape[1] // width
     for job in numba.prange(n_cars * height):
@@ -173,12 +175,15 @@ def _kernel_py(out, width, gidx, gxa, gya, dist, fpl, fpd, elev, azim, sky, haze
             wx = px[n] + pc[n] * gx - ps[n] * gy
             wy = py[n] + ps[n] * gx + pc[n] * gy
             s = s_hint[n] + gx
-            i = 0
+            i = -1
             dx = 0.0
             dy = 0.0
             t = 0.0
             for _ in range(ITERS):
-                i = min(max(int(np.floor(s / ds + 0.5)), 0), hi)
+                j = min(max(int(np.floor(s / ds + 0.5)), 0), hi)
+                if j == i:   # same sample again: the rest of the iterations would repeat this one exactly
+                    break
+                i = j
                 dx = wx - road[n, i, 0]
                 dy = wy - road[n, i, 1]
                 t = dx * road[n, i, 2] + dy * road[n, i, 3]
@@ -197,11 +202,20 @@ def _kernel_py(out, width, gidx, gxa, gya, dist, fpl, fpd, elev, azim, sky, haze
             wm = min(max(fd / 0.4, 0.0), 1.0)
             nv = nf * (1.0 - wm) + tex_low[ty, tx] * wm
             dark = min(max((nv - kn[2]) * 8.0, 0.0), 1.0)
+            ad = abs(d)
+            aa = max(max(fl, fd * q), 1e-3)
+            on = min(max((geom[0] - ad) / aa + 0.5, 0.0), 1.0)
+            h = haze_w[k]
+            if on == 0.0:   # verge only: rd * 0 + g * 1 == g exactly, so skip the pavement terms
+                for c in range(3):
+                    g = pal[0, c] + (nv - 0.5) * kn[0]
+                    g = g * (1.0 - dark) + pal[1, c] * dark
+                    v = g * (1.0 - h) + pal[4, c] * h
+                    out[n, p, c] = np.uint8(np.floor(min(max(v, 0.0), 255.0) + 0.5))
+                continue
             fx = int(np.floor(wx / FINE_TEXEL)) & (FINE - 1)
             fy = int(np.floor(wy / FINE_TEXEL)) & (FINE - 1)
             nr = 0.5 + (fine[fy, fx] - 0.5) * (1.0 - min(max(fd / 0.2, 0.0), 1.0))
-            ad = abs(d)
-            aa = max(max(fl, fd * q), 1e-3)
             fade = min(1.0, LINE_W / aa)
             cov_e = min(max((LINE_W * 0.5 - abs(ad - geom[1])) / aa + 0.5, 0.0), 1.0) * fade
             sm = s - DASH_PERIOD * np.floor(s / DASH_PERIOD)
@@ -213,8 +227,6 @@ def _kernel_py(out, width, gidx, gxa, gya, dist, fpl, fpd, elev, azim, sky, haze
             u = abs(ad - geom[2] * 0.5)
             track = min(max(1.0 - abs(u - TRACK_OFF) / TRACK_W, 0.0), 1.0)
             snow = max(snow_sh, kn[5] * (1.0 - track) * min(max((nf - 0.3) * 2.5, 0.0), 1.0))
-            on = min(max((geom[0] - ad) / aa + 0.5, 0.0), 1.0)
-            h = haze_w[k]
             for c in range(3):
                 g = pal[0, c] + (nv - 0.5) * kn[0]
                 g = g * (1.0 - dark) + pal[1, c] * dark
