@@ -168,3 +168,10 @@ def test_stage_rejects_bad_noise_settings(root, monkeypatch):
     with pytest.raises(UserError, match="noise_levels"):
         simulate.run(compose(base + ["simulate.noise_levels=[0.1,0.1]"]))
     assert not (root / "runs" / "ltc-ncp19-s0" / "simulate").exists()
+
+
+def test_cli_without_a_checkpoint_is_one_line_exit_2(cli, root):
+    r = cli("simulate", "experiment=smoke", f"root={root}")
+    assert r.returncode == 2
+    assert r.stderr.strip().startswith("error: ") and "checkpoint" in r.stderr and len(r.stderr.strip().splitlines()) == 1
+    assert not (root / "runs" / "ltc-ncp19-s0" / "simulate").exists()
