@@ -147,3 +147,19 @@ def test_report_figures_from_two_runs(root, trained):
         saliency_grid(dirs, root / "fig" / "x.png", noise=0.3)
     with pytest.raises(UserError, match="ssim.parquet"):
         ssim_bars([root / "runs" / "nope"], root / "fig" / "y.png")
+
+
+def test_roadsim_sample_is_the_same_for_every_run_seed(root):
+    pytest.importorskip("synbench.roadsim")
+    from synbench.stages.saliency import roadsim_frames
+    cfgs = [compose(["experiment=smoke", f"root={root}", f"seed={s}", "saliency.warmup_steps=5"]) for s in (0, 3)]
+    size = (int(cfgs[0].roadsim.camera.height), int(cfgs[0].roadsim.camera.width))
+    a, info = roadsim_frames(cfgs[0], "summer", 3, size)
+    b, _ = roadsim_frames(cfgs[1], "summer", 3, size)
+    w, _ = roadsim_frames(cfgs[0], "winter", 3, size)
+    assert a.shape == (3, *size, 3) and a.dtype == np.uint8
+    np.testing.assert_array_equal(a, b)               # the run's seed does not move the sample...
+    assert np.abs(a.astype(int) - w).mean() > 10       # ...the season repaints the same roads
+    assert len(set(info["origin"])) == 3 and np.isfinite(info["curvature"]).all()
+    with pytest.raises(UserError, match="input size is 10x20"):
+        roadsim_frames(cfgs[0], "summer", 3, (10, 20))
