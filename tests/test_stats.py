@@ -41,6 +41,27 @@ def test_barnard_hand_computed():
     assert barnard_exact(1, 1, 0, 1, "two-sided") == pytest.approx(0.5, abs=1e-12)
 
 
+def test_barnard_counts_exact_ties():
+    # 0/160 vs 4/160: table (72, 90) has exactly the same T^2 = 320/79 as the observed one, which
+    # floating point puts on the wrong side (SciPy misses it). Reference: exact rational tie test
+    # and binomial pmfs on a dense grid of the nuisance rate.
+    from fractions import Fraction
+    n1 = n2 = 160
+
+    def t2(x1, x2):  # signed T^2 as an exact fraction
+        d = Fraction(x1, n1) - Fraction(x2, n2)
+        p = Fraction(x1 + x2, n1 + n2)
+        return 0 if d == 0 else (1 if d > 0 else -1) * d * d / (p * (1 - p) * (Fraction(1, n1) + Fraction(1, n2)))
+
+    obs = t2(0, 4)
+    ext = np.array([[t2(a, b) <= obs for b in range(n2 + 1)] for a in range(n1 + 1)])
+    assert ext[72, 90]
+    pis = np.linspace(0.3, 0.7, 801)
+    ref = max((sps.binom.pmf(np.arange(n1 + 1), n1, p)[:, None] * sps.binom.pmf(np.arange(n2 + 1), n2, p)[None, :])[ext].sum()
+              for p in pis)
+    assert barnard_exact(0, n1, 4, n2, "less") == pytest.approx(ref, rel=1e-5)
+
+
 def test_exact_tests_direction_and_ties():
     assert barnard_exact(0, 125, 20, 125, "less") < 1e-4          # far fewer crashes in sample 1
     assert barnard_exact(0, 125, 20, 125, "greater") == pytest.approx(1.0)

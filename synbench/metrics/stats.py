@@ -91,29 +91,35 @@ def barnard_exact(k1: int, n1: int, k2: int, n2: int, alternative: str = "two-si
         extreme = t >= t_obs - eps
     else:
         extreme = np.abs(t) >= abs(t_obs) - eps
-    logc = (_log_comb(n1)[:, None] + _log_comb(n2)[None, :])[extreme]
-    s = (x1 + x2 + np.zeros_like(x2))[extreme]          # events in the table
-    f = (n1 + n2) - s                                      # non-events
+    # P_pi(extreme) = sum_s A_s pi^s (1 - pi)^(N - s), A_s = sum of C(n1,x1) C(n2,x2) over the extreme
+    # tables with x1 + x2 = s: N + 1 terms instead of (n1 + 1)(n2 + 1)
+    n = n1 + n2
+    logc = (_log_comb(n1)[:, None] + _log_comb(n2)[None, :])
+    s_all = np.broadcast_to(x1 + x2, logc.shape)
+    log_a = np.full(n + 1, -np.inf)
+    for s_val in np.unique(s_all[extreme]):
+        v = logc[extreme & (s_all == s_val)]
+        log_a[s_val] = v.max() + math.log(np.exp(v - v.max()).sum())
+    ks = np.nonzero(np.isfinite(log_a))[0]
+    la = log_a[ks]
 
-    def pvalue(pi: float) -> float:
-        if pi <= 0.0:
-            return float(np.sum(s == 0) > 0)  # only the all-zero table has probability 1
-        if pi >= 1.0:
-            return float(np.sum(f == 0) > 0)
-        return float(np.exp(logc + s * math.log(pi) + f * math.log1p(-pi)).sum())
+    def pvalue(pi: np.ndarray) -> np.ndarray:
+        pi = np.clip(np.atleast_1d(np.asarray(pi, dtype=float)), 1e-300, 1 - 1e-16)
+        terms = la[None, :] + ks[None, :] * np.log(pi)[:, None] + (n - ks)[None, :] * np.log1p(-pi)[:, None]
+        return np.exp(terms).sum(axis=1)
 
     pis = np.linspace(0.0, 1.0, grid)
-    vals = np.array([pvalue(p) for p in pis])
+    vals = pvalue(pis)
     j = int(np.argmax(vals))
-    a, b = pis[max(j - 1, 0)], pis[min(j + 1, grid - 1)]
+    lo, hi = pis[max(j - 1, 0)], pis[min(j + 1, grid - 1)]
     g = (math.sqrt(5) - 1) / 2
-    for _ in range(60):  # golden-section search for the local maximum in [a, b]
-        c, d = b - g * (b - a), a + g * (b - a)
-        if pvalue(c) >= pvalue(d):
-            b = d
+    for _ in range(60):  # golden-section search for the local maximum in [lo, hi]
+        c, d = hi - g * (hi - lo), lo + g * (hi - lo)
+        if pvalue(c)[0] >= pvalue(d)[0]:
+            hi = d
         else:
-            a = c
-    return float(min(1.0, max(vals[j], pvalue((a + b) / 2))))
+            lo = c
+    return float(min(1.0, max(vals[j], pvalue((lo + hi) / 2)[0])))
 
 
 CRASH_TESTS: dict[str, Callable[..., float]] = {"barnard": barnard_exact, "fisher": fisher_exact}
@@ -165,17 +171,17 @@ def _resample_mean(groups: list[np.ndarray], rng: np.random.Generator, n_boot: i
 
     With one run this is the ordinary bootstrap of the mean. Returns (n_boot,) replicates.
     """
-    out = np.empty(n_boot)
-    sizes = np.array([g.size for g in groups])
-    for r in range(n_boot):
-        pick = rng.integers(0, len(groups), len(groups)) if len(groups) > 1 else np.zeros(1, dtype=int)
-        total, count = 0.0, 0
-        for i in pick:
-            g = groups[i]
-            total += g[rng.integers(0, g.size, g.size)].sum()
-            count += sizes[i]
-        out[r] = total / count
-    return out
+    n_runs = len(groups)
+    pick = rng.integers(0, n_runs, (n_boot, n_runs)) if n_runs > 1 else np.zeros((n_boot, 1), dtype=int)
+    total = np.zeros(n_boot)
+    count = np.zeros(n_boot)
+    for j in range(pick.shape[1]):          # slot j of each replicate holds run pick[:, j]
+        for i, g in enumerate(groups):
+            rows = np.nonzero(pick[:, j] == i)[0]
+            if rows.size:
+                total[rows] += g[rng.integers(0, g.size, (rows.size, g.size))].sum(axis=1)
+                count[rows] += g.size
+    return total / count
 
 
 def _groups(x: np.ndarray | Sequence[np.ndarray]) -> list[np.ndarray]:

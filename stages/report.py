@@ -1,0 +1,175 @@
+"""report stage: every run of the experiment -> results/report.md, report.html, figures/, tables/.
+
+Tables I-V beside the paper's numbers (SPEC §6), the SSIM table, the figures of the other stages,
+and a claims section: for each of the paper's claims, whether this project's runs support it,
+contradict it or cannot tell, with the test used (synbench.report.claims). The runs are the
+preset's ``networks`` x ``seeds`` under paths.runs; a missing artifact leaves a gap ("—"), never a
+number. Each output file is written atomically; report.md is written last.
+"""
+from __future__ import annotations
+
+import datetime as _dt
+from pathlib import Path
+
+import pandas as pd
+from omegaconf import DictConfig
+
+import synbench
+from synbench import console
+from synbench.errors import UserError
+from synbench.io import atomic_path, git_revision, refuse_overwrite, write_parquet
+from synbench.metrics.stats import CRASH_TESTS
+from synbench.report import figures as figs
+from synbench.report import tables as T
+from synbench.report.claims import describe_test, evaluate_claims
+from synbench.report.collect import built_counts, label, load_experiment, networks_of
+from synbench.report.html import to_html, to_markdown
+
+ARTIFACTS = ("counts", "history", "evaluate", "episodes", "ssim")
+
+
+def _settings(cfg: DictConfig) -> dict:
+    rc = cfg.report
+    if str(rc.crash_test) not in CRASH_TESTS:
+        raise UserError(f"config key report.crash_test={rc.crash_test!r}; valid: {', '.join(CRASH_TESTS)}")
+    if not 0 < float(rc.alpha) < 1:
+        raise UserError(f"config key report.alpha={rc.alpha}: must lie in (0, 1)")
+    if int(rc.n_boot) < 100:
+        raise UserError(f"config key report.n_boot={rc.n_boot}: need at least 100 replicates")
+    return {"alpha": float(rc.alpha), "crash_test": str(rc.crash_test), "n_boot": int(rc.n_boot),
+            "seed": int(rc.boot_seed), "noisy": float(rc.noisy_level)}
+
+
+def _ssim_levels(data) -> list[float]:
+    lv = {round(float(x), 9) for rs in data.values() for r in rs if r.ssim is not None for x in r.ssim["noise"]}
+    return sorted(lv)
+
+
+def _gaps(data) -> list[str]:
+    out = []
+    for net, runs in data.items():
+        for r in runs:
+            missing = [a for a in ARTIFACTS if getattr(r, a) is None]
+            if not r.dir.is_dir():
+                out.append(f"`{r.dir.name}`: no run folder")
+            elif missing:
+                out.append(f"`{r.dir.name}`: no {', '.join(missing)}")
+            out.extend(r.problems)
+    return out
+
+
+def run(cfg: DictConfig) -> dict:
+    res = Path(cfg.paths.results)
+    refuse_overwrite(res / "report.md", bool(cfg.overwrite))
+    st = _settings(cfg)
+    data = load_experiment(cfg)
+    seasons, levels = T.conditions_of(data)
+    seasons = seasons or ["summer", "winter"]
+    built = {f"{n['model']}-{n['wiring']}{n['size']}": None for n in networks_of(cfg)}
+    for n in networks_of(cfg):
+        net = f"{n['model']}-{n['wiring']}{n['size']}"
+        if not any(r.counts for r in data[net]):
+            built[net] = built_counts(n["model"], n["wiring"], n["size"])
+
+    t1 = T.table1(data, built)
+    t2 = T.table2(data)
+    t3 = T.table3(data, seasons, levels)
+    t4l, t4s = T.table4(data, seasons, st["noisy"], st["n_boot"], st["seed"])
+    t5 = T.table5(data, seasons, st["n_boot"], st["seed"])
+    t6 = T.table_ssim(data, seasons, _ssim_levels(data), st["n_boot"], st["seed"])
+    tests, claims = evaluate_claims(data, st["alpha"], st["crash_test"], st["n_boot"], st["seed"])
+    tables = {"table1": t1[0], "table2": t2[0], "table3": t3[0], "table4_lipschitz": t4l[0],
+              "table4_similarity": t4s[0], "table5": t5[0], "ssim": t6[0], "claim_tests": tests, "claims": claims}
+    for name, df in tables.items():
+        write_parquet(df, res / "tables" / f"{name}.parquet", {"kind": f"report_{name}"})
+
+    fig_dir = res / "figures"
+    shown: list[tuple[Path, str]] = []
+    if bool(cfg.report.figures):
+        for p, cap in ((figs.training_curves(data, fig_dir / "training.png"), "Training and validation loss per epoch"),
+                       (figs.crash_figure(t3[0], fig_dir / "crashes.png"), "Crash likelihood per condition")):
+            if p:
+                shown.append((p, cap))
+        shown += figs.stage_figures(data, fig_dir)
+        mine = {p.name for p, _ in shown}
+        shown += [(p, f"{p.stem} (from another stage)") for p in sorted(fig_dir.glob("*.png")) if p.name not in mine]
+
+    blocks = _document(cfg, st, data, seasons, levels, t1, t2, t3, t4l, t4s, t5, t6, tests, claims, shown, res)
+    if bool(cfg.report.html):
+        with atomic_path(res / "report.html") as tmp:
+            tmp.write_text(to_html(blocks, f"synbench report ({cfg.experiment_name})"))
+    with atomic_path(res / "report.md") as tmp:
+        tmp.write_text(to_markdown(blocks))
+    verdicts = dict(zip(claims["claim"], claims["verdict"]))
+    n_runs = sum(r.dir.is_dir() for rs in data.values() for r in rs)
+    console.out.print(f"[green]report[/] {res / 'report.md'}: {n_runs} runs, {len(shown)} figures, claims "
+                      + ", ".join(f"{k}={v}" for k, v in verdicts.items()))
+    return {"report": str(res / "report.md"), "html": str(res / "report.html") if cfg.report.html else None,
+            "runs": n_runs, "figures": [str(p) for p, _ in shown], "claims": verdicts,
+            "gaps": len(_gaps(data))}
+
+
+def _document(cfg, st, data, seasons, levels, t1, t2, t3, t4l, t4s, t5, t6, tests, claims, shown, res) -> list:
+    alpha = st["alpha"]
+    seeds = sorted({r.seed for rs in data.values() for r in rs})
+    noise_note = ("the level is the standard deviation of Gaussian noise on [0, 1] pixels (lineage code)"
+                  if str(cfg.simulate.get("noise_parameter", "std")) == "std" else
+                  "the level is the variance of Gaussian noise on [0, 1] pixels (the paper's text)")
+    b: list[tuple] = [
+        ("h", 1, f"synbench report — experiment `{cfg.experiment_name}`"),
+        ("p", f"Generated {_dt.datetime.now(_dt.timezone.utc):%Y-%m-%d %H:%M} UTC by synbench {synbench.__version__} "
+              f"(git {git_revision() or 'unknown'}). Networks: {', '.join(label(n) for n in data)}; seeds: "
+              f"{', '.join(map(str, seeds))}. Seasons: {', '.join(seasons)}; noise levels: "
+              f"{', '.join(f'{v:g}' for v in levels) or 'none'} ({noise_note})."),
+        ("p", "Every measured column is computed from this project's own runs; columns marked (paper) are the "
+              "published numbers of Farsang et al., shown for comparison only. Our world (roadsim) is not the "
+              "paper's (VISTA on real recordings), so absolute values differ; the claims section tests the "
+              "paper's orderings on our data."),
+        ("h", 2, "Claims"),
+        ("p", f"Rule: a test supports a claim when its one-sided exact p-value (crashes) is below {alpha:g} or its "
+              f"{1 - alpha:.0%} interval of the difference excludes 0 on the claimed side; it contradicts when the "
+              "same holds in the opposite direction; otherwise we cannot tell. A claim is supported when some test "
+              "supports it and none contradicts (mixed: both). No correction for multiple comparisons."
+              + (" With one seed per network the tests compare trained instances: seed-to-seed variation is not "
+                 "captured and open-loop claims cannot be tested." if len(seeds) < 2 else "")),
+        ("table", claims[["claim", "text", "where", "verdict", "supports", "contradicts", "cannot_tell"]].astype(str), ""),
+    ]
+    rows = []
+    for _, r in tests.iterrows():
+        est = T._f(r["estimate"], 4)
+        iv = f"[{T._f(r['lo'], 4)}, {T._f(r['hi'], 4)}]" if pd.notna(r["lo"]) else T.DASH
+        rows.append({"claim": r["claim"], "test of": describe_test(r), "difference A − B": est, "interval": iv,
+                     "p": T.DASH if pd.isna(r["p"]) else f"{r['p']:.3g}", "n A/B": f"{r['n_a']}/{r['n_b']}",
+                     "test": r["test"], "verdict": r["verdict"], "note": r["note"]})
+    b.append(("table", pd.DataFrame(rows), "Each test of each claim. Crash differences are in likelihood; "
+              "p for bootstrap rows is the bootstrap share of replicates on the wrong side."))
+    b += [
+        ("h", 2, "Table I — network sizes"),
+        ("table", t1[1], "Neurons, synapses and trainable cell parameters counted from the wiring (input and output "
+                         "affine maps excluded, as in the paper)."),
+        ("h", 2, "Table II — open-loop error on held-out roads"),
+        ("table", t2[1], "MSE and weighted MSE (scaled labels, curvature × 1000): mean ± std over seeds "
+                         "[95 % t interval over seeds]. The paper's: 5 models each, validation set."),
+        ("h", 2, "Table III — crash likelihood in closed loop"),
+        ("table", t3[1], "Crashed episodes / episodes pooled over seeds [95 % Wilson interval]; S summer, W winter, "
+                         "column = noise level. The paper: 125 episodes per cell."),
+        ("h", 2, "Table IV — smoothness and trajectory similarity"),
+        ("table", t4l[1], f"Lipschitz constant of the predicted curvature (1/m per s): mean ± std over episodes "
+                          f"[95 % bootstrap interval of the mean], noise-free and at noise {st['noisy']:g}."),
+        ("table", t4s[1], f"Similarity of the trajectory clean vs noise {st['noisy']:g} (Pearson correlation of the "
+                          "driven curvature series): mean ± std over episodes [95 % bootstrap interval]."),
+        ("h", 2, "Table V — neural activity and road curvature"),
+        ("table", t5[1], "Mean over neurons of |Pearson(x_i, road curvature)|, noise-free: mean ± std over episodes "
+                         "[95 % bootstrap interval]."),
+        ("h", 2, "SSIM of saliency under noise (the paper's SSIM figure)"),
+        ("table", t6[1], "SSIM between clean and noisy VisualBackprop maps of the same frame: mean ± std over frames "
+                         "[95 % bootstrap interval]. The paper gives these only as a bar plot."),
+        ("h", 2, "Figures"),
+    ]
+    for p, cap in shown:
+        b.append(("img", str(Path(p).relative_to(res)), cap))
+    if not shown:
+        b.append(("p", "No figures were found or drawn."))
+    gaps = _gaps(data)
+    b += [("h", 2, "Gaps"), ("ul", gaps) if gaps else ("p", "Every run has every artifact.")]
+    return b

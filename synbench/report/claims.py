@@ -1,0 +1,186 @@
+"""The paper's claims, each as statistical tests on this project's runs, with a verdict.
+
+A test compares network A with network B on one metric in the direction the paper claims
+("less": A's value is lower, e.g. fewer crashes, smoother; "greater": higher). Verdicts:
+
+- crash counts (pooled over seeds and the listed conditions): one-sided exact test (Barnard by
+  default, ``report.crash_test``) in the claimed direction -> "supports" if p < alpha; the same
+  test in the opposite direction -> "contradicts" if p < alpha; else "cannot tell".
+- episode / frame metrics: two-level bootstrap interval (seeds, then episodes) of mean(A) - mean(B)
+  at 1 - alpha: "supports" if it excludes 0 on the claimed side, "contradicts" on the other side.
+- open-loop MSE (one value per seed): Welch t interval over seeds; needs >= 2 seeds per network.
+
+A claim holds several tests; it is "supported" if some test supports it and none contradicts,
+"contradicted" if some contradicts and none supports, "mixed" if both, else "cannot tell".
+No multiple-comparison correction is applied: read each p-value / interval on its own.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+import pandas as pd
+
+from synbench.metrics.stats import CRASH_TESTS, bootstrap_diff, welch_interval
+from synbench.report.collect import RunData, label
+from synbench.report.tables import crash_counts, run_values, seed_values
+
+#: metric -> (data source, what it is)
+METRICS = {
+    "crash": ("episodes", "crash likelihood"),
+    "lipschitz": ("episodes", "Lipschitz constant of the output"),
+    "similarity": ("episodes", "trajectory similarity clean vs noisy"),
+    "activity_corr": ("episodes", "mean |corr| of neural activity with road curvature"),
+    "ssim": ("ssim", "SSIM of clean vs noisy saliency"),
+    "mse": ("evaluate", "open-loop MSE"),
+    "wmse": ("evaluate", "open-loop weighted MSE"),
+}
+
+
+@dataclass(frozen=True)
+class Test:
+    metric: str
+    a: str                      # network id, e.g. "ltc-ncp19"
+    b: str
+    direction: str              # "less" | "greater": the paper claims metric(a) <direction> metric(b)
+    noise: tuple | None = None  # noise levels pooled (None: all); "noisy" = every level > 0
+    season: str | None = None   # None: both seasons pooled
+
+
+@dataclass(frozen=True)
+class Claim:
+    id: str
+    text: str                   # the paper's claim, in its words where possible
+    where: str                  # where the paper makes it
+    tests: tuple[Test, ...]
+
+
+NCP_L, FULL_L, NCP_C, NCP_C64, FULL_C = "ltc-ncp19", "ltc-fully19", "ctrnn-ncp19", "ctrnn-ncp64", "ctrnn-fully64"
+NOISY = (0.1,)  # the paper's Table IV / similarity level
+
+
+def _arch(a: str, b: str) -> tuple[Test, ...]:
+    return (Test("crash", a, b, "less"), Test("lipschitz", a, b, "less", NOISY),
+            Test("similarity", a, b, "greater", NOISY), Test("activity_corr", a, b, "greater", (0.0,)),
+            Test("ssim", a, b, "greater"), Test("mse", a, b, "less"))
+
+
+CLAIMS: tuple[Claim, ...] = (
+    Claim("ncp-ltc", "NCP wiring beats fully connected wiring with chemical synapses (LTC NCP-19 vs LTC fully-19)",
+          "abstract, contributions, conclusions", _arch(NCP_L, FULL_L)),
+    Claim("ncp-ctrnn", "NCP wiring beats fully connected wiring with electrical synapses (CT-RNN NCP-64 vs CT-RNN fully-64)",
+          "abstract, contributions, conclusions", _arch(NCP_C64, FULL_C)),
+    Claim("chemical", "Chemical synapses beat electrical synapses in the same wiring (LTC NCP-19 vs CT-RNN NCP-19): "
+          "more robust, more interpretable, smoother", "abstract, conclusions",
+          (Test("crash", NCP_L, NCP_C, "less"), Test("lipschitz", NCP_L, NCP_C, "less", (0.0, 0.1)),
+           Test("similarity", NCP_L, NCP_C, "greater", NOISY), Test("activity_corr", NCP_L, NCP_C, "greater", (0.0,)),
+           Test("ssim", NCP_L, NCP_C, "greater"), Test("wmse", NCP_L, NCP_C, "less"))),
+    Claim("crash-order", "LTCs (either wiring) and NCP CT-RNNs do not crash at noise <= 0.1; CT-RNN fully-64 crashes more",
+          "§V-B, Table III", tuple(Test("crash", n, FULL_C, "less", (0.0, 0.1)) for n in (NCP_L, FULL_L, NCP_C, NCP_C64))),
+    Claim("crash-noise", "The NCP structure keeps crashes lower under the strongest noise (0.2)", "§V-B, Table III",
+          (Test("crash", NCP_L, FULL_L, "less", (0.2,)), Test("crash", NCP_C64, FULL_C, "less", (0.2,)))),
+    Claim("smooth", "LTC networks steer more smoothly than CT-RNNs (lower Lipschitz constant), noise-free and at noise 0.1",
+          "§V-C, Table IV", (Test("lipschitz", NCP_L, NCP_C, "less", (0.0, 0.1)),
+                             Test("lipschitz", FULL_L, FULL_C, "less", (0.0, 0.1)))),
+    Claim("similarity", "LTCs and NCPs keep their trajectory under noise 0.1 best (higher similarity to the clean run)",
+          "Table IV caption", (Test("similarity", NCP_L, NCP_C, "greater", NOISY),
+                               Test("similarity", NCP_L, FULL_L, "greater", NOISY),
+                               Test("similarity", NCP_C64, FULL_C, "greater", NOISY))),
+    Claim("activity", "LTC neurons track road curvature best irrespective of wiring; NCP raises CT-RNN activity "
+          "correlation 1.5-2x over all-to-all", "§V-D, Table V",
+          (Test("activity_corr", NCP_L, NCP_C, "greater", (0.0,)), Test("activity_corr", FULL_L, FULL_C, "greater", (0.0,)),
+           Test("activity_corr", NCP_C64, FULL_C, "greater", (0.0,)), Test("activity_corr", NCP_C, FULL_C, "greater", (0.0,)))),
+    Claim("ssim", "LTC NCP-19 has the most noise-robust attention (highest SSIM of clean vs noisy saliency)",
+          "§V-E, SSIM figure", tuple(Test("ssim", NCP_L, n, "greater") for n in (FULL_L, NCP_C, NCP_C64, FULL_C))),
+    Claim("openloop", "CT-RNN NCP-64 has the lowest MSE; LTC networks the lowest weighted MSE", "§V-A, Table II",
+          tuple(Test("mse", NCP_C64, n, "less") for n in (NCP_L, FULL_L, NCP_C, FULL_C))
+          + (Test("wmse", NCP_L, NCP_C, "less"), Test("wmse", FULL_L, FULL_C, "less"))),
+)
+
+
+def _levels(noise):
+    return None if noise is None else tuple(float(v) for v in noise)
+
+
+def run_test(t: Test, data: dict[str, list[RunData]], alpha: float, crash_test: str, n_boot: int,
+             seed: int) -> dict:
+    """One row of the claims table: estimate, interval or p-value, test used, verdict."""
+    row = {"metric": t.metric, "a": t.a, "b": t.b, "direction": t.direction,
+           "noise": "all" if t.noise is None else ",".join(f"{v:g}" for v in t.noise),
+           "season": t.season or "both", "estimate": math.nan, "lo": math.nan, "hi": math.nan,
+           "p": math.nan, "n_a": 0, "n_b": 0, "test": "", "verdict": "cannot tell", "note": ""}
+    ra, rb = data.get(t.a), data.get(t.b)
+    if ra is None or rb is None:
+        row["note"] = f"{t.a if ra is None else t.b} is not in this experiment"
+        return row
+    if t.metric == "crash":
+        ka, na = crash_counts(ra, t.season, _levels(t.noise))
+        kb, nb = crash_counts(rb, t.season, _levels(t.noise))
+        row.update(n_a=na, n_b=nb, test=f"{crash_test} exact, one-sided")
+        if na == 0 or nb == 0:
+            row["note"] = "no episodes"
+            return row
+        fn = CRASH_TESTS[crash_test]
+        opposite = "greater" if t.direction == "less" else "less"
+        p, q = fn(ka, na, kb, nb, t.direction), fn(ka, na, kb, nb, opposite)
+        row.update(estimate=ka / na - kb / nb, p=p, note=f"{ka}/{na} vs {kb}/{nb} crashed")
+        row["verdict"] = "supports" if p < alpha else "contradicts" if q < alpha else "cannot tell"
+        if ka == 0 and kb == 0:
+            row["note"] += " (no crashes on either side: no power)"
+        return row
+    if t.metric in ("mse", "wmse"):
+        va, vb = seed_values(ra, t.metric), seed_values(rb, t.metric)
+        row.update(n_a=int(va.size), n_b=int(vb.size), test=f"Welch t interval over seeds, {1 - alpha:.0%}")
+        if va.size and vb.size:
+            row["estimate"] = float(va.mean() - vb.mean())
+        if va.size < 2 or vb.size < 2:
+            row["note"] = "needs >= 2 seeds per network"
+            return row
+        lo, hi = welch_interval(va, vb, 1 - alpha)
+    else:
+        source = METRICS[t.metric][0]
+        ga = run_values(ra, t.metric, t.season, _levels(t.noise), source)
+        gb = run_values(rb, t.metric, t.season, _levels(t.noise), source)
+        r = bootstrap_diff(ga, gb, n_boot=n_boot, conf=1 - alpha, seed=seed)
+        row.update(n_a=r["n_a"], n_b=r["n_b"], estimate=r["diff"],
+                   test=f"bootstrap (seeds, then {'frames' if source == 'ssim' else 'episodes'}) {1 - alpha:.0%} interval",
+                   p=r["p_less"] if t.direction == "less" else r["p_greater"])
+        if not (r["n_a"] and r["n_b"]):
+            row["note"] = "no data"
+            return row
+        lo, hi = r["lo"], r["hi"]
+        if t.metric == "activity_corr" and np.isfinite(r["diff"]):
+            ma, mb = np.concatenate(ga).mean(), np.concatenate(gb).mean()
+            row["note"] = f"ratio {ma / mb:.2f}" if mb > 0 else ""
+    row.update(lo=lo, hi=hi)
+    below, above = hi < 0, lo > 0
+    want_below = t.direction == "less"
+    row["verdict"] = ("supports" if (below if want_below else above) else
+                      "contradicts" if (above if want_below else below) else "cannot tell")
+    return row
+
+
+def claim_verdict(verdicts: list[str]) -> str:
+    s, c = "supports" in verdicts, "contradicts" in verdicts
+    return "mixed" if s and c else "supported" if s else "contradicted" if c else "cannot tell"
+
+
+def evaluate_claims(data: dict[str, list[RunData]], alpha: float = 0.05, crash_test: str = "barnard",
+                    n_boot: int = 2000, seed: int = 0) -> tuple[pd.DataFrame, pd.DataFrame]:
+    """(per-test rows, per-claim summary) for every claim in CLAIMS."""
+    tests, claims = [], []
+    for c in CLAIMS:
+        rows = [{"claim": c.id, **run_test(t, data, alpha, crash_test, n_boot, seed)} for t in c.tests]
+        tests.extend(rows)
+        v = [r["verdict"] for r in rows]
+        claims.append({"claim": c.id, "text": c.text, "where": c.where, "verdict": claim_verdict(v),
+                       "supports": v.count("supports"), "contradicts": v.count("contradicts"),
+                       "cannot_tell": v.count("cannot tell")})
+    return pd.DataFrame(tests), pd.DataFrame(claims)
+
+
+def describe_test(r: dict) -> str:
+    """One line: 'LTC NCP-19 < LTC fully-19 on crash likelihood (noise all)'."""
+    op = "<" if r["direction"] == "less" else ">"
+    return f"{label(r['a'])} {op} {label(r['b'])}: {METRICS[r['metric']][1]} (noise {r['noise']}, {r['season']})"

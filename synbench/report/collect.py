@@ -1,0 +1,136 @@
+"""Find and read the artifacts of every (network, seed) run of an experiment, for the report.
+
+Nothing here computes a statistic: it only gathers what train, evaluate, simulate and ssim wrote
+(see CONTRIBUTING.md, "Artifacts"), so that a missing or unreadable artifact shows as a gap in a
+table ("—") and a "cannot tell" claim, never as a number.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import pandas as pd
+from omegaconf import DictConfig
+
+from synbench.errors import UserError
+from synbench.io import read_parquet
+from synbench.report.paper import NETWORKS
+
+
+def network_id(model: str, wiring: str, size: int) -> str:
+    """``ltc-ncp19``: the run name without the seed (config.yaml's run_name pattern)."""
+    return f"{model}-{wiring}{int(size)}"
+
+
+def run_name(model: str, wiring: str, size: int, seed: int) -> str:
+    """The default run folder name, as conf/config.yaml builds it: ``<model>-<wiring><size>-s<seed>``."""
+    return f"{network_id(model, wiring, size)}-s{int(seed)}"
+
+
+def label(net: str) -> str:
+    """Human label: the paper's for its five networks (``LTC NCP-19``), else ``sltc ncp-19``."""
+    if net in NETWORKS:
+        return NETWORKS[net][0]
+    model, rest = net.split("-", 1)
+    wiring = rest.rstrip("0123456789")
+    return f"{model} {wiring}-{rest[len(wiring):]}"
+
+
+def networks_of(cfg: DictConfig) -> list[dict]:
+    """cfg.networks (the experiment preset) as [{"model", "wiring", "size"}, ...] with checked keys."""
+    nets = cfg.get("networks")
+    if not nets:
+        raise UserError("config key networks is empty or missing (set it in conf/experiment/<preset>.yaml)")
+    out = []
+    for i, n in enumerate(nets):
+        missing = [k for k in ("model", "wiring", "size") if k not in n]
+        if missing:
+            raise UserError(f"config key networks[{i}]: missing {', '.join(missing)}")
+        out.append({"model": str(n["model"]), "wiring": str(n["wiring"]), "size": int(n["size"])})
+    return out
+
+
+def seeds_of(cfg: DictConfig) -> list[int]:
+    seeds = cfg.get("seeds")
+    if not seeds:
+        raise UserError("config key seeds is empty or missing (set it in conf/experiment/<preset>.yaml)")
+    return [int(s) for s in seeds]
+
+
+@dataclass
+class RunData:
+    """What one training run left behind; None where an artifact is missing."""
+    net: str
+    seed: int
+    dir: Path
+    counts: dict | None = None
+    history: pd.DataFrame | None = None
+    evaluate: pd.DataFrame | None = None
+    episodes: pd.DataFrame | None = None      # simulate/episodes.parquet
+    conditions: pd.DataFrame | None = None    # simulate/conditions.parquet
+    ssim: pd.DataFrame | None = None          # saliency/ssim.parquet
+    problems: list[str] = field(default_factory=list)
+
+
+def _maybe(path: Path, problems: list[str]) -> pd.DataFrame | None:
+    if not path.exists():
+        return None
+    try:
+        return read_parquet(path)
+    except UserError as e:  # unreadable: reported in the report's notes, not fatal
+        problems.append(str(e))
+        return None
+
+
+def _counts(run_dir: Path, problems: list[str]) -> dict | None:
+    ckpt = run_dir / "checkpoint.pt"
+    if not ckpt.exists():
+        return None
+    try:
+        import torch
+        obj = torch.load(ckpt, map_location="cpu", weights_only=False)
+        return dict(obj["counts"]) if isinstance(obj, dict) and "counts" in obj else None
+    except Exception as e:  # noqa: BLE001 - a broken checkpoint is a gap in Table I, named in the notes
+        problems.append(f"{ckpt}: unreadable checkpoint ({type(e).__name__})")
+        return None
+
+
+def load_run(runs_root: Path, model: str, wiring: str, size: int, seed: int) -> RunData:
+    d = Path(runs_root) / run_name(model, wiring, size, seed)
+    r = RunData(network_id(model, wiring, size), seed, d)
+    r.counts = _counts(d, r.problems)
+    r.history = _maybe(d / "history.parquet", r.problems)
+    r.evaluate = _maybe(d / "evaluate.parquet", r.problems)
+    r.episodes = _maybe(d / "simulate" / "episodes.parquet", r.problems)
+    r.conditions = _maybe(d / "simulate" / "conditions.parquet", r.problems)
+    r.ssim = _maybe(d / "saliency" / "ssim.parquet", r.problems)
+    return r
+
+
+def load_experiment(cfg: DictConfig) -> dict[str, list[RunData]]:
+    """{network id: [RunData per seed]} in the preset's network order."""
+    out: dict[str, list[RunData]] = {}
+    for n in networks_of(cfg):
+        net = network_id(**n)
+        out[net] = [load_run(Path(cfg.paths.runs), n["model"], n["wiring"], n["size"], s) for s in seeds_of(cfg)]
+    return out
+
+
+def built_counts(model: str, wiring: str, size: int) -> dict | None:
+    """Table I counts from the neurons wing's build_network (no training needed); None if unavailable.
+
+    Reads conf/model/<model>.yaml and conf/wiring/<wiring>.yaml directly (a full compose per network
+    costs seconds); falls back to compose when a group file has its own defaults list.
+    """
+    try:
+        from omegaconf import OmegaConf
+
+        from synbench.config import CONF_DIR, compose
+        from synbench.neurons import build_network
+        mc, wc = OmegaConf.load(CONF_DIR / "model" / f"{model}.yaml"), OmegaConf.load(CONF_DIR / "wiring" / f"{wiring}.yaml")
+        if "defaults" in mc or "defaults" in wc:
+            c = compose([f"model={model}", f"wiring={wiring}", f"size={size}"])
+            mc, wc = c.model, c.wiring
+        return dict(build_network(mc, wc, size=int(size), seed=0).counts())
+    except Exception:  # noqa: BLE001 - Table I then shows the gap
+        return None

@@ -1,0 +1,242 @@
+"""Tables I-V (and the SSIM table of the paper's SSIM figure) from the runs, beside the paper's.
+
+Each ``tableN`` returns (numeric DataFrame for results/tables/*.parquet, display DataFrame of
+strings for report.md). Measured columns come from the runs only; paper columns from
+synbench.report.paper only. Conventions, as in the paper: Table II is mean ± std over trained
+seeds (95 % Student-t interval over seeds); Tables IV-V and SSIM pool the episodes (frames) of all
+seeds: mean ± std over episodes, 95 % two-level bootstrap interval of the mean (seeds, then
+episodes); Table III pools crashes over seeds with a 95 % Wilson interval.
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pandas as pd
+
+from synbench.metrics.stats import bootstrap_mean_ci, mean_std, t_interval, wilson_interval
+from synbench.report import paper
+from synbench.report.collect import RunData, label
+
+DASH = "—"
+SEASON_ABBR = {"summer": "S", "winter": "W"}
+
+
+def _f(v: float, digits: int = 3) -> str:
+    return DASH if v is None or not np.isfinite(v) else f"{v:.{digits}f}"
+
+
+def cell(mean: float, std: float = math.nan, lo: float = math.nan, hi: float = math.nan, digits: int = 3) -> str:
+    """``0.173 ± 0.021 [0.150, 0.196]``, leaving out what is NaN; ``—`` when there is no mean."""
+    if mean is None or not np.isfinite(mean):
+        return DASH
+    s = _f(mean, digits)
+    if np.isfinite(std):
+        s += f" ± {_f(std, digits)}"
+    if np.isfinite(lo) and np.isfinite(hi):
+        s += f" [{_f(lo, digits)}, {_f(hi, digits)}]"
+    return s
+
+
+def paper_cell(v, digits: int = 3) -> str:
+    if v is None:
+        return DASH
+    return f"{v[0]:.{digits}f} ± {v[1]:.{digits}f}" if isinstance(v, tuple) else f"{v:.{digits}f}"
+
+
+def _noise_eq(col: pd.Series, level: float) -> pd.Series:
+    return np.isclose(col.astype(float), float(level), atol=1e-9)
+
+
+def run_values(runs: list[RunData], metric: str, season: str | None, noise: float | None,
+               source: str = "episodes") -> list[np.ndarray]:
+    """Per-run arrays of ``metric`` (episodes.parquet or ssim.parquet rows), filtered by season/noise.
+
+    ``season``/``noise`` None keeps every season/level; noise may also be a tuple of levels.
+    """
+    out = []
+    for r in runs:
+        df = getattr(r, source)
+        if df is None or metric not in df.columns:
+            continue
+        m = np.ones(len(df), dtype=bool)
+        if season is not None:
+            m &= (df["season"].astype(str) == season).to_numpy()
+        if noise is not None:
+            levels = noise if isinstance(noise, (tuple, list)) else (noise,)
+            m &= np.logical_or.reduce([_noise_eq(df["noise"], lv) for lv in levels])
+        v = df.loc[m, metric].to_numpy(dtype=float)
+        if v.size:
+            out.append(v)
+    return out
+
+
+def pooled_stats(groups: list[np.ndarray], n_boot: int, seed: int) -> dict:
+    """mean, std (over pooled values), bootstrap CI of the mean, n and seeds."""
+    if not groups:
+        return {"mean": math.nan, "std": math.nan, "lo": math.nan, "hi": math.nan, "n": 0, "seeds": 0}
+    allv = np.concatenate(groups)
+    allv = allv[np.isfinite(allv)]
+    m, lo, hi = bootstrap_mean_ci(groups, n_boot=n_boot, seed=seed)
+    return {"mean": m, "std": mean_std(allv)[1], "lo": lo, "hi": hi, "n": int(allv.size), "seeds": len(groups)}
+
+
+def crash_counts(runs: list[RunData], season: str | None, noise) -> tuple[int, int]:
+    """(crashed episodes, episodes) pooled over seeds; from episodes.parquet, else conditions.parquet."""
+    k = n = 0
+    for r in runs:
+        if r.episodes is not None and "crashed" in r.episodes.columns:
+            v = run_values([r], "crashed", season, noise)
+            if v:
+                k += int(np.sum(v[0] > 0.5))
+                n += int(v[0].size)
+        elif r.conditions is not None:
+            c = r.conditions
+            m = np.ones(len(c), dtype=bool)
+            if season is not None:
+                m &= (c["season"].astype(str) == season).to_numpy()
+            if noise is not None:
+                levels = noise if isinstance(noise, (tuple, list)) else (noise,)
+                m &= np.logical_or.reduce([_noise_eq(c["noise"], lv) for lv in levels])
+            k += int(c.loc[m, "crashes"].sum())
+            n += int(c.loc[m, "episodes"].sum())
+    return k, n
+
+
+def conditions_of(data: dict[str, list[RunData]]) -> tuple[list[str], list[float]]:
+    """Seasons and noise levels present in any run's episodes/conditions (sorted; summer first)."""
+    seasons, levels = set(), set()
+    for runs in data.values():
+        for r in runs:
+            for df in (r.episodes, r.conditions):
+                if df is not None and {"season", "noise"} <= set(df.columns):
+                    seasons.update(df["season"].astype(str))
+                    levels.update(round(float(x), 9) for x in df["noise"])
+    order = {"summer": 0, "winter": 1}
+    return sorted(seasons, key=lambda s: (order.get(s, 2), s)), sorted(levels)
+
+
+# ------------------------------------------------------------------------------ Table I
+def table1(data: dict[str, list[RunData]], built: dict[str, dict | None]) -> tuple[pd.DataFrame, pd.DataFrame]:
+    """Neurons, synapses and cell parameters: from the trained checkpoint, else from build_network."""
+    rows = []
+    for net, runs in data.items():
+        counts = next((r.counts for r in runs if r.counts), None)
+        src = "checkpoint" if counts else ("built" if built.get(net) else None)
+        counts = counts or built.get(net) or {}
+        p = paper.TABLE1.get(net, {})
+        rows.append({"network": net, "label": label(net), "source": src,
+                     **{k: counts.get(k) for k in ("neurons", "synapses", "params")},
+                     **{f"paper_{k}": p.get(k) for k in ("neurons", "synapses", "params")}})
+    num = pd.DataFrame(rows)
+    disp = pd.DataFrame({"network": num["label"]})
+    for k in ("neurons", "synapses", "params"):
+        disp[k] = [DASH if v is None or pd.isna(v) else str(int(v)) for v in num[k]]
+        disp[f"{k} (paper)"] = [DASH if v is None or pd.isna(v) else str(int(v)) for v in num[f"paper_{k}"]]
+    return num, disp
+
+
+# ------------------------------------------------------------------------------ Table II
+def openloop(ev: pd.DataFrame) -> tuple[float, float]:
+    """(MSE, weighted MSE) of one run over all seasons: the 'all' row if present, else the
+    frame-weighted mean of the season rows (exact for MSE; for wMSE exact only when the seasons'
+    weight sums are proportional to their frame counts)."""
+    if "all" in set(ev["season"].astype(str)):
+        row = ev[ev["season"].astype(str) == "all"].iloc[0]
+        return float(row["mse"]), float(row["wmse"])
+    w = ev["n_frames"].to_numpy(dtype=float)
+    return float(np.sum(w * ev["mse"]) / w.sum()), float(np.sum(w * ev["wmse"]) / w.sum())
+
+
+def seed_values(runs: list[RunData], which: str) -> np.ndarray:
+    """Per-seed open-loop figure ``which`` in {"mse", "wmse"}."""
+    vals = [openloop(r.evaluate)[0 if which == "mse" else 1] for r in runs
+            if r.evaluate is not None and len(r.evaluate)]
+    return np.asarray(vals, dtype=float)
+
+
+def table2(data: dict[str, list[RunData]]) -> tuple[pd.DataFrame, pd.DataFrame]:
+    rows = []
+    for net, runs in data.items():
+        row = {"network": net, "label": label(net)}
+        for k in ("mse", "wmse"):
+            v = seed_values(runs, k)
+            m, s = mean_std(v)
+            lo, hi = t_interval(v)
+            p = paper.TABLE2.get(net, {}).get(k, (math.nan, math.nan))
+            row.update({f"{k}_mean": m, f"{k}_std": s, f"{k}_lo": lo, f"{k}_hi": hi, "seeds": int(v.size),
+                        f"paper_{k}_mean": p[0], f"paper_{k}_std": p[1]})
+        rows.append(row)
+    num = pd.DataFrame(rows)
+    disp = pd.DataFrame({"network": num["label"], "seeds": num["seeds"].astype(str)})
+    for k, name in (("mse", "MSE"), ("wmse", "weighted MSE")):
+        d = 3 if k == "mse" else 4
+        disp[name] = [cell(r[f"{k}_mean"], r[f"{k}_std"], r[f"{k}_lo"], r[f"{k}_hi"], d) for _, r in num.iterrows()]
+        disp[f"{name} (paper)"] = [paper_cell(paper.TABLE2[n][k]) if n in paper.TABLE2 else DASH for n in num["network"]]
+    return num, disp
+
+
+# ------------------------------------------------------------------------------ Table III
+def table3(data, seasons, levels) -> tuple[pd.DataFrame, pd.DataFrame]:
+    rows = []
+    for net, runs in data.items():
+        for lv in levels:
+            for s in seasons:
+                k, n = crash_counts(runs, s, lv)
+                lo, hi = wilson_interval(k, n) if n else (math.nan, math.nan)
+                rows.append({"network": net, "season": s, "noise": lv, "crashes": k, "episodes": n,
+                             "rate": k / n if n else math.nan, "wilson_lo": lo, "wilson_hi": hi,
+                             "paper_rate": paper.TABLE3.get(net, {}).get((s, lv), math.nan)})
+    num = pd.DataFrame(rows)
+    disp = pd.DataFrame({"network": [label(n) for n in data]})
+    for lv in levels:
+        for s in seasons:
+            sub = num[(num.season == s) & np.isclose(num.noise, lv)].set_index("network")
+            col = f"{SEASON_ABBR.get(s, s)} {lv:g}"
+            disp[col] = [DASH if sub.loc[n, "episodes"] == 0 else
+                         f"{sub.loc[n, 'rate']:.2f} ({sub.loc[n, 'crashes']}/{sub.loc[n, 'episodes']}) "
+                         f"[{sub.loc[n, 'wilson_lo']:.2f}, {sub.loc[n, 'wilson_hi']:.2f}]" for n in data]
+            disp[f"{col} (paper)"] = [_f(sub.loc[n, "paper_rate"], 2) for n in data]
+    return num, disp
+
+
+# ------------------------------------------------------------------------------ Tables IV, V, SSIM
+def metric_table(data, metric: str, conds: list[tuple[str, float]], paper_vals: dict, source: str,
+                 digits: int, n_boot: int, seed: int) -> tuple[pd.DataFrame, pd.DataFrame]:
+    """One column pair (ours, paper) per (season, noise) in ``conds`` for ``metric``."""
+    rows = []
+    for net, runs in data.items():
+        for s, lv in conds:
+            st = pooled_stats(run_values(runs, metric, s, lv, source), n_boot, seed)
+            pv = paper_vals.get(net, {}).get((s, lv))
+            rows.append({"network": net, "metric": metric, "season": s, "noise": lv, **st,
+                         "paper_mean": pv[0] if pv else math.nan, "paper_std": pv[1] if pv else math.nan})
+    num = pd.DataFrame(rows)
+    disp = pd.DataFrame({"network": [label(n) for n in data]})
+    for s, lv in conds:
+        sub = num[(num.season == s) & np.isclose(num.noise, lv)].set_index("network")
+        col = f"{SEASON_ABBR.get(s, s)} {lv:g}"
+        disp[col] = [cell(sub.loc[n, "mean"], sub.loc[n, "std"], sub.loc[n, "lo"], sub.loc[n, "hi"], digits)
+                     for n in data]
+        disp[f"{col} (paper)"] = [paper_cell(paper_vals.get(n, {}).get((s, lv)), digits) if paper_vals.get(n) else DASH
+                                  for n in data]
+    return num, disp
+
+
+def table4(data, seasons, noisy: float, n_boot: int, seed: int):
+    lip = metric_table(data, "lipschitz", [(s, lv) for lv in (0.0, noisy) for s in seasons],
+                       paper.TABLE4_LIPSCHITZ, "episodes", 4, n_boot, seed)
+    sim = metric_table(data, "similarity", [(s, noisy) for s in seasons], paper.TABLE4_SIMILARITY,
+                       "episodes", 3, n_boot, seed)
+    return lip, sim
+
+
+def table5(data, seasons, n_boot: int, seed: int):
+    pv = {n: {(s, 0.0): v for s, v in d.items()} for n, d in paper.TABLE5.items()}
+    return metric_table(data, "activity_corr", [(s, 0.0) for s in seasons], pv, "episodes", 3, n_boot, seed)
+
+
+def table_ssim(data, seasons, levels, n_boot: int, seed: int):
+    """SSIM of clean vs noisy saliency per frame (the paper shows it only as a figure: no paper column)."""
+    conds = [(s, lv) for lv in levels if lv > 0 for s in seasons]
+    return metric_table(data, "ssim", conds, {}, "ssim", 3, n_boot, seed)

@@ -1,0 +1,158 @@
+"""report stage on fake artifacts whose statistics are known by construction."""
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from conftest import last_json, run_cli
+from synbench.config import compose
+from synbench.io import read_parquet, write_parquet
+from synbench.metrics.stats import wilson_interval
+from synbench.report import paper
+
+NETS = list(paper.NETWORKS)
+N_EP = 40  # episodes per (season, noise) per seed
+#: designed crash counts per seed at (noise 0, 0.1, 0.2), both seasons alike
+CRASHES = {"ltc-ncp19": (0, 0, 0), "ltc-fully19": (0, 0, 1), "ctrnn-ncp19": (0, 0, 2),
+           "ctrnn-ncp64": (0, 0, 0), "ctrnn-fully64": (0, 6, 25)}
+#: designed per-episode Lipschitz level (LTC NCP-19 is *rougher* than LTC fully-19: a contradiction)
+LIP = {"ltc-ncp19": 0.030, "ltc-fully19": 0.010, "ctrnn-ncp19": 0.031, "ctrnn-ncp64": 0.02, "ctrnn-fully64": 0.02}
+MSE = {"ltc-ncp19": (0.5, 0.7)}  # per seed; others 0.3, 0.31
+
+
+def _episodes(net: str, seed: int) -> pd.DataFrame:
+    rng = np.random.default_rng(hash((net, seed)) % 2**32)
+    rows = []
+    for season in ("summer", "winter"):
+        for j, noise in enumerate((0.0, 0.1, 0.2)):
+            k = CRASHES[net][j]
+            for e in range(N_EP):
+                rows.append({"season": season, "noise": noise, "episode": e, "crashed": e < k, "steps": 100,
+                             "time_s": 10.0, "distance_m": 100.0, "seed": seed,
+                             "lipschitz": LIP[net] + 0.001 * rng.standard_normal(),
+                             "similarity": 0.9 + 0.01 * rng.standard_normal(),    # same law for all: no claim
+                             "position_gap_m": 0.1, "activity_corr": (0.6 if net.startswith("ltc") else 0.3)
+                             + 0.02 * rng.standard_normal()})
+    return pd.DataFrame(rows)
+
+
+def make_runs(root: Path, seeds=(0, 1)) -> None:
+    for net in NETS:
+        for seed in seeds:
+            d = root / "runs" / f"{net}-s{seed}"
+            write_parquet(pd.DataFrame({"epoch": [0, 1, 2], "train_loss": [3.0, 2.0, 1.5], "val_loss": [3.5, 2.5, 2.0],
+                                        "val_wmse": [4.0, 3.0, 2.5], "lr": [1e-3, 5e-4, 0.0], "seconds": [1.0] * 3}),
+                          d / "history.parquet")
+            mse = MSE.get(net, (0.3, 0.31))[seed]
+            write_parquet(pd.DataFrame({"season": ["summer", "winter"], "mse": [mse, mse], "wmse": [2 * mse, 2 * mse],
+                                        "n_frames": [100, 300]}), d / "evaluate.parquet")
+            write_parquet(_episodes(net, seed), d / "simulate" / "episodes.parquet")
+            ssim = 0.9 if net == "ltc-ncp19" else 0.5
+            write_parquet(pd.DataFrame({"season": ["summer", "winter"] * 10, "noise": [0.1] * 20, "frame": range(20),
+                                        "ssim": ssim + 0.01 * np.sin(np.arange(20))}), d / "saliency" / "ssim.parquet")
+
+
+def _report(root: Path, *extra: str) -> dict:
+    from synbench.stages import report
+    return report.run(compose(["experiment=smoke", "seeds=[0,1]", f"root={root}", *extra]))
+
+
+def test_report_tables_and_claims(root):
+    make_runs(root)
+    out = _report(root, "report.n_boot=400")
+    res = root / "results"
+    md = (res / "report.md").read_text()
+    assert (res / "report.html").read_text().startswith("<!doctype html>")
+    assert "Table III" in md and "Claims" in md
+
+    t2 = read_parquet(res / "tables" / "table2.parquet").set_index("network")
+    assert t2.loc["ltc-ncp19", "mse_mean"] == pytest.approx(0.6)
+    assert t2.loc["ltc-ncp19", "mse_std"] == pytest.approx(np.std([0.5, 0.7], ddof=1))
+    assert t2.loc["ltc-ncp19", "paper_mse_mean"] == paper.TABLE2["ltc-ncp19"]["mse"][0]
+    assert "0.600 ± 0.141" in md
+
+    t3 = read_parquet(res / "tables" / "table3.parquet")
+    row = t3[(t3.network == "ctrnn-fully64") & (t3.season == "winter") & np.isclose(t3.noise, 0.2)].iloc[0]
+    assert (row.crashes, row.episodes) == (50, 80)  # 25 per seed, 2 seeds
+    assert (row.wilson_lo, row.wilson_hi) == pytest.approx(wilson_interval(50, 80))
+    assert row.paper_rate == paper.TABLE3["ctrnn-fully64"][("winter", 0.2)]
+
+    tests = read_parquet(res / "tables" / "claim_tests.parquet")
+
+    def verdict(claim, metric, a, b):
+        r = tests[(tests.claim == claim) & (tests.metric == metric) & (tests.a == a) & (tests.b == b)]
+        assert len(r) == 1
+        return r.iloc[0]
+
+    assert verdict("crash-noise", "crash", "ctrnn-ncp64", "ctrnn-fully64").verdict == "supports"
+    # 0/160 vs 4/160 at noise 0.2 (both seasons, 2 seeds): Barnard on the pooled table (test_stats checks it)
+    from synbench.metrics.stats import barnard_exact
+    r = verdict("crash-noise", "crash", "ltc-ncp19", "ltc-fully19")
+    ref = barnard_exact(0, 160, 4, 160, "less")
+    assert (r.n_a, r.n_b) == (160, 160) and r.p == pytest.approx(ref, rel=1e-4)
+    assert r.verdict == ("supports" if ref < 0.05 else "cannot tell")
+    r = verdict("crash-order", "crash", "ltc-ncp19", "ctrnn-fully64")   # 0/320 vs 24/320 at noise <= 0.1
+    assert r.verdict == "supports" and r.estimate == pytest.approx(-24 / 320)
+    assert verdict("ncp-ltc", "lipschitz", "ltc-ncp19", "ltc-fully19").verdict == "contradicts"
+    assert verdict("ncp-ltc", "similarity", "ltc-ncp19", "ltc-fully19").verdict == "cannot tell"
+    assert verdict("ssim", "ssim", "ltc-ncp19", "ctrnn-fully64").verdict == "supports"
+    r = verdict("ncp-ltc", "mse", "ltc-ncp19", "ltc-fully19")     # seeds (0.5, 0.7) vs (0.3, 0.31)
+    from scipy.stats import ttest_ind
+    ci = ttest_ind([0.5, 0.7], [0.3, 0.31], equal_var=False).confidence_interval(0.95)
+    assert (r.lo, r.hi) == pytest.approx((ci.low, ci.high)) and r.estimate == pytest.approx(0.295)
+    assert r.verdict == ("contradicts" if ci.low > 0 else "cannot tell")
+    act = verdict("activity", "activity_corr", "ltc-fully19", "ctrnn-fully64")
+    assert act.verdict == "supports" and act.estimate == pytest.approx(0.3, abs=0.01)
+    claims = read_parquet(res / "tables" / "claims.parquet").set_index("claim")
+    assert claims.loc["ncp-ltc", "verdict"] == "mixed"       # SSIM supports, Lipschitz contradicts
+    assert claims.loc["ssim", "verdict"] == "supported"
+    assert out["claims"]["ssim"] == "supported" and out["runs"] == 10
+    assert (res / "figures" / "training.png").exists() and (res / "figures" / "crashes.png").exists()
+
+
+def test_paper_numbers_never_in_measured_columns(root):
+    # only LTC NCP-19 has runs: every other network's measured cells must be gaps, its paper cells filled
+    make_runs(root)
+    for net in NETS[1:]:
+        for s in (0, 1):
+            import shutil
+            shutil.rmtree(root / "runs" / f"{net}-s{s}")
+    _report(root, "report.n_boot=200")
+    res = root / "results"
+    t4 = read_parquet(res / "tables" / "table4_lipschitz.parquet")
+    other = t4[t4.network != "ltc-ncp19"]
+    assert other["mean"].isna().all() and other["paper_mean"].notna().all()
+    t5 = read_parquet(res / "tables" / "table5.parquet")
+    assert t5[t5.network == "ctrnn-ncp19"]["mean"].isna().all()
+    md = (res / "report.md").read_text()
+    assert "`ltc-fully19-s1`: no run folder" in md   # the gaps section names the missing runs
+    t2 = read_parquet(res / "tables" / "table2.parquet").set_index("network")
+    assert math.isnan(t2.loc["ctrnn-ncp64", "mse_mean"]) and t2.loc["ctrnn-ncp64", "paper_mse_mean"] == 0.163
+
+
+def test_report_refuses_overwrite_and_cli_errors(root):
+    make_runs(root, seeds=(0,))
+    r = run_cli("report", "experiment=smoke", f"root={root}", "report.n_boot=200", "--json")
+    assert r.returncode == 0, r.stderr
+    assert last_json(r.stdout)["runs"] == 5
+    r = run_cli("report", "experiment=smoke", f"root={root}")
+    assert r.returncode == 2 and "overwrite" in r.stderr
+    r = run_cli("report", "experiment=smoke", f"root={root}", "--overwrite", "report.crash_test=chi2")
+    assert r.returncode == 2 and "report.crash_test" in r.stderr and "barnard" in r.stderr
+    assert len(r.stderr.strip().splitlines()) == 1
+
+
+def test_table1_counts_from_wiring_match_paper(root):
+    pytest.importorskip("synbench.neurons")
+    _report(root, "report.n_boot=200")
+    t1 = read_parquet(root / "results" / "tables" / "table1.parquet").set_index("network")
+    if t1["params"].isna().all():
+        pytest.skip("build_network unavailable")
+    for net, p in paper.TABLE1.items():
+        assert (t1.loc[net, "neurons"], t1.loc[net, "synapses"], t1.loc[net, "params"]) == \
+               (p["neurons"], p["synapses"], p["params"]), net
+    assert math.isnan(read_parquet(root / "results" / "tables" / "table2.parquet")["mse_mean"].iloc[0])
