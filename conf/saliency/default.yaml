@@ -3,7 +3,7 @@ variant: ncp2020              # VisualBackprop variant: ncp2020 (NCP-2020 code) 
 frames: 16                    # test frames sampled per season (the same frames for every run)
 seasons: [summer, winter]     # seasons sampled; the PNG grids put them in this order, top to bottom
 noise_levels: [0.0, 0.1, 0.2] # camera noise levels; 0.0 (the clean twin) is required for SSIM
-noise_parameter: ${simulate.noise_parameter}   # std | variance: how a level gives the Gaussian's std (as simulate)
+noise_parameter: ${oc.select:simulate.noise_parameter,std}   # std | variance: level -> Gaussian std (default: as simulate)
 source: roadsim               # frames from: roadsim (test roads, expert-driven) | dataset (a recording's test split)
 sample_seed: 0                # seed of the frame sample (roads, spawns); the noise uses the run's seed, as simulate
 warmup_steps: 25              # roadsim: expert control steps after spawn before the frame is taken
