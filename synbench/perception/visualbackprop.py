@@ -11,7 +11,8 @@ Two variants, chosen by name from :data:`VARIANTS`:
     levels = [ReLU1 .. ReLU5] averaged over channels (no per-channel scaling); the deepest mean is
     scaled up by a transposed convolution with an all-ones kernel of that layer's kernel size,
     stride and padding, multiplied into the next shallower mean, and so on down to the input; the
-    result is min-max scaled to [0, 1].
+    result is min-max scaled to [0, 1]. Its masks carry the deconvolution's checkerboard (a 5-wide
+    kernel at stride 2 covers alternate pixels 3 and 2 times): that is the method, not a bug.
 
 Bilinear resizing is ``F.interpolate(mode="bilinear", align_corners=False)``: half-pixel centres,
 the same sampling as OpenCV's ``INTER_LINEAR`` and TensorFlow 2's ``tf.image.resize`` when
