@@ -32,6 +32,10 @@ video:
 vista:
   min_speed_mps: 2.5         # frames slower than this are dropped (VISTA does the same), m/s
   max_curvature: 0.3333      # frames with |yaw_rate/speed| >= this are dropped (VISTA: 1/3), 1/m
+trace:                       # `synbench export-trace`: data/<name>/frames.parquet -> VISTA trace folders
+  out: null                  # output folder (null: <paths.data>/<name>-vista); one trace per episode inside
+  episodes: null             # episode ids to export (null: all)
+  split: null                # export only episodes of this split: train | val | test (null: any)
 ncp_h5:
   images_key: camera_front   # h5 dataset of uint8 (N, H, W, 3) frames
   time_key: timestamp        # h5 dataset of timestamps, s
