@@ -196,16 +196,20 @@ class RoadPack:
     def project(self, x: np.ndarray, y: np.ndarray, s_guess: np.ndarray, iters: int = 6):
         """Frenet (s, d) of one world point per road, (N,) each, by foot-point iteration from s_guess.
 
-        Each iteration snaps s to the nearest sample and adds the tangential part of the offset; the
-        chord error of a sample cell is kappa * ds^2 / 8 < 1e-4 m for the presets.
+        Each iteration snaps s to the nearest sample and adds the tangential part of the offset
+        (divided by 1 - kappa d on the last one); the centreline's deviation from a sample's tangent
+        within half a cell is kappa * ds^2 / 8 < 1e-4 m for the presets.
         """
         rows = np.arange(len(self.count))
         s = np.asarray(s_guess, dtype=np.float64)
         for _ in range(iters):
             i = np.clip(np.floor(s / self.ds + 0.5).astype(np.int64), 0, self.count - 1)
             dx, dy = x - self.cx[rows, i], y - self.cy[rows, i]
-            s = i * self.ds + dx * self.cos_h[rows, i] + dy * self.sin_h[rows, i]
-        return s, -dx * self.sin_h[rows, i] + dy * self.cos_h[rows, i]
+            t = dx * self.cos_h[rows, i] + dy * self.sin_h[rows, i]
+            s = i * self.ds + t
+        d = -dx * self.sin_h[rows, i] + dy * self.cos_h[rows, i]
+        # a point d off the centreline moves (1 - kappa d) m per metre of s: undo that on the last step
+        return i * self.ds + t / (1 - self.kappa[rows, i] * d), d
 
     def nearest_s(self, x: np.ndarray, y: np.ndarray) -> np.ndarray:
         """Arc length of the nearest centreline sample of each road to (x[n], y[n]) (global search), m."""

@@ -1,0 +1,15 @@
+"""`synbench bench sim --json` reports its figures (no timed assertions: speed is for the bench itself)."""
+from tests.conftest import last_json, run_cli
+
+
+def test_bench_sim_reports_render_and_closed_loop_figures(root):
+    r = run_cli("bench", "sim", f"root={root}", "experiment=smoke", "bench.repeats=2",
+                "roadsim.bench.batch=3", "roadsim.bench.steps=2", "roadsim.bench.resolutions=[[16,40],[20,48]]", "--json")
+    assert r.returncode == 0, r.stderr
+    out = last_json(r.stdout)
+    assert [(row["height"], row["width"]) for row in out["render"]] == [(16, 40), (20, 48)]
+    for row in out["render"]:
+        assert all(row[f"{be}_frames_per_s"] > 0 for be in out["backends"])
+    cl = out["closed_loop"]
+    assert (cl["height"], cl["width"], cl["cars"]) == (20, 48, 3)
+    assert cl["car_steps_per_s"] > 0 and cl["car_steps_per_cpu_s"] > 0 and cl["crashed"] == 0
