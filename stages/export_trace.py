@@ -1,7 +1,7 @@
 """export-trace stage: a frames dataset (a roadsim recording) -> VISTA 2 trace folders, one per episode.
 
 Reads data/<name>/frames.parquet (name = data.name or <source>-<season>); writes
-<data.trace.out or paths.data/<name>-vista>/episode_NNNN/ with camera_front.avi (MJPG),
+<data.trace.out or paths.data/<name>-vista>/episode_NNNN/ with camera_front.avi (data.trace.codec),
 camera_front.csv, speed.csv, imu.csv and params.xml (see synbench.data.vista_trace), so the same
 world can be driven in VISTA (``sim=vista``) or read back with ``source=vista``.
 """
@@ -15,7 +15,7 @@ from omegaconf import DictConfig
 from synbench import console
 from synbench.data.vista_trace import write_trace
 from synbench.errors import UserError
-from synbench.io import atomic_path, read_frames, refuse_overwrite, write_json, provenance
+from synbench.io import atomic_path, provenance, read_frames, read_parquet, refuse_overwrite, write_json
 from synbench.paths import dataset_dir, dataset_name
 
 INTRINSICS = ("fx", "fy", "cx", "cy", "height_m", "pitch_rad")
@@ -39,7 +39,6 @@ def run(cfg: DictConfig) -> dict:
             raise UserError(f"data.trace.episodes: episode {missing[0]} is not in {src}")
         episodes = want
     if tc.get("split") is not None:
-        from synbench.io import read_parquet
         eps = read_parquet(src.parent / "episodes.parquet")
         keep = set(eps.loc[eps["split"] == str(tc.split), "episode"].astype(int))
         episodes = [e for e in episodes if e in keep]
@@ -59,9 +58,9 @@ def run(cfg: DictConfig) -> dict:
                                 ">= 0.2 s")
             folder = tmp / f"episode_{e:04d}"
             write_trace(folder, images[rows], t, df["speed"].to_numpy()[rows], df["curvature"].to_numpy()[rows],
-                        {k: float(intr[k]) for k in INTRINSICS}, fps=1.0 / float(np.median(dt)))
+                        {k: float(intr[k]) for k in INTRINSICS}, fps=1.0 / float(np.median(dt)), codec=str(tc.codec))
             written.append(folder.name)
         write_json({"source": str(src), "episodes": episodes, **provenance(cfg)}, tmp / "export.json")
     console.out.print(f"[green]exported[/] {len(written)} VISTA traces -> {out}")
     return {"traces": str(out), "episodes": len(written), "frames": int(df["episode"].isin(episodes).sum()),
-            "codec": "MJPG"}
+            "codec": str(tc.codec)}

@@ -79,6 +79,15 @@ def test_export_selects_split_and_refuses_gaps(tmp_path):
     assert "0.2 s" in str(e.value)
 
 
+def test_lossless_codec_round_trip_is_exact(tmp_path):
+    from synbench.stages import export_trace
+    crafted_dataset(tmp_path)
+    export_trace.run(compose([f"root={tmp_path}", "data.name=rec", "data.trace.codec=FFV1"]))
+    rec = get_reader("vista")(compose(["source=vista", f"path={tmp_path / 'data' / 'rec-vista' / 'episode_0000'}",
+                                       "data.size=null"]))
+    assert np.array_equal(rec.images, np.stack([fx.frame(i) for i in range(12)]))
+
+
 def test_vista_quaternion_gives_the_pitched_ground_normal():
     for pitch in (0.0, 0.05, 0.1047):
         n = ground_normal(np.array(quaternion_for_pitch(pitch)))

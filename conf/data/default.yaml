@@ -36,6 +36,7 @@ trace:                       # `synbench export-trace`: data/<name>/frames.parqu
   out: null                  # output folder (null: <paths.data>/<name>-vista); one trace per episode inside
   episodes: null             # episode ids to export (null: all)
   split: null                # export only episodes of this split: train | val | test (null: any)
+  codec: MJPG                # camera_front.avi codec: MJPG (VISTA's usual, lossy) | FFV1 (lossless)
 ncp_h5:
   images_key: camera_front   # h5 dataset of uint8 (N, H, W, 3) frames
   time_key: timestamp        # h5 dataset of timestamps, s

@@ -1,7 +1,8 @@
 """VISTA 2 trace folders: write one from frames, parse its params.xml.
 
 Layout (what vista 2.0.6 reads, see REFERENCES.md):
-  camera_front.avi   the frames (MJPG here: cv2 writes and reads it back, and VISTA's ffmpeg opens it)
+  camera_front.avi   the frames: MJPG (default; lossy, a few grey levels) or FFV1 (lossless); cv2 writes
+                     and reads both back here, and VISTA's ffmpeg decodes both
   camera_front.csv   header ``frame_num,timestamp``, then one row per frame, frame numbers 0..N-1
   speed.csv          ``t,speed`` rows (s, m/s), no header
   imu.csv            no header, 7 columns: t, then zeros except column 6 = yaw rate (rad/s)
@@ -22,6 +23,7 @@ import numpy as np
 from synbench.errors import UserError
 
 CAMERA = "camera_front"
+CODECS = ("MJPG", "FFV1")
 
 
 def quaternion_for_pitch(pitch_rad: float) -> tuple[float, float, float, float]:
@@ -85,14 +87,16 @@ def read_params(path: Path) -> dict:
 
 
 def write_trace(folder: Path, images: np.ndarray, t: np.ndarray, speed: np.ndarray, curvature: np.ndarray,
-                intr: dict, fps: float) -> None:
+                intr: dict, fps: float, codec: str = "MJPG") -> None:
     """Write one trace: images uint8 (N, H, W, 3) RGB; t (N,) s (gap-free, increasing); speed (N,) m/s;
     curvature (N,) 1/m (written as yaw rate = curvature * speed); intr at this resolution."""
+    if codec not in CODECS:
+        raise UserError(f"data.trace.codec={codec!r} is not valid; valid: {', '.join(CODECS)}")
     n, h, w, _ = images.shape
     folder.mkdir(parents=True, exist_ok=True)
-    vw = cv2.VideoWriter(str(folder / f"{CAMERA}.avi"), cv2.VideoWriter_fourcc(*"MJPG"), float(fps), (w, h))
+    vw = cv2.VideoWriter(str(folder / f"{CAMERA}.avi"), cv2.VideoWriter_fourcc(*codec), float(fps), (w, h))
     if not vw.isOpened():
-        raise RuntimeError("cv2.VideoWriter cannot open an MJPG .avi here")
+        raise RuntimeError(f"cv2.VideoWriter cannot open a {codec} .avi here")
     for img in images:
         vw.write(np.ascontiguousarray(img[:, :, ::-1]))
     vw.release()
