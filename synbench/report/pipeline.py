@@ -1,0 +1,208 @@
+"""The job graph of ``synbench reproduce`` (and of dvc.yaml): which stage runs with which overrides,
+what it writes, and whether an existing output is complete and still valid.
+
+An output is *valid* when every file of it exists and reads, it is newer than every input (as
+make decides), and — where the stage stores the config it ran with — the config keys that shape
+it equal the ones the job would run with. Valid outputs are skipped; stale or broken ones are
+rebuilt with overwrite=true; an interrupted training run is resumed.
+"""
+from __future__ import annotations
+
+import json
+import re
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from omegaconf import DictConfig, OmegaConf
+
+from synbench.errors import UserError
+from synbench.io import read_meta
+from synbench.report.collect import network_id, networks_of, run_name, seeds_of
+
+STAGE_ORDER = ("ingest", "augment", "render", "wiring", "train", "evaluate", "simulate", "saliency", "ssim", "report")
+SEASONS = ("summer", "winter")
+#: keys a job sets itself, or that never change what a stage writes: not passed through from reproduce
+JOB_KEYS = ("model", "wiring", "size", "seed", "season", "run_name", "checkpoint", "overwrite", "resume", "cli",
+            "networks", "seeds", "experiment_name", "reproduce", "noise")
+#: config keys whose stored value must equal the job's for an output to count as valid
+SHAPING = {
+    "ingest": ("source", "season", "seed", "roadsim", "data"),
+    "augment": ("source", "season", "seed", "roadsim", "data", "augment"),
+    "train": ("model", "wiring", "size", "seed", "season", "source", "data", "train"),
+    "simulate": ("model", "wiring", "size", "seed", "simulate", "sim", "roadsim"),
+    "saliency": ("seed", "saliency"),
+}
+VOLATILE = {"train": ("progress",)}  # keys inside a shaping group that do not change the output
+
+
+@dataclass
+class Job:
+    stage: str
+    name: str                       # e.g. "train ltc-ncp19-s0"
+    overrides: tuple[str, ...]      # job-specific overrides (after experiment= and the pass-through ones)
+    outputs: tuple[Path, ...]       # files that must all exist
+    inputs: tuple[Path, ...] = ()   # files the outputs must be newer than
+    config_file: Path | None = None  # where the stage stored the config it ran with
+    always: bool = False            # rerun every time (the report: cheap, depends on everything)
+    extra: dict[str, Any] = field(default_factory=dict)
+
+
+def format_value(v: Any) -> str:
+    """A Python value as a Hydra override value (strings quoted unless plainly safe)."""
+    if v is None:
+        return "null"
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    if isinstance(v, (int, float)):
+        return repr(v)
+    if isinstance(v, (list, tuple)):
+        return "[" + ",".join(format_value(x) for x in v) + "]"
+    if isinstance(v, dict):
+        return "{" + ",".join(f"{k}:{format_value(x)}" for k, x in v.items()) + "}"
+    s = str(v)
+    plain = re.fullmatch(r"[A-Za-z_/.][A-Za-z0-9_./:+-]*", s) and s.lower() not in ("true", "false", "null", "none")
+    return s if plain else "'" + s.replace("\\", "\\\\").replace("'", "\\'") + "'"
+
+
+def _flatten(d: Any, prefix: str = "") -> dict[str, Any]:
+    if not isinstance(d, dict):
+        return {prefix: d}
+    out: dict[str, Any] = {}
+    for k, v in d.items():
+        key = f"{prefix}.{k}" if prefix else str(k)
+        out.update(_flatten(v, key) if isinstance(v, dict) else {key: v})
+    return out
+
+
+def passthrough_overrides(cfg: DictConfig | dict, base: DictConfig | dict) -> list[str]:
+    """Overrides that turn ``base`` (the plain preset) into ``cfg`` (what the user asked for), leaving
+    out the keys each job sets itself (JOB_KEYS) and keys ``base`` does not have."""
+    a = _flatten(cfg if isinstance(cfg, dict) else OmegaConf.to_container(cfg, resolve=True))
+    b = _flatten(base if isinstance(base, dict) else OmegaConf.to_container(base, resolve=True))
+    out = []
+    for k, v in a.items():
+        if k.split(".")[0] in JOB_KEYS or k not in b or b[k] == v:
+            continue
+        out.append(f"{k}={format_value(v)}")
+    return out
+
+
+def plan(cfg: DictConfig) -> list[Job]:
+    """Every job of the experiment, in stage order, for the stages listed in cfg.reproduce.stages."""
+    stages = [str(s) for s in cfg.reproduce.stages]
+    bad = [s for s in stages if s not in STAGE_ORDER]
+    if bad:
+        raise UserError(f"config key reproduce.stages: unknown stage {bad[0]!r}; valid: {', '.join(STAGE_ORDER)}")
+    data, runs, res = Path(cfg.paths.data), Path(cfg.paths.runs), Path(cfg.paths.results)
+    src = str(cfg.source)
+    nets = networks_of(cfg)
+    seeds = seeds_of(cfg)
+    aug = "augment" in stages and bool(cfg.train.use_augmented)
+    frames = [data / f"{src}-{s}" / "frames.parquet" for s in SEASONS]
+    train_inputs = frames + ([data / f"{src}-{s}-aug" / "frames.parquet" for s in SEASONS] if aug else [])
+    jobs: list[Job] = []
+    for stage in [s for s in STAGE_ORDER if s in stages]:
+        if stage == "ingest":
+            for s in SEASONS:
+                d = data / f"{src}-{s}"
+                jobs.append(Job(stage, f"ingest {src}-{s}", (f"season={s}",), (d / "frames.parquet", d / "episodes.parquet"),
+                                config_file=d / "frames.parquet"))
+        elif stage == "augment":
+            for s in SEASONS:
+                d = data / f"{src}-{s}-aug"
+                jobs.append(Job(stage, f"augment {src}-{s}", (f"season={s}",), (d / "frames.parquet",),
+                                (data / f"{src}-{s}" / "frames.parquet",), config_file=d / "frames.parquet"))
+        elif stage == "render":
+            jobs.append(Job(stage, "render roadsim", (), (res / "figures" / "roadsim_contact_sheet.png",
+                                                        res / "figures" / "roadsim_birdseye.png")))
+        elif stage == "wiring":
+            for n in nets:
+                net = network_id(**n)
+                jobs.append(Job(stage, f"wiring {net}", _net(n, seeds[0]), (res / "figures" / f"wiring-{n['model']}-{n['wiring']}{n['size']}.png",)))
+        elif stage == "report":
+            jobs.append(Job("report", "report", (), (res / "report.md",), always=True))
+        else:
+            for n in nets:
+                for seed in seeds:
+                    jobs.append(_run_job(stage, n, seed, runs / run_name(**n, seed=seed), train_inputs))
+    return jobs
+
+
+def _net(n: dict, seed: int) -> tuple[str, ...]:
+    return (f"model={n['model']}", f"wiring={n['wiring']}", f"size={n['size']}", f"seed={seed}")
+
+
+def _run_job(stage: str, n: dict, seed: int, d: Path, train_inputs: list[Path]) -> Job:
+    ov = _net(n, seed) + ("season=all",)
+    name = f"{stage} {d.name}"
+    ckpt = d / "checkpoint.pt"
+    if stage == "train":
+        return Job(stage, name, ov, (ckpt, d / "history.parquet", d / "metrics.json"), tuple(train_inputs),
+                   config_file=ckpt, extra={"last": d / "last.pt"})
+    if stage == "evaluate":
+        return Job(stage, name, ov, (d / "evaluate.parquet",), (ckpt,))
+    if stage == "simulate":
+        s = d / "simulate"
+        return Job(stage, name, ov, (s / "episodes.parquet", s / "conditions.parquet", s / "summary.json"), (ckpt,),
+                   config_file=s / "summary.json")
+    if stage == "saliency":
+        return Job(stage, name, ov, (d / "saliency" / "saliency.parquet",), (ckpt,), config_file=d / "saliency" / "saliency.parquet")
+    if stage == "ssim":
+        return Job(stage, name, ov, (d / "saliency" / "ssim.parquet",), (d / "saliency" / "saliency.parquet",))
+    raise ValueError(stage)
+
+
+def stored_config(path: Path) -> dict | None:
+    """The resolved config a stage stored with its output (Parquet metadata, summary.json, checkpoint)."""
+    if path.suffix == ".parquet":
+        return read_meta(path).get("config")
+    if path.suffix == ".json":
+        return json.loads(path.read_text()).get("config")
+    if path.suffix == ".pt":
+        import torch
+        obj = torch.load(path, map_location="cpu", weights_only=False)
+        return obj.get("config") if isinstance(obj, dict) else None
+    return None
+
+
+def _shaping(stage: str, c: dict) -> dict:
+    out = {k: c.get(k) for k in SHAPING[stage]}
+    for group, keys in VOLATILE.items():
+        if isinstance(out.get(group), dict):
+            out[group] = {k: v for k, v in out[group].items() if k not in keys}
+    return out
+
+
+def status(job: Job, cfg: DictConfig) -> tuple[str, str]:
+    """("skip" | "run" | "rerun" | "resume", why) for ``job`` run with the composed ``cfg``."""
+    if job.always:
+        return "rerun" if job.outputs[0].exists() else "run", "always rebuilt"
+    missing = [p for p in job.outputs if not p.exists()]
+    if missing:
+        if job.stage == "train" and job.extra["last"].exists():
+            return "resume", "interrupted run (last.pt without metrics.json)"
+        return ("rerun" if len(missing) < len(job.outputs) else "run"), f"no {missing[0].name}"
+    for p in job.outputs:
+        if p.suffix == ".parquet":
+            try:
+                read_meta(p)
+            except UserError:
+                return "rerun", f"{p.name} unreadable"
+    newest_in = max((p.stat().st_mtime for p in job.inputs if p.exists()), default=0.0)
+    oldest_out = min(p.stat().st_mtime for p in job.outputs)
+    if newest_in > oldest_out:
+        return "rerun", "older than its inputs"
+    if job.config_file is not None and job.stage in SHAPING:
+        try:
+            stored = stored_config(job.config_file)
+        except Exception:  # noqa: BLE001
+            return "rerun", f"{job.config_file.name} unreadable"
+        if stored is not None:
+            want = _shaping(job.stage, OmegaConf.to_container(cfg, resolve=True))
+            have = _shaping(job.stage, stored)
+            diff = [k for k in want if json.dumps(want[k], sort_keys=True, default=str) !=
+                    json.dumps(have.get(k), sort_keys=True, default=str)]
+            if diff:
+                return "rerun", f"config changed ({', '.join(diff)})"
+    return "skip", "complete and valid"
