@@ -236,3 +236,105 @@ def test_cli_ingest_writes_frames(tmp_path):
     images, df, meta = read_frames(tmp_path / "data" / "ud" / "frames.parquet")
     assert images.shape == (5, 20, 30, 3) and meta["camera"]["height_m"] == 1.4
     assert (tmp_path / "data" / "ud" / "episodes.parquet").is_file()
+
+
+# ------------------------------------------------------- the same failures in the other layouts
+def _edit_line(path, i, fn):
+    lines = path.read_text().splitlines()
+    lines[i] = fn(lines[i])
+    path.write_text("\n".join(lines) + "\n")
+
+
+def _swap(path, i, j):
+    lines = path.read_text().splitlines()
+    lines[i], lines[j] = lines[j], lines[i]
+    path.write_text("\n".join(lines) + "\n")
+
+
+def test_out_of_order_interpolated(tmp_path):
+    fx.interpolated(tmp_path, n=4)
+    _swap(tmp_path / "interpolated.csv", 3, 5)          # centre rows of frames 1 and 2
+    refuse("udacity", tmp_path, "interpolated.csv", "row 6:", "out of order", "on row 4")
+
+
+def test_out_of_order_driving_log(tmp_path):
+    fx.driving_log(tmp_path, n=4, header=False)
+    _swap(tmp_path / "driving_log.csv", 1, 2)
+    refuse("udacity", tmp_path, "row 3:", "out of order")
+
+
+def test_out_of_order_vista(tmp_path):
+    fx.vista_trace(tmp_path, n=5)
+    _edit_line(tmp_path / "camera_front.csv", 3, lambda l: l.split(",")[0] + ",99.0")
+    refuse("vista", tmp_path, "camera_front.csv", "row 5:", "out of order", "99.0")
+
+
+def test_out_of_order_h5(tmp_path):
+    import h5py
+    path = fx.ncp_h5(tmp_path / "a.h5", n=5)
+    with h5py.File(path, "a") as f:
+        f["timestamp"][3] = 1.0
+    refuse("ncp_h5", path, "timestamp", "index 3", "out of order")
+
+
+@pytest.mark.parametrize("file, col", [("speed.csv", 1), ("imu.csv", 6)])
+def test_nan_in_vista_series(tmp_path, file, col):
+    fx.vista_trace(tmp_path, n=5)
+
+    def put_nan(line):
+        parts = line.split(",")
+        parts[col] = "nan"
+        return ",".join(parts)
+    _edit_line(tmp_path / file, 2, put_nan)
+    refuse("vista", tmp_path, file, "row 3", f"column {col}")
+
+
+def test_missing_column_vista(tmp_path):
+    fx.vista_trace(tmp_path, n=5)
+    csv = tmp_path / "camera_front.csv"
+    csv.write_text(csv.read_text().replace("frame_num,timestamp", "frame,timestamp"))
+    refuse("vista", tmp_path, "camera_front.csv", "missing column 'frame_num'")
+
+
+def test_truncated_vista_video(tmp_path):
+    fx.vista_trace(tmp_path, n=6)
+    avi = tmp_path / "camera_front.avi"
+    avi.write_bytes(avi.read_bytes()[: avi.stat().st_size // 2])
+    refuse("vista", tmp_path, "camera_front.avi", "truncated")
+
+
+def test_unreadable_video(tmp_path):
+    path = fx.video(tmp_path, n=4)
+    path.write_bytes(b"not a video at all")
+    refuse("video", path, "drive.avi")
+
+
+@pytest.mark.parametrize("layout", ["driving_log", "vista", "h5"])
+def test_empty_in_each_layout(tmp_path, layout):
+    if layout == "driving_log":
+        (tmp_path / "driving_log.csv").write_text("center,left,right,steering,throttle,brake,speed\n")
+        refuse("udacity", tmp_path, "driving_log.csv", "empty")
+    elif layout == "vista":
+        fx.vista_trace(tmp_path, n=3)
+        (tmp_path / "camera_front.csv").write_text("frame_num,timestamp\n")
+        refuse("vista", tmp_path, "camera_front.csv", "empty")
+    else:
+        import h5py
+        with h5py.File(tmp_path / "a.h5", "w") as f:
+            f["camera_front"] = np.zeros((0, 4, 4, 3), np.uint8)
+            f["timestamp"] = np.zeros(0)
+            f["inverse_r"] = np.zeros(0)
+        refuse("ncp_h5", tmp_path / "a.h5", "empty")
+
+
+def test_mixed_sizes_interpolated(tmp_path):
+    fx.interpolated(tmp_path, n=3)
+    img = sorted((tmp_path / "center").glob("*.jpg"))[2]
+    fx.save_jpeg(img, fx.frame(2, w=fx.W - 4))
+    refuse("udacity", tmp_path, "interpolated.csv", "row 6", "mixed image sizes")
+
+
+def test_missing_path_and_bad_crop(tmp_path):
+    refuse("video", tmp_path / "nope.avi", "no such file")
+    path = fx.video(tmp_path, n=3)
+    refuse("video", path, "data.crop", "does not fit", extra=["data.crop=[0,0,100,10]"])

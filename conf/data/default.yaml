@@ -2,7 +2,7 @@
 name: null              # dataset folder under paths.data (null: <source>-<season>)
 season: other           # season label written for real recordings: summer | winter | other
 crop: null              # [x0, y0, x1, y1] box in raw pixels (x1, y1 exclusive) cut before resizing; null = whole frame
-size: [66, 200]         # [H, W] of the stored frames after crop+resize (the head's input); null = keep the crop size
+size: ["${roadsim.camera.height}", "${roadsim.camera.width}"]   # [H, W] after crop+resize: the head's input, by default roadsim's camera (so sim-trained policies fit); null = keep the crop size
 interpolation: area     # resize filter: area | linear | cubic | nearest
 val_fraction: 0.2       # fraction of episodes (whole segments) held out as split=val
 max_gap_s: 0.5          # a timestamp gap longer than this (s) starts a new episode
