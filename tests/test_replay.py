@@ -133,3 +133,34 @@ def test_stage_replays_a_recording_with_real_view_synthesis(root, monkeypatch):
     np.testing.assert_allclose(spawn["min"], spawn["max"], atol=1e-9)
     assert (spawn["max"].abs() <= 0.5).all() and spawn["max"].abs().max() > 0
     assert out["conditions"][0]["crashes"] == 0
+
+
+def test_split_filter_uses_episodes_parquet(root, monkeypatch):
+    import synbench.policy
+    from synbench.io import read_parquet, write_parquet
+    from synbench.stages import simulate
+
+    images, cols = straight_recording(n=30, episodes=3)
+    p = root / "rec" / "frames.parquet"
+    write_frames(p, images, cols, {"camera": INTR})
+    write_parquet(pd.DataFrame({"episode": [0, 1, 2], "split": ["train", "val", "val"]}), p.with_name("episodes.parquet"))
+    monkeypatch.setattr(synbench.policy, "load_policy", lambda path, device="cpu": ConstPolicy(0.0))
+    ov = [f"root={root}", "sim=replay", f"sim.path={p}", "sim.segment_seconds=10.0", "simulate.noise_levels=[0.0]",
+          "device=cpu", "simulate.figures=false"]
+    simulate.run(compose(ov + ["sim.split=val"]))
+    steps = read_parquet(root / "runs" / "ltc-ncp19-s0" / "simulate" / "steps.parquet")
+    assert steps["episode"].nunique() == 2 and len(steps) == 2 * 29
+    with pytest.raises(UserError, match="no episode has split 'test'"):
+        simulate.run(compose(ov + ["sim.split=test", "overwrite=true"]))
+
+
+def test_interleaved_episodes_are_refused(root):
+    from synbench.sim.replay import replay_worlds
+
+    images, cols = straight_recording(n=10, episodes=2)
+    order = np.r_[0:5, 10:15, 5:10, 15:20]            # episode 0, 1, 0, 1
+    cols = {k: (np.asarray(v)[order] if np.ndim(v) else v) for k, v in cols.items()}
+    p = root / "frames.parquet"
+    write_frames(p, images[order], cols, {"camera": INTR})
+    with pytest.raises(UserError, match="episode 0: rows are not contiguous"):
+        next(replay_worlds(compose(["sim=replay", f"sim.path={p}"]), (H, W), [0.0]))

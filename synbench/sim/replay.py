@@ -138,16 +138,32 @@ def segments_of(df, n_frames: int, season: str):
     return out
 
 
+def _only_split(df, frames_path, split: str):
+    """Rows of the episodes that episodes.parquet (beside frames.parquet) puts in ``split``."""
+    from pathlib import Path
+
+    from synbench.io import read_parquet
+    ep_path = Path(frames_path).with_name("episodes.parquet")
+    eps = read_parquet(ep_path, columns=["episode", "split"])
+    keep = set(eps.loc[eps["split"] == split, "episode"])
+    if not keep:
+        raise UserError(f"{ep_path}: no episode has split {split!r} (sim.split)")
+    return df[df["episode"].isin(keep)]
+
+
 def replay_worlds(cfg, input_size, noise_levels):
     """sim=replay backend: one ReplayWorld per season of the recording, segments x noise groups."""
     from synbench.paths import dataset_dir
 
     path = cfg.sim.path or dataset_dir(cfg) / "frames.parquet"
     images, df, intr, dt = load_recording(path, input_size)
-    df = df.sort_values(["episode", "frame"], kind="stable")
-    if not df.index.equals(df.index.sort_values()):
-        raise UserError(f"{path}: rows must be ordered by episode and frame (as ingest writes them)")
+    for ep, d in df.groupby("episode", sort=False):   # segments are row ranges: episodes must be contiguous
+        if d.index[-1] - d.index[0] + 1 != len(d) or (np.diff(d["frame"].to_numpy()) <= 0).any():
+            raise UserError(f"{path}: episode {ep}: rows are not contiguous in frame order (as ingest writes them)")
+    # rec is indexed by the file's row number (= the image row); segments keep those numbers
     rec = {c: df[c].to_numpy(dtype=np.float64) for c in POSE}
+    if cfg.sim.get("split"):
+        df = _only_split(df, path, str(cfg.sim.split))
     seg_frames = max(2, int(round(float(cfg.sim.segment_seconds) / dt)) + 1)
     seasons = [s for s in dict.fromkeys(df["season"]) if s in set(cfg.simulate.seasons)] or list(dict.fromkeys(df["season"]))
     g = len(noise_levels)
