@@ -138,3 +138,16 @@ def test_vista_backend_needs_traces():
     from synbench.sim.vista_adapter import vista_worlds
     with pytest.raises(UserError, match="sim.traces"):
         next(vista_worlds(compose(["sim=vista"]), (H, W), [0.0]))
+
+
+def test_numpy_shims_for_vista(monkeypatch):
+    from synbench.sim.vista_adapter import numpy_shims
+    monkeypatch.setattr(np, "fromstring", np.fromstring)      # undone after the test
+    if not hasattr(np, "int"):
+        monkeypatch.setattr(np, "int", None, raising=False)
+        monkeypatch.delattr(np, "int", raising=False)
+    numpy_shims()
+    raw = np.arange(4, dtype=np.int32).tobytes()
+    np.testing.assert_array_equal(np.fromstring(raw, dtype=np.int32), [0, 1, 2, 3])
+    np.testing.assert_array_equal(np.fromstring("1 2 3", dtype=int, sep=" "), [1, 2, 3])
+    assert np.int is int

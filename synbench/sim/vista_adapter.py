@@ -25,9 +25,31 @@ from synbench.errors import UserError
 from synbench.sim.worlds import WorldSpec, episode_steps, spawn_offsets
 
 
+def numpy_shims() -> None:
+    """VISTA 2.0.6 and ffio were written for numpy < 1.24: give them ``np.int`` and a binary-mode
+    ``np.fromstring`` (-> ``np.frombuffer``). Applied only on the sim=vista path, before import."""
+    if not hasattr(np, "int"):
+        np.int = int  # type: ignore[attr-defined]
+    if not getattr(np.fromstring, "_synbench_shim", False):
+        original = np.fromstring
+
+        def fromstring(string, dtype=float, count=-1, *, sep="", **kw):
+            if sep == "":
+                return np.frombuffer(string, dtype=dtype, count=count).copy()
+            return original(string, dtype=dtype, count=count, sep=sep, **kw)
+
+        fromstring._synbench_shim = True  # type: ignore[attr-defined]
+        np.fromstring = fromstring
+
+
 def vista_missing() -> str | None:
     """None if ``import vista`` works, else the one-line reason to skip."""
+    import importlib.util
+    if importlib.util.find_spec("vista") is None:    # not installed: no shims, no environment changes
+        return ("VISTA is not importable (no module named 'vista'); install the optional extra "
+                "`pip install synbench[vista]` (needs ffmpeg, PYOPENGL_PLATFORM=egl, numpy<1.24 or shims)")
     os.environ.setdefault("PYOPENGL_PLATFORM", "egl")   # must be set before pyrender is imported
+    numpy_shims()
     try:
         import vista  # noqa: F401
     except Exception as e:  # noqa: BLE001 - any failure to import means "not usable here"
