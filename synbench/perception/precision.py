@@ -65,7 +65,7 @@ def cpu_bf16(cpuinfo: str | Path = "/proc/cpuinfo") -> tuple[bool, str]:
         return True, f"CPU has {'+'.join(found)}"
     if _onednn_bf16():
         return True, "oneDNN reports native bf16"
-    return False, f"CPU lacks {' and '.join(BF16_CPU_FLAGS)} (bf16 would be emulated, slower than fp32)"
+    return False, f"CPU lacks {' and '.join(BF16_CPU_FLAGS)}: bf16 would be emulated, slower than fp32"
 
 
 @dataclass(frozen=True)
