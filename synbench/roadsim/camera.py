@@ -67,6 +67,11 @@ class GroundRays:
     elev: np.ndarray
     azim: np.ndarray
 
+    @cached_property
+    def inv_dist(self) -> np.ndarray:
+        """(G,) 1 / dist, 1/m."""
+        return 1.0 / self.dist
+
     @classmethod
     def of(cls, cam: Camera) -> "GroundRays":
         f = cam.fx

@@ -31,6 +31,10 @@ TRACK_W = 0.35         # half width of a wheel track, m
 FAR = 1.0e4            # lateral offset given to pixels whose foot point did not converge, m
 ITERS = 3              # foot-point iterations per pixel
 TREE_SCALE = TREES / (2 * np.pi)
+# reciprocals: the per-pixel code multiplies (a division costs several multiplies); both backends
+# use the very same constants, so they still agree bit for bit
+INV_TEXEL, INV_FINE = 1.0 / TEXEL, 1.0 / FINE_TEXEL
+INV_PERIOD, INV_DASH, INV_TRACK, INV_SNOW_EDGE = 1.0 / DASH_PERIOD, 1.0 / DASH_ON, 1.0 / TRACK_W, 1.0 / 0.12
 
 
 def geometry(road_cfg) -> np.ndarray:
@@ -88,8 +92,9 @@ def _render_numpy(out, rays, look, pack, geom, px, py, yaw, s_hint, rows):
     s = s_hint[:, None] + gx
     r = rows[:, None]
     hi = pack.count[rows][:, None] - 1
+    inv_ds = 1.0 / pack.ds
     for _ in range(ITERS):
-        i = np.minimum(np.maximum(np.floor(s / pack.ds + 0.5).astype(np.int64), 0), hi)
+        i = np.minimum(np.maximum(np.floor(s * inv_ds + 0.5).astype(np.int64), 0), hi)
         row = pack.table[r, i]
         dx = wx - row[..., 0]
         dy = wy - row[..., 1]
@@ -100,33 +105,33 @@ def _render_numpy(out, rays, look, pack, geom, px, py, yaw, s_hint, rows):
     d = np.where(np.abs(t) > pack.ds, FAR, d)
     # |cos| of the angle between the viewing ray and the road normal: lines seen edge-on alias
     # with the (long) depth footprint, lines seen across with the lateral one
-    q = np.abs((-(wx - px[:, None])) * sh + (wy - py[:, None]) * ch) / rays.dist[None, :]
+    q = np.abs((-(wx - px[:, None])) * sh + (wy - py[:, None]) * ch) * rays.inv_dist[None, :]
 
     fl, fd = rays.fp_lat[None, :], rays.fp_depth[None, :]
     kn = look.knobs
-    tx = np.floor(wx / TEXEL).astype(np.int64) & (TEX - 1)
-    ty = np.floor(wy / TEXEL).astype(np.int64) & (TEX - 1)
+    tx = np.floor(wx * INV_TEXEL).astype(np.int64) & (TEX - 1)
+    ty = np.floor(wy * INV_TEXEL).astype(np.int64) & (TEX - 1)
     nf = look.tex[ty, tx]
-    wm = _clip01(fd / 0.4)
+    wm = _clip01(fd * 2.5)
     nv = nf * (1.0 - wm) + look.tex_low[ty, tx] * wm
     dark = _clip01((nv - kn[2]) * 8.0)
-    fx = np.floor(wx / FINE_TEXEL).astype(np.int64) & (FINE - 1)
-    fy = np.floor(wy / FINE_TEXEL).astype(np.int64) & (FINE - 1)
-    nr = 0.5 + (look.fine[fy, fx] - 0.5) * (1.0 - _clip01(fd / 0.2))
+    fx = np.floor(wx * INV_FINE).astype(np.int64) & (FINE - 1)
+    fy = np.floor(wy * INV_FINE).astype(np.int64) & (FINE - 1)
+    nr = 0.5 + (look.fine[fy, fx] - 0.5) * (1.0 - _clip01(fd * 5.0))
     ad = np.abs(d)
-    aa = np.maximum(np.maximum(fl, fd * q), 1e-3)
-    fade = np.minimum(1.0, LINE_W / aa)
-    cov_e = _clip01((LINE_W * 0.5 - np.abs(ad - geom[1])) / aa + 0.5) * fade
-    sm = s - DASH_PERIOD * np.floor(s / DASH_PERIOD)
-    wf = _clip01(fd / DASH_ON)
+    ia = 1.0 / np.maximum(np.maximum(fl, fd * q), 1e-3)
+    fade = np.minimum(1.0, LINE_W * ia)
+    cov_e = _clip01((LINE_W * 0.5 - np.abs(ad - geom[1])) * ia + 0.5) * fade
+    sm = s - DASH_PERIOD * np.floor(s * INV_PERIOD)
+    wf = _clip01(fd * INV_DASH)
     dash = np.where(sm < DASH_ON, 1.0, 0.0) * (1.0 - wf) + (DASH_ON / DASH_PERIOD) * wf
-    cov_c = _clip01((LINE_W * 0.5 - ad) / aa + 0.5) * fade * dash
+    cov_c = _clip01((LINE_W * 0.5 - ad) * ia + 0.5) * fade * dash
     cov = np.maximum(cov_e, cov_c) * (1.0 - kn[3] * _clip01((nr - 0.35) * 3.0))
-    snow_sh = kn[4] * _clip01((ad - (geom[1] - 0.45 + 0.8 * (nf - 0.5))) / 0.12 + 0.5)
+    snow_sh = kn[4] * _clip01((ad - (geom[1] - 0.45 + 0.8 * (nf - 0.5))) * INV_SNOW_EDGE + 0.5)
     u = np.abs(ad - geom[2] * 0.5)
-    track = _clip01(1.0 - np.abs(u - TRACK_OFF) / TRACK_W)
+    track = _clip01(1.0 - np.abs(u - TRACK_OFF) * INV_TRACK)
     snow = np.maximum(snow_sh, kn[5] * (1.0 - track) * _clip01((nf - 0.3) * 2.5))
-    on = _clip01((geom[0] - ad) / aa + 0.5)
+    on = _clip01((geom[0] - ad) * ia + 0.5)
     h = look.haze_w[None, :]
     pal = look.palette
     g_idx = np.flatnonzero(rays.ground_index >= 0)
@@ -143,13 +148,13 @@ def _render_numpy(out, rays, look, pack, geom, px, py, yaw, s_hint, rows):
 
 # ------------------------------------------------------------------------------------ numba
 def _render_numba(out, width, rays, look, pack, geom, px, py, yaw, s_hint):
-    _kernel(out, width, rays.ground_index, rays.gx, rays.gy, rays.dist, rays.fp_lat, rays.fp_depth, rays.elev, rays.azim,
+    _kernel(out, width, rays.ground_index, rays.gx, rays.gy, rays.inv_dist, rays.fp_lat, rays.fp_depth, rays.elev, rays.azim,
             look.sky, look.haze_w, look.palette, look.knobs, look.tex, look.tex_low, look.fine, look.treeline,
             pack.table, pack.count, float(pack.ds), geom,
             px, py, np.cos(yaw), np.sin(yaw), yaw, s_hint)
 
 
-def _kernel_py(out, width, gidx, gxa, gya, dist, fpl, fpd, elev, azim, sky, haze_w, pal, kn, tex, tex_low, fine,
+def _kernel_py(out, width, gidx, gxa, gya, inv_dist, fpl, fpd, elev, azim, sky, haze_w, pal, kn, tex, tex_low, fine,
                treeline, road, count, ds, geom, px, py, pc, ps, yaw, s_hint):
     """Scalar twin of _render_numpy, one (car, image row) per parallel iteration. Its two shortcuts
     (stop iterating once the foot-point sample repeats; skip the pavement terms where on == 0) give
@@ -160,6 +165,7 @@ def _kernel_py(out, width, gidx, gxa, gya, dist, fpl, fpd, elev, azim, sky, haze
         n = job // height
         row = job - n * height
         hi = count[n] - 1
+        inv_ds = 1.0 / ds
         for col in range(width):
             p = row * width + col
             k = gidx[p]
@@ -180,7 +186,7 @@ def _kernel_py(out, width, gidx, gxa, gya, dist, fpl, fpd, elev, azim, sky, haze
             dy = 0.0
             t = 0.0
             for _ in range(ITERS):
-                j = min(max(int(np.floor(s / ds + 0.5)), 0), hi)
+                j = min(max(int(np.floor(s * inv_ds + 0.5)), 0), hi)
                 if j == i:   # same sample again: the rest of the iterations would repeat this one exactly
                     break
                 i = j
@@ -193,18 +199,18 @@ def _kernel_py(out, width, gidx, gxa, gya, dist, fpl, fpd, elev, azim, sky, haze
             d = (-dx) * sh + dy * ch
             if abs(t) > ds:
                 d = FAR
-            q = abs((-(wx - px[n])) * sh + (wy - py[n]) * ch) / dist[k]
+            q = abs((-(wx - px[n])) * sh + (wy - py[n]) * ch) * inv_dist[k]
             fl = fpl[k]
             fd = fpd[k]
-            tx = int(np.floor(wx / TEXEL)) & (TEX - 1)
-            ty = int(np.floor(wy / TEXEL)) & (TEX - 1)
+            tx = int(np.floor(wx * INV_TEXEL)) & (TEX - 1)
+            ty = int(np.floor(wy * INV_TEXEL)) & (TEX - 1)
             nf = tex[ty, tx]
-            wm = min(max(fd / 0.4, 0.0), 1.0)
+            wm = min(max(fd * 2.5, 0.0), 1.0)
             nv = nf * (1.0 - wm) + tex_low[ty, tx] * wm
             dark = min(max((nv - kn[2]) * 8.0, 0.0), 1.0)
             ad = abs(d)
-            aa = max(max(fl, fd * q), 1e-3)
-            on = min(max((geom[0] - ad) / aa + 0.5, 0.0), 1.0)
+            ia = 1.0 / max(max(fl, fd * q), 1e-3)
+            on = min(max((geom[0] - ad) * ia + 0.5, 0.0), 1.0)
             h = haze_w[k]
             if on == 0.0:   # verge only: rd * 0 + g * 1 == g exactly, so skip the pavement terms
                 for c in range(3):
@@ -213,19 +219,19 @@ def _kernel_py(out, width, gidx, gxa, gya, dist, fpl, fpd, elev, azim, sky, haze
                     v = g * (1.0 - h) + pal[4, c] * h
                     out[n, p, c] = np.uint8(np.floor(min(max(v, 0.0), 255.0) + 0.5))
                 continue
-            fx = int(np.floor(wx / FINE_TEXEL)) & (FINE - 1)
-            fy = int(np.floor(wy / FINE_TEXEL)) & (FINE - 1)
-            nr = 0.5 + (fine[fy, fx] - 0.5) * (1.0 - min(max(fd / 0.2, 0.0), 1.0))
-            fade = min(1.0, LINE_W / aa)
-            cov_e = min(max((LINE_W * 0.5 - abs(ad - geom[1])) / aa + 0.5, 0.0), 1.0) * fade
-            sm = s - DASH_PERIOD * np.floor(s / DASH_PERIOD)
-            wf = min(max(fd / DASH_ON, 0.0), 1.0)
+            fx = int(np.floor(wx * INV_FINE)) & (FINE - 1)
+            fy = int(np.floor(wy * INV_FINE)) & (FINE - 1)
+            nr = 0.5 + (fine[fy, fx] - 0.5) * (1.0 - min(max(fd * 5.0, 0.0), 1.0))
+            fade = min(1.0, LINE_W * ia)
+            cov_e = min(max((LINE_W * 0.5 - abs(ad - geom[1])) * ia + 0.5, 0.0), 1.0) * fade
+            sm = s - DASH_PERIOD * np.floor(s * INV_PERIOD)
+            wf = min(max(fd * INV_DASH, 0.0), 1.0)
             dash = (1.0 if sm < DASH_ON else 0.0) * (1.0 - wf) + (DASH_ON / DASH_PERIOD) * wf
-            cov_c = min(max((LINE_W * 0.5 - ad) / aa + 0.5, 0.0), 1.0) * fade * dash
+            cov_c = min(max((LINE_W * 0.5 - ad) * ia + 0.5, 0.0), 1.0) * fade * dash
             cov = max(cov_e, cov_c) * (1.0 - kn[3] * min(max((nr - 0.35) * 3.0, 0.0), 1.0))
-            snow_sh = kn[4] * min(max((ad - (geom[1] - 0.45 + 0.8 * (nf - 0.5))) / 0.12 + 0.5, 0.0), 1.0)
+            snow_sh = kn[4] * min(max((ad - (geom[1] - 0.45 + 0.8 * (nf - 0.5))) * INV_SNOW_EDGE + 0.5, 0.0), 1.0)
             u = abs(ad - geom[2] * 0.5)
-            track = min(max(1.0 - abs(u - TRACK_OFF) / TRACK_W, 0.0), 1.0)
+            track = min(max(1.0 - abs(u - TRACK_OFF) * INV_TRACK, 0.0), 1.0)
             snow = max(snow_sh, kn[5] * (1.0 - track) * min(max((nf - 0.3) * 2.5, 0.0), 1.0))
             for c in range(3):
                 g = pal[0, c] + (nv - 0.5) * kn[0]
