@@ -1,6 +1,6 @@
 # Training recipe (SPEC §4) at the default (README main job) scale: about 3 min per network on 2 CPU cores.
-epochs: 6                  # passes over the training windows (paper: 100)
-max_steps_per_epoch: 12    # cap on optimiser steps per epoch (null = every training window once)
+epochs: 5                  # passes over the training windows (paper: 100); ~9 steps each on the default data
+max_steps_per_epoch: null  # cap on optimiser steps per epoch (null = every training window once)
 seq_len: 32                # frames per training sequence, each from a zero state
 batch_size: 32             # sequences per optimiser step
 lr: 1.0e-3                 # AdamW peak learning rate, cosine-decayed to 0 over all steps of the run
