@@ -60,7 +60,10 @@ def _cpu_field(name: str, cpuinfo: str = "/proc/cpuinfo") -> str | None:
     return None
 
 
-def cpu_peak(threads: int, cpuinfo: str = "/proc/cpuinfo") -> dict:
+CPUFREQ_MAX = "/sys/devices/system/cpu/cpu0/cpufreq/cpuinfo_max_freq"
+
+
+def cpu_peak(threads: int, cpuinfo: str = "/proc/cpuinfo", cpufreq: str = CPUFREQ_MAX, cpus: int | None = None) -> dict:
     """Estimated fp32 and bf16 peak GFLOP/s of ``threads`` cores; see the module docstring."""
     flags = cpu_flags(cpuinfo)
     vendor = _cpu_field("vendor_id", cpuinfo) or ""
@@ -73,12 +76,12 @@ def cpu_peak(threads: int, cpuinfo: str = "/proc/cpuinfo") -> dict:
     else:
         per_cycle, isa = 8, "SSE"
     mhz, clock_src = None, ""
-    f = Path("/sys/devices/system/cpu/cpu0/cpufreq/cpuinfo_max_freq")
+    f = Path(cpufreq)
     if f.exists():
         mhz, clock_src = int(f.read_text()) / 1000.0, "cpufreq max"
     elif _cpu_field("cpu MHz", cpuinfo):
         mhz, clock_src = float(_cpu_field("cpu MHz", cpuinfo)), "/proc/cpuinfo cpu MHz"
-    cores = max(1, min(int(threads), os.cpu_count() or 1))
+    cores = max(1, min(int(threads), cpus or os.cpu_count() or 1))
     fp32 = cores * (mhz or 0) * 1e-3 * per_cycle
     native, why = cpu_bf16(cpuinfo)
     bf16 = cores * (mhz or 0) * 1e-3 * (1024 if "amx_bf16" in flags else 2 * per_cycle) if native else None
