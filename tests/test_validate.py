@@ -266,7 +266,7 @@ def test_out_of_order_driving_log(tmp_path):
 def test_out_of_order_vista(tmp_path):
     fx.vista_trace(tmp_path, n=5)
     _edit_line(tmp_path / "camera_front.csv", 3, lambda l: l.split(",")[0] + ",99.0")
-    refuse("vista", tmp_path, "camera_front.csv", "row 5:", "out of order", "99.0")
+    refuse("vista", tmp_path, "camera_front.csv", "row 4:", "out of order", "99 < 100.1")
 
 
 def test_out_of_order_h5(tmp_path):

@@ -135,6 +135,13 @@ def require_columns(df: pd.DataFrame, columns: Sequence[str], path: Path) -> Non
         raise UserError(f"{path}: missing column {missing[0]!r} (has: {', '.join(map(str, df.columns))})")
 
 
+def show(v: Any) -> str:
+    """A value for an error message: numbers plainly (15 significant digits), text quoted."""
+    if isinstance(v, (int, float, np.integer, np.floating)) and not isinstance(v, bool):
+        return f"{float(v):.15g}" if isinstance(v, (float, np.floating)) else str(int(v))
+    return repr(str(v))
+
+
 def file_rows(df: pd.DataFrame, header_rows: int = 1) -> np.ndarray:
     """1-based line numbers in the file of each DataFrame row (its index survives filtering)."""
     return np.asarray(df.index, dtype=np.int64) + 1 + header_rows
@@ -147,7 +154,7 @@ def numeric_column(df: pd.DataFrame, col: Any, path: Path, rows: np.ndarray, nam
     bad = ~np.isfinite(v)
     if bad.any():
         i = int(np.flatnonzero(bad)[0])
-        raise UserError(f"{path}: row {rows[i]}: column {name!r} is {df[col].iloc[i]!r} (not a finite number)")
+        raise UserError(f"{path}: row {rows[i]}: column {name!r} is {show(df[col].iloc[i])} (not a finite number)")
     return v
 
 
@@ -157,8 +164,8 @@ def check_increasing(t: np.ndarray, path: Path, rows: np.ndarray, name: str = "t
     if (d <= 0).any():
         i = int(np.flatnonzero(d <= 0)[0]) + 1
         if d[i - 1] == 0:
-            raise UserError(f"{path}: row {rows[i]}: duplicate frame: {name} {t[i]!r} equals row {rows[i - 1]}'s")
-        raise UserError(f"{path}: row {rows[i]}: timestamps out of order: {name} {t[i]!r} < {t[i - 1]!r} "
+            raise UserError(f"{path}: row {rows[i]}: duplicate frame: {name} {show(t[i])} equals row {rows[i - 1]}'s")
+        raise UserError(f"{path}: row {rows[i]}: timestamps out of order: {name} {show(t[i])} < {show(t[i - 1])} "
                         f"on row {rows[i - 1]}")
 
 
@@ -167,7 +174,7 @@ def check_unique(values: Sequence[Any], path: Path, name: str, rows: np.ndarray)
     seen: dict[Any, int] = {}
     for i, v in enumerate(values):
         if v in seen:
-            raise UserError(f"{path}: row {rows[i]}: duplicate frame: column {name!r} = {v!r} "
+            raise UserError(f"{path}: row {rows[i]}: duplicate frame: column {name!r} = {show(v)} "
                             f"already on row {rows[seen[v]]}")
         seen[v] = i
 
