@@ -5,6 +5,9 @@ change the cost of a step) through exactly what ``synbench simulate`` computes �
 policy and vehicle steps, and every metric — without writing files. ``experiment=paper`` gives
 the paper grid: 5 networks x 2 seasons x 3 noise levels x 125 episodes at 78x200. Reports the wall
 time per network and in total, episodes/s and car-steps/s, and whether it meets the 10-minute target.
+With ``simulate.steps`` set (short episodes, a quick measurement) ``projected_full_length_s`` is the
+time of the same grid at full length (simulate.seconds / dt steps, no early crashes) at the measured
+car-steps/s — a projection, labelled as such, never a measurement.
 """
 from __future__ import annotations
 
@@ -63,10 +66,16 @@ def run(cfg: DictConfig) -> dict:
         console.out.print(f"{name:>14}: {timing['episodes']} episodes, {timing['car_steps']} car-steps in {wall:.1f} s "
                           f"({timing['episodes'] / wall:.1f} episodes/s, {timing['car_steps'] / wall:.0f} car-steps/s)",
                           soft_wrap=True)
+    dt = float(cfg.roadsim.dt)
+    full_steps = max(1, int(round(float(sc.seconds) / dt)))     # episode length without simulate.steps
+    full_car_steps = episodes * full_steps                        # upper bound: no car crashes or ends early
     grid = f"{len(networks)} networks x {len(sc.seasons)} seasons x {len(sc.noise_levels)} noise x {int(sc.episodes)} episodes"
     summary = {"grid": grid, "networks": rows, "wall_s": total, "episodes": episodes, "car_steps": car_steps,
                "episodes_per_s": episodes / total, "car_steps_per_s": car_steps / total,
-               "steps_per_episode": int(round(float(sc.seconds) / float(cfg.roadsim.dt))) if not sc.steps else int(sc.steps),
+               "steps_per_episode": int(sc.steps) if sc.steps else full_steps,
+               # what the same grid with full-length episodes (simulate.seconds) would take at the measured rate
+               "projected_full_length_s": full_car_steps / (car_steps / total),
+               "is_paper_grid": (len(networks), len(sc.seasons), len(sc.noise_levels), int(sc.episodes)) == (5, 2, 3, 125),
                "resolution": [int(cam.height), int(cam.width)], "device": str(device),
                "threads": torch.get_num_threads(), "target_s": TARGET_S, "meets_target": total < TARGET_S}
     console.out.print(f"[bold]grid[/] {grid} at {cam.height}x{cam.width} on {device}: {total:.1f} s, "
