@@ -154,11 +154,15 @@ def _episode_order(fpath: Path, df: pd.DataFrame) -> tuple[np.ndarray, pd.DataFr
 def _splits(epath: Path, episodes: np.ndarray, fpath: Path, all_train: bool) -> np.ndarray:
     """The split of each episode from episodes.parquet (all 'train' for augmented data)."""
     if all_train:
-        if epath.exists():   # an augmented dataset keeps only training episodes' derivatives
-            t = read_parquet(epath, columns=["episode", "split"]).set_index("episode")["split"]
-            # derivatives of held-out episodes must never reach training or validation
-            return np.array(["train" if t.get(e, "train") == "train" else "excluded" for e in episodes], dtype=object)
-        return np.full(len(episodes), "train", dtype=object)
+        if not epath.exists():
+            return np.full(len(episodes), "train", dtype=object)
+        t = read_parquet(epath).set_index("episode")
+        split = t["split"] if "split" in t.columns else pd.Series("train", index=t.index)
+        kind = t["kind"] if "kind" in t.columns else pd.Series("", index=t.index)
+        # derivatives of held-out episodes never reach training or validation, and the recorded
+        # originals an augment run keeps are already read from the base dataset (no double counting)
+        return np.array(["train" if split.get(e, "train") == "train" and kind.get(e, "") != "recorded"
+                         else "excluded" for e in episodes], dtype=object)
     if not epath.exists():
         raise UserError(f"{epath}: no such file (ingest writes it beside {fpath.name})")
     t = read_parquet(epath)

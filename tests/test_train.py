@@ -12,7 +12,8 @@ from synbench.io import read_frames
 from synbench.policy import build_policy, load_policy
 from synbench.training import dataset_dirs, score_episodes, train
 from synbench.training_data import load_datasets, to_float_frames
-from tests.test_train_support import make_dataset, tiny_overrides
+from synbench.io import write_parquet
+from tests.test_train_support import SPLITS, make_dataset, tiny_overrides
 
 
 def _data(root, **kw):
@@ -151,16 +152,20 @@ def test_nan_loss_stops_with_epoch_and_batch_and_keeps_the_last_checkpoint(root,
 def test_season_all_reads_both_seasons_and_augmented_training_data(root):
     make_dataset(root, name="sim-summer")
     make_dataset(root, name="sim-winter", season="winter", seed=1)
-    make_dataset(root, name="sim-winter-aug", season="winter", seed=2, episodes=5)
+    aug = make_dataset(root, name="sim-winter-aug", season="winter", seed=2, episodes=6, splits=SPLITS + ("train",))
+    eps = pd.read_parquet(aug / "episodes.parquet")
+    eps["kind"] = ["recorded", "photometric", "gpl", "photometric", "photometric", "gpl"]   # as augment writes
+    write_parquet(eps, aug / "episodes.parquet", {"kind": "episodes"})
     cfg = compose(tiny_overrides(root, "season=all"))
     dirs = dataset_dirs(cfg)
     assert [(d.name, a) for d, a in dirs] == [("sim-summer", False), ("sim-winter", False), ("sim-winter-aug", True)]
     data = load_datasets([d for d, _ in dirs], 1000.0, [a for _, a in dirs])
     part = data.episodes.part
     assert set(part[data.select("val")]) == {0, 1}                 # validation never on augmented data
-    assert (data.episodes.split[part == 2] == np.array(["train"] * 3 + ["excluded"] * 2, object)).all()
+    # aug episodes: 0 recorded (already in sim-winter), 3 val- and 4 test-derived: excluded
+    assert list(data.episodes.split[part == 2]) == ["excluded", "train", "train", "excluded", "excluded", "train"]
     s = train(cfg, root / "runs" / "all")
-    assert s["n_train_frames"] == 3 * 40 * 3 and s["n_val_frames"] == 2 * 40
+    assert s["n_train_frames"] == (3 + 3 + 3) * 40 and s["n_val_frames"] == 2 * 40
 
 
 def test_missing_data_names_the_file(root):

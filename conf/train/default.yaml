@@ -10,7 +10,7 @@ label_scale: 1000.0        # the network predicts curvature x label_scale (1/km,
 wmse_alpha: 0.1            # weighted MSE: w = exp(alpha |z|) on scaled labels
 wmse_weight_by: target     # z of the weights: target (lineage) | prediction (the paper's text)
 use_augmented: true        # also train on data/<name>-aug when it exists
-val_batch: 64              # held-out episodes scored side by side (state carried across chunks)
+val_batch: 32              # held-out episodes scored side by side (state carried across chunks)
 eval_split: auto           # evaluate: split to score: auto (test if present, else val) | test | val
 progress: true             # rich progress bar on stderr
 head:
