@@ -67,8 +67,8 @@ def drive(world, policy, noise_stds, episodes: int, steps: int, dt: float, seed:
     crash_step = np.full(n, -1, dtype=np.int64)
     on_road = np.ones(n, dtype=bool)
     distance = np.zeros(n)
+    st = world.state()
     for t in range(steps):
-        st = world.state()
         for k in STATE_FIELDS:
             fields[k][t] = st[k]
         alive[t] = on_road
@@ -86,7 +86,7 @@ def drive(world, policy, noise_stds, episodes: int, steps: int, dt: float, seed:
         states[t] = x_all
         kappa_pred[t] = kappa
         world.step(kappa)
-        after = world.state()
+        after = st = world.state()      # the state after step t is the state before step t+1
         crashed_now = on_road & np.asarray(after["crashed"], dtype=bool)
         crash_step[crashed_now] = t
         distance[on_road] = np.asarray(after["distance"], dtype=np.float64)[on_road]
@@ -108,7 +108,9 @@ def episode_rows(ro: Rollout, season: str, noise_levels, episodes: int, seed: in
     """(steps table, episodes table) of one rollout; columns as CONTRIBUTING's artifact list.
 
     Similarity and position gap compare each episode with the same episode at noise 0 (the clean
-    run, itself included: 1 and 0); without a noise-0 group they are NaN.
+    run, itself included: 1 and 0); without a noise-0 group they are NaN. The "driven curvature"
+    of the similarity is the curvature the policy commanded at each step (kappa_pred, 1/m), as
+    frames.parquet's curvature is the expert's command; Lipschitz is taken over the same series.
     """
     levels = [float(v) for v in noise_levels]
     clean = levels.index(0.0) if 0.0 in levels else None
