@@ -101,7 +101,7 @@ def test_segments_and_validation(tmp_path):
     p = tmp_path / "frames.parquet"
     write_frames(p, images, cols, {"camera": INTR})
     with pytest.raises(UserError, match="row 7: column 'x'"):
-        load_recording(p, (H, W))
+        load_recording(p, (H, W), "recorded")
     images, cols = straight_recording(n=25)
     write_frames(p, images, cols, {"camera": {"fx": 1.0}})
     with pytest.raises(UserError, match="lacks fy"):
@@ -164,3 +164,24 @@ def test_interleaved_episodes_are_refused(root):
     write_frames(p, images[order], cols, {"camera": INTR})
     with pytest.raises(UserError, match="episode 0: rows are not contiguous"):
         next(replay_worlds(compose(["sim=replay", f"sim.path={p}"]), (H, W), [0.0]))
+
+
+def test_missing_poses_are_dead_reckoned_from_speed_and_curvature(tmp_path):
+    from synbench.sim.replay import integrate_pose
+
+    # a circle of radius 20 m driven at 8 m/s: the integrated pose lies on it, yaw = v kappa t
+    t = np.arange(50) * DT
+    x, y, yaw = integrate_pose(t, np.full(50, V), np.full(50, 0.05))
+    np.testing.assert_allclose(yaw, V * 0.05 * t, atol=1e-12)
+    np.testing.assert_allclose(np.hypot(x, y - 20.0), 20.0, atol=1e-9)
+    images, cols = straight_recording(n=25, episodes=2)
+    for c in ("x", "y", "yaw"):
+        cols[c] = np.where(cols["episode"] == 1, np.nan, cols[c])      # episode 1 has no pose
+    p = tmp_path / "frames.parquet"
+    write_frames(p, images, cols, {"camera": INTR})
+    _, df, _, dt = load_recording(p, (H, W))
+    assert dt == pytest.approx(DT)
+    np.testing.assert_allclose(df["x"], np.tile(V * np.arange(25) * DT, 2), atol=1e-9)  # straight: x = v t
+    np.testing.assert_allclose(df[["y", "yaw"]], 0.0, atol=1e-12)
+    with pytest.raises(UserError, match="pose_from"):
+        load_recording(p, (H, W), "gps")

@@ -99,16 +99,42 @@ class ReplayWorld:
                 "crashed": self.crashed.copy(), "distance": self.dist.copy(), "done": self.done.copy()}
 
 
-def load_recording(path, input_size):
-    """(images, df, intrinsics, dt) of a frames.parquet with poses; UserError naming file/row/key."""
+def integrate_pose(t, speed, curvature):
+    """Dead-reckoned (x, y, yaw) from (T,) time (s), speed (m/s) and curvature (1/m), starting at the
+    origin heading +x: exact arcs of the interval's starting speed and curvature (yaw_rate = v kappa)."""
+    n = len(t)
+    x, y, yaw = np.zeros(n), np.zeros(n), np.zeros(n)
+    for i in range(1, n):
+        d = speed[i - 1] * (t[i] - t[i - 1])
+        nx, ny, nyaw = arc_step(x[i - 1:i], y[i - 1:i], yaw[i - 1:i], curvature[i - 1:i], d)
+        x[i], y[i], yaw[i] = nx[0], ny[0], nyaw[0]
+    return x, y, yaw
+
+
+def load_recording(path, input_size, pose_from: str = "auto"):
+    """(images, df, intrinsics, dt) of a frames.parquet; UserError naming file/row/key.
+
+    pose_from: ``recorded`` needs finite x, y, yaw; ``integrate`` dead-reckons them per episode from
+    speed and curvature (recordings without poses, e.g. Udacity logs); ``auto`` integrates only the
+    episodes whose recorded pose is incomplete.
+    """
+    if pose_from not in ("auto", "recorded", "integrate"):
+        raise UserError(f"config key sim.pose_from={pose_from!r}; valid: auto, recorded, integrate")
     images, df, meta = read_frames(path)
     if tuple(images.shape[1:3]) != tuple(input_size):
         raise UserError(f"{path}: frames are {images.shape[1]}x{images.shape[2]} but the checkpoint's input "
                         f"size is {input_size[0]}x{input_size[1]}")
-    for col in POSE:
+    for col in ("speed", "curvature", "t") + (("x", "y", "yaw") if pose_from == "recorded" else ()):
         bad = np.flatnonzero(~np.isfinite(df[col].to_numpy(dtype=np.float64)))
         if bad.size:
-            raise UserError(f"{path}: row {int(bad[0])}: column {col!r} is not finite (replay needs poses)")
+            raise UserError(f"{path}: row {int(bad[0])}: column {col!r} is not finite (replay needs it)")
+    if pose_from != "recorded":
+        df = df.copy()
+        for ep, d in df.groupby("episode", sort=False):
+            pose = d[["x", "y", "yaw"]].to_numpy(dtype=np.float64)
+            if pose_from == "integrate" or not np.isfinite(pose).all():
+                x, y, yaw = integrate_pose(*(d[c].to_numpy(dtype=np.float64) for c in ("t", "speed", "curvature")))
+                df.loc[d.index, "x"], df.loc[d.index, "y"], df.loc[d.index, "yaw"] = x, y, yaw
     intr = meta.get("camera") or {}
     missing = [k for k in INTRINSICS if k not in intr]
     if missing:
@@ -156,7 +182,7 @@ def replay_worlds(cfg, input_size, noise_levels):
     from synbench.paths import dataset_dir
 
     path = cfg.sim.path or dataset_dir(cfg) / "frames.parquet"
-    images, df, intr, dt = load_recording(path, input_size)
+    images, df, intr, dt = load_recording(path, input_size, str(cfg.sim.pose_from))
     for ep, d in df.groupby("episode", sort=False):   # segments are row ranges: episodes must be contiguous
         if d.index[-1] - d.index[0] + 1 != len(d) or (np.diff(d["frame"].to_numpy()) <= 0).any():
             raise UserError(f"{path}: episode {ep}: rows are not contiguous in frame order (as ingest writes them)")
