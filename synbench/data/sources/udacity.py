@@ -5,6 +5,8 @@ brake,speed, with or without a header; steering in [-1, 1] (+ = right), speed in
 names carry the capture time (center_2016_12_01_13_30_48_287.jpg), else frames are log_fps
 apart. interpolated.csv: index,timestamp (ns),width,height,frame_id,filename,angle (steering
 wheel, rad),torque,speed (m/s),...; one camera's rows are taken (data.udacity.camera).
+The left/right cameras are read with the centre's steering label as recorded: no side-camera
+label correction is applied (use GPL recovery snippets for off-centre views instead).
 """
 from __future__ import annotations
 
