@@ -209,7 +209,9 @@ class RoadPack:
             s = i * self.ds + t
         d = -dx * self.sin_h[rows, i] + dy * self.cos_h[rows, i]
         # a point d off the centreline moves (1 - kappa d) m per metre of s: undo that on the last step
-        return i * self.ds + t / (1 - self.kappa[rows, i] * d), d
+        # (only near the road: far off, on the inside of a bend, the factor goes to zero)
+        stretch = 1 - self.kappa[rows, i] * d
+        return i * self.ds + np.where(stretch > 0.5, t / np.maximum(stretch, 0.5), t), d
 
     def nearest_s(self, x: np.ndarray, y: np.ndarray) -> np.ndarray:
         """Arc length of the nearest centreline sample of each road to (x[n], y[n]) (global search), m."""
