@@ -79,6 +79,9 @@ def run(cfg: DictConfig) -> dict:
     from synbench.policy import load_policy
     ckpt = checkpoint_path(cfg)
     policy = load_policy(ckpt, device=device)
+    fn, n_neurons = cfg.simulate.figure_neuron, len(policy.neurons)
+    if fn is not None and not 0 <= int(fn) < n_neurons:   # checked before the expensive drive
+        raise UserError(f"config key simulate.figure_neuron={fn}: the policy has neurons 0..{n_neurons - 1}")
     steps, eps, conds, timing = simulate_policy(cfg, policy, device)
     meta = {**provenance(cfg), "checkpoint": str(ckpt), "sim": str(cfg.sim.name),
             "noise_parameter": str(cfg.simulate.noise_parameter), "neurons": policy.neurons}
@@ -111,7 +114,11 @@ def _figures(cfg, steps: pd.DataFrame, conds: pd.DataFrame, folder) -> list[str]
     sc = cfg.simulate
     season = str(sc.figure_season) if (steps["season"] == str(sc.figure_season)).any() else None
     season = season or (str(steps["season"].iloc[0]) if len(steps) else None)
-    if season is not None and (steps["noise"] == 0.0).any():
+    have = (steps["season"] == season) & (steps["noise"] == 0.0) & (steps["episode"] == int(sc.figure_episode))
+    if season is not None and not have.any():
+        console.out.print(f"[yellow]warning[/] no clean steps for simulate.figure_episode={int(sc.figure_episode)} "
+                          f"in {season}: activity figure skipped", soft_wrap=True)
+    elif season is not None:
         activity_figure(steps, folder / "activity.png", season, int(sc.figure_episode), 0.0,
                         None if sc.figure_neuron is None else int(sc.figure_neuron),
                         title=f"{cfg.run_name}: {season}, episode {int(sc.figure_episode)}")

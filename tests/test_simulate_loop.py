@@ -167,7 +167,13 @@ def test_stage_rejects_bad_noise_settings(root, monkeypatch):
         simulate.run(compose(base + ["simulate.noise_parameter=var"]))
     with pytest.raises(UserError, match="noise_levels"):
         simulate.run(compose(base + ["simulate.noise_levels=[0.1,0.1]"]))
-    assert not (root / "runs" / "ltc-ncp19-s0" / "simulate").exists()
+    with pytest.raises(UserError, match="figure_neuron=3: the policy has neurons 0..2"):
+        simulate.run(compose(base + ["simulate.figure_neuron=3"]))
+    assert not (root / "runs" / "ltc-ncp19-s0" / "simulate").exists()      # refused before writing anything
+    # an episode the run does not have: the figure is skipped with a warning, the tables are written
+    simulate.run(compose(base + ["simulate.figure_episode=9"]))
+    assert not (root / "runs" / "ltc-ncp19-s0" / "simulate" / "activity.png").exists()
+    assert (root / "runs" / "ltc-ncp19-s0" / "simulate" / "episodes.parquet").exists()
 
 
 def test_cli_without_a_checkpoint_is_one_line_exit_2(cli, root):
