@@ -68,6 +68,10 @@ def test_road_and_verge_are_where_the_geometry_puts_them(rc):
     r, g, b = img["summer"][verge]
     assert g > r + 20 and g > b + 20                                                # green grass
     assert img["winter"][verge].min() > 180                                         # snow
+    # left/right: 3.5 m left of the car is the other lane (asphalt), 3.5 m right is past the edge
+    left, right = img["summer"][pixel_of(8.0, 3.5)], img["summer"][pixel_of(8.0, -3.5)]
+    assert np.ptp(left) < 20 and right[1] > right[0] + 20
+    assert pixel_of(8.0, 3.5)[1] < cam.width / 2 < pixel_of(8.0, -3.5)[1]             # left is left in the image
     assert img["summer"][sky][2] > img["summer"][sky][0] + 40                       # blue summer sky
     assert np.ptp(img["winter"][sky]) < 25                                          # grey overcast sky
 
