@@ -148,7 +148,7 @@ class _LTCSequence(torch.autograd.Function):
             AS = _np(torch.sigmoid(ssig * (u[..., torch.from_numpy(ss)] - smu)))
         X, XU, A, DEN = _forward(AS, _np(x0), sd, p[0], p[3], rs, rd, *p[4:], dt, unfolds, eps)
         ctx.saved = (un, X, XU, A, AS, DEN, idx, p, dt)
-        return torch.from_numpy(X)
+        return torch.from_numpy(X.copy())   # the saved X must not alias a tensor the caller may modify
 
     @staticmethod
     @torch.autograd.function.once_differentiable
