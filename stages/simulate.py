@@ -48,7 +48,8 @@ def simulate_policy(cfg: DictConfig, policy, device) -> tuple[pd.DataFrame, pd.D
             ro = drive(spec.world, policy, stds, spec.episodes, spec.steps, spec.dt, int(cfg.seed), device)
         except ValueError as e:  # the policy names both sizes when a world's frames do not fit it
             raise UserError(f"sim={cfg.sim.name}: {e}") from None
-        s, e = episode_rows(ro, spec.season, levels, spec.episodes, int(cfg.seed), layers, str(sc.constant_neuron))
+        s, e = episode_rows(ro, spec.season, levels, spec.episodes, int(cfg.seed), layers, str(sc.constant_neuron),
+                            int(sc.lipschitz_warmup_steps))
         if not bool(sc.write_steps):
             s = s.iloc[0:0]
         steps.append(s)

@@ -181,3 +181,22 @@ def test_cli_without_a_checkpoint_is_one_line_exit_2(cli, root):
     assert r.returncode == 2
     assert r.stderr.strip().startswith("error: ") and "checkpoint" in r.stderr and len(r.stderr.strip().splitlines()) == 1
     assert not (root / "runs" / "ltc-ncp19-s0" / "simulate").exists()
+
+
+def test_lipschitz_warmup_drops_the_first_steps():
+    class Kick(FakePolicy):
+        """kappa jumps by 0.05 at the first step only, then ramps by 1e-4 per step."""
+        def reset(self, b):
+            super().reset(b)
+            self.k = 0
+
+        def step(self, frames, noise_std=0.0, generators=None):
+            kap, x = super().step(frames)
+            self.k += 1
+            return np.full(self.b, 0.05 * (self.k > 1) + 1e-4 * self.k), x
+
+    ro = drive(FakeWorld(2), Kick(follow=False), [0.0], 2, 10, DT, seed=0)
+    _, whole = episode_rows(ro, "summer", [0.0], 2, 0)
+    _, warm = episode_rows(ro, "summer", [0.0], 2, 0, lipschitz_warmup=1)
+    assert whole["lipschitz"].tolist() == pytest.approx([(0.05 + 1e-4) / DT] * 2)
+    assert warm["lipschitz"].tolist() == pytest.approx([1e-4 / DT] * 2)

@@ -104,13 +104,16 @@ def drive(world, policy, noise_stds, episodes: int, steps: int, dt: float, seed:
 
 
 def episode_rows(ro: Rollout, season: str, noise_levels, episodes: int, seed: int,
-                 layers: dict | None = None, constant: str = "zero") -> tuple[pd.DataFrame, pd.DataFrame]:
+                 layers: dict | None = None, constant: str = "zero",
+                 lipschitz_warmup: int = 0) -> tuple[pd.DataFrame, pd.DataFrame]:
     """(steps table, episodes table) of one rollout; columns as CONTRIBUTING's artifact list.
 
     Similarity and position gap compare each episode with the same episode at noise 0 (the clean
     run, itself included: 1 and 0); without a noise-0 group they are NaN. The "driven curvature"
     of the similarity is the curvature the policy commanded at each step (kappa_pred, 1/m), as
-    frames.parquet's curvature is the expert's command; Lipschitz is taken over the same series.
+    frames.parquet's curvature is the expert's command; Lipschitz is taken over the same series,
+    after its first ``lipschitz_warmup`` steps (0 = SPEC §5's whole episode; the network starts from a
+    zero state, and its first outputs can jump while the state settles).
     """
     levels = [float(v) for v in noise_levels]
     clean = levels.index(0.0) if 0.0 in levels else None
@@ -127,7 +130,7 @@ def episode_rows(ro: Rollout, season: str, noise_levels, episodes: int, seed: in
             rows, kp, xy = series(i)
             row = {"season": season, "noise": level, "episode": e, "crashed": bool(ro.crash_step[i] >= 0),
                    "steps": int(rows.size), "time_s": rows.size * ro.dt, "distance_m": float(ro.distance[i]),
-                   "lipschitz": lipschitz(kp, ro.dt), "similarity": np.nan, "position_gap_m": np.nan}
+                   "lipschitz": lipschitz(kp[lipschitz_warmup:], ro.dt), "similarity": np.nan, "position_gap_m": np.nan}
             if clean is not None:
                 _, kc, xyc = series(clean * episodes + e)
                 row["similarity"] = trajectory_similarity(kc, kp)
