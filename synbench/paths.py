@@ -12,8 +12,13 @@ def dataset_dir(cfg: DictConfig, name: str | None = None) -> Path:
 
 
 def dataset_name(cfg: DictConfig) -> str:
-    """data.name if set, else <source>-<season> (e.g. sim-summer)."""
-    return str(cfg.data.name) if cfg.data.get("name") else f"{cfg.source}-{cfg.season}"
+    """data.name if set, else <source>-<season> for roadsim (sim-summer) and <source>-<recording name>
+    for real recordings (udacity-track1), whose season is not a choice of ours."""
+    if cfg.data.get("name"):
+        return str(cfg.data.name)
+    if str(cfg.source) != "sim" and cfg.get("path"):
+        return f"{cfg.source}-{Path(str(cfg.path)).stem}"
+    return f"{cfg.source}-{cfg.season}"
 
 
 def run_dir(cfg: DictConfig, run_name: str | None = None) -> Path:
