@@ -26,6 +26,11 @@ def set_threads(threads: int) -> None:
             cv2.setNumThreads(int(threads))
         except ImportError:  # pragma: no cover
             pass
+        try:  # the roadsim renderer's prange loops would otherwise use every core
+            import numba
+            numba.set_num_threads(min(int(threads), numba.config.NUMBA_NUM_THREADS))
+        except ImportError:
+            pass
 
 
 def resolve_device(device: str) -> torch.device:
