@@ -33,12 +33,13 @@ def reference_head(head: ConvHead, x: torch.Tensor) -> torch.Tensor:
 
 
 @pytest.mark.parametrize("size", [(78, 200), (33, 64)])
-def test_head_matches_reference(size):
+@pytest.mark.parametrize("layout", [torch.contiguous_format, torch.channels_last])
+def test_head_matches_reference(size, layout):
     torch.manual_seed(0)
     head = ConvHead(input_size=size).eval()
     x = torch.rand(3, 3, *size)
     with torch.no_grad():
-        got = head(x).double()
+        got = head.to(memory_format=layout)(x.contiguous(memory_format=layout)).double()
         want = reference_head(head, x)
     assert got.shape == (3, 64)
     assert (want > 0).any(), "ReLU killed everything: the comparison would be vacuous"
