@@ -2,7 +2,7 @@
 
 Tolerances were measured (3 seeds) and given a margin: head outputs under bf16 autocast differ
 from fp32 by the bf16 rounding of every conv input (8-bit mantissa, relative 2^-9 per value),
-at most 5 % of the feature scale after five layers. A 60-step training of head + readout on a
+at most 0.5 % of the feature scale after five layers (measured, seeds 0-2), tested at 2 %. A 60-step training of head + readout on a
 fixed synthetic regression (bar position) is compared on its mean training loss (final losses
 near zero differ chaotically even between fp32 layouts, so they are compared against the target
 variance instead).
@@ -55,7 +55,7 @@ def train(perf_args: tuple[str, str], steps: int = 60, seed: int = 0) -> tuple[f
         return sum(losses) / len(losses), torch.nn.functional.mse_loss(readout(head(xv)), yv).item()
 
 
-@pytest.mark.parametrize("fast,tol", [(("auto", "auto"), None), (("bf16", "channels_last"), 0.05)])
+@pytest.mark.parametrize("fast,tol", [(("auto", "auto"), None), (("bf16", "channels_last"), 0.02)])
 def test_outputs_agree(fast, tol):
     torch.manual_seed(0)
     head = ConvHead(input_size=SIZE).eval()
@@ -69,7 +69,7 @@ def test_outputs_agree(fast, tol):
             got = perf.features(fast_head(perf.prepare_input(x)))
     assert got.dtype == torch.float32 and want.abs().max() > 0
     if tol is None:  # auto resolves to bf16 only on bf16 hardware; then bf16's tolerance applies
-        tol = 0.05 if perf.dtype is not None else 1e-5
+        tol = 0.02 if perf.dtype is not None else 1e-5
     # relative to the feature scale: ReLU zeros make element-wise relative errors meaningless
     err = (got - want).abs().max() / want.abs().max()
     assert err <= tol, f"{perf.describe()}: max error {err:.2e} of the feature scale > {tol}"
