@@ -82,7 +82,10 @@ class Cell(nn.Module):
 
     # ------------------------------------------------------------------------------ interface
     def pre(self, u: torch.Tensor) -> tuple[torch.Tensor, ...]:
-        """u (B, T, n) mapped input -> per-neuron input terms, each (B, T, m) (or (B, T, k*m))."""
+        """u (B, T, n) mapped input -> per-neuron input terms, each (B, T, m) (or (B, T, k*m)).
+
+        Also stores in ``self._eff`` the state-independent parameter products :meth:`parts` uses, so they
+        are built once per sequence (in the same autograd graph) rather than once per unfold."""
         raise NotImplementedError
 
     def parts(self, x: torch.Tensor, pre_t: tuple[torch.Tensor, ...]):
@@ -123,14 +126,18 @@ class LTC(Cell):
 
     def pre(self, u):
         a = self.pos(self.sensory_w) * self.sensory_mask * _sig_act(u, self.sensory_mu, self.sensory_sigma)
+        # state-independent factors, built once per sequence instead of once per unfold
+        wm = self.pos(self.w) * self.mask
+        gl = self.pos(self.gleak)
+        self._eff = {"wm": wm, "wme": wm * self.erev, "gl": gl, "leak": gl * self.vleak, "cm": self.pos(self.cm)}
         return (a * self.sensory_erev).sum(-2), a.sum(-2)         # (B, T, m) each
 
     def parts(self, x, pre_t):
-        a = self.pos(self.w) * self.mask * _sig_act(x, self.mu, self.sigma)   # (B, m, m)
-        gl = self.pos(self.gleak)
-        num = gl * self.vleak + (a * self.erev).sum(1) + pre_t[0]
-        den = gl + a.sum(1) + pre_t[1]
-        return num, den, self.pos(self.cm)
+        e = self._eff
+        s = _sig_act(x, self.mu, self.sigma)                      # (B, m, m)
+        num = e["leak"] + (s * e["wme"]).sum(1) + pre_t[0]
+        den = e["gl"] + (s * e["wm"]).sum(1) + pre_t[1]
+        return num, den, e["cm"]
 
 
 @CELLS.register("mixed")
@@ -150,12 +157,14 @@ class Mixed(LTC):
     def pre(self, u):
         num, den = super().pre(u)
         g = self.pos(self.sensory_gap) * self.sensory_mask
-        return num + u @ g, den + g.sum(0)
+        gap = self.pos(self.gap) * self.mask
+        self._eff["gap"] = gap
+        # sum_j g_ji over all sources is state-independent: fold it into the sensory denominator term
+        return num + u @ g, den + g.sum(0) + gap.sum(0)
 
     def parts(self, x, pre_t):
         num, den, cap = super().parts(x, pre_t)
-        g = self.pos(self.gap) * self.mask
-        return num + x @ g, den + g.sum(0), cap
+        return num + x @ self._eff["gap"], den, cap
 
 
 @CELLS.register("eec")
@@ -177,12 +186,14 @@ class EEC(Cell):
 
     def pre(self, u):
         g = self.pos(self.sensory_g) * self.sensory_mask
-        return u @ g, g.sum(0).expand(u.shape[:-1] + (self.neurons,))
+        gm = self.pos(self.g) * self.mask
+        gl = self.pos(self.gleak)
+        self._eff = {"g": gm}
+        # every term but x @ g is state-independent: leak and conductance sums go into the per-step terms
+        return gl * self.vleak + u @ g, (gl + gm.sum(0) + g.sum(0)).expand(u.shape[:-1] + (self.neurons,))
 
     def parts(self, x, pre_t):
-        g = self.pos(self.g) * self.mask
-        gl = self.pos(self.gleak)
-        return gl * self.vleak + x @ g + pre_t[0], gl + g.sum(0) + pre_t[1], 1.0
+        return x @ self._eff["g"] + pre_t[0], pre_t[1], 1.0
 
 
 def _signed_init(cell: Cell, name: str, polarity: torch.Tensor, fan_in: torch.Tensor) -> None:
@@ -208,10 +219,11 @@ class CTRNN(Cell):
         self._const("tau", torch.full((self.neurons,), math.log(math.e - 1.0)))   # softplus^-1(1): tau = 1
 
     def pre(self, u):
+        self._eff = {"W": self.W * self.mask, "rate": 1.0 / F.softplus(self.tau)}   # once per sequence
         return (u @ (self.sensory_W * self.sensory_mask) + self.b,)
 
     def parts(self, x, pre_t):
-        return torch.tanh(x @ (self.W * self.mask) + pre_t[0]), 1.0 / F.softplus(self.tau), 1.0
+        return torch.tanh(x @ self._eff["W"] + pre_t[0]), self._eff["rate"], 1.0
 
 
 class Saturated(Cell):
@@ -246,12 +258,12 @@ class SCTRNN(Saturated):
     def pre(self, u):
         # sum_j g_ji does not depend on the state: it is one constant per neuron
         gsum = (self.g * self.mask).sum(0) + (self.sensory_g * self.sensory_mask).sum(0)
-        return u @ (self.sensory_h * self.sensory_mask), gsum.expand(u.shape[:-1] + (self.neurons,))
+        self._eff = {"h": self.h * self.mask}
+        return (self.gleak + u @ (self.sensory_h * self.sensory_mask),
+                (self.gleak + gsum).expand(u.shape[:-1] + (self.neurons,)))
 
     def saturated(self, x, pre_t):
-        f = self.gleak + pre_t[1]
-        g = self.gleak + x @ (self.h * self.mask) + pre_t[0]
-        return f, g, self.vleak
+        return pre_t[1], x @ self._eff["h"] + pre_t[0], self.vleak
 
 
 @CELLS.register("sltc")
@@ -275,12 +287,12 @@ class SLTC(Saturated):
 
     def pre(self, u):
         s = _sig_act(u, self.sensory_mu, self.sensory_sigma) * self.sensory_mask
-        return (s * self.sensory_w).sum(-2), (s * self.sensory_h).sum(-2)
+        self._eff = {"w": self.w * self.mask, "h": self.h * self.mask}
+        return self.gleak + (s * self.sensory_w).sum(-2), self.gleak + (s * self.sensory_h).sum(-2)
 
     def saturated(self, x, pre_t):
-        s = _sig_act(x, self.mu, self.sigma) * self.mask
-        return (self.gleak + (s * self.w).sum(1) + pre_t[0], self.gleak + (s * self.h).sum(1) + pre_t[1],
-                self.vleak)
+        s = _sig_act(x, self.mu, self.sigma)
+        return (s * self._eff["w"]).sum(1) + pre_t[0], (s * self._eff["h"]).sum(1) + pre_t[1], self.vleak
 
 
 # the baselines (cfc, lstm) register themselves in CELLS on import
