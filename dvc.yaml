@@ -1,2 +1,128 @@
-# Placeholder: the reproduce/report issue writes the full stage graph here.
-stages: {}
+# The synbench study as a DVC pipeline: the same job graph as `synbench reproduce` (stages/reproduce.py).
+#
+# params.yaml is the composed Hydra config (conf/). Write it with
+#   python -m synbench.stages.reproduce params experiment=default [KEY=VALUE ...]
+# or let DVC compose it: `dvc exp run -S experiment=smoke -S train.epochs=3` (.dvc/config enables Hydra).
+# The matrices follow params.yaml: `networks` and `seeds` of the preset, the seasons of simulate.
+# Every command runs one stage through `python -m synbench.stages.reproduce STAGE --params params.yaml ...`,
+# which applies params.yaml's changes to its preset and always writes fresh outputs.
+
+stages:
+  ingest:
+    matrix:
+      season: ${simulate.seasons}
+    cmd: python -m synbench.stages.reproduce ingest --params params.yaml season=${item.season}
+    params: [source, seed, roadsim, data]
+    outs:
+      - data/${source}-${item.season}
+
+  augment:
+    matrix:
+      season: ${simulate.seasons}
+    cmd: python -m synbench.stages.reproduce augment --params params.yaml season=${item.season}
+    deps:
+      - data/${source}-${item.season}
+    params: [augment]
+    outs:
+      - data/${source}-${item.season}-aug
+
+  render:
+    cmd: python -m synbench.stages.reproduce render --params params.yaml
+    params: [roadsim]
+    outs:
+      - results/figures/roadsim_contact_sheet.png
+      - results/figures/roadsim_birdseye.png
+
+  wiring:
+    matrix:
+      net: ${networks}
+    cmd: >-
+      python -m synbench.stages.reproduce wiring --params params.yaml
+      model=${item.net.model} wiring=${item.net.wiring} size=${item.net.size}
+    params: [seed]
+    outs:
+      - results/figures/wiring-${item.net.model}-${item.net.wiring}${item.net.size}.png
+      - results/figures/wiring-${item.net.model}-${item.net.wiring}${item.net.size}.parquet
+
+  train:
+    matrix:
+      net: ${networks}
+      seed: ${seeds}
+    cmd: >-
+      python -m synbench.stages.reproduce train --params params.yaml season=all
+      model=${item.net.model} wiring=${item.net.wiring} size=${item.net.size} seed=${item.seed}
+    deps:
+      - data/${source}-summer
+      - data/${source}-winter
+      - data/${source}-summer-aug
+      - data/${source}-winter-aug
+    params: [train, precision, memory_format]
+    outs:
+      - runs/${item.net.model}-${item.net.wiring}${item.net.size}-s${item.seed}/checkpoint.pt
+      - runs/${item.net.model}-${item.net.wiring}${item.net.size}-s${item.seed}/last.pt
+      - runs/${item.net.model}-${item.net.wiring}${item.net.size}-s${item.seed}/history.parquet
+      - runs/${item.net.model}-${item.net.wiring}${item.net.size}-s${item.seed}/metrics.json
+
+  evaluate:
+    matrix:
+      net: ${networks}
+      seed: ${seeds}
+    cmd: >-
+      python -m synbench.stages.reproduce evaluate --params params.yaml season=all
+      model=${item.net.model} wiring=${item.net.wiring} size=${item.net.size} seed=${item.seed}
+    deps:
+      - runs/${item.net.model}-${item.net.wiring}${item.net.size}-s${item.seed}/checkpoint.pt
+    outs:
+      - runs/${item.net.model}-${item.net.wiring}${item.net.size}-s${item.seed}/evaluate.parquet
+
+  simulate:
+    matrix:
+      net: ${networks}
+      seed: ${seeds}
+    cmd: >-
+      python -m synbench.stages.reproduce simulate --params params.yaml
+      model=${item.net.model} wiring=${item.net.wiring} size=${item.net.size} seed=${item.seed}
+    deps:
+      - runs/${item.net.model}-${item.net.wiring}${item.net.size}-s${item.seed}/checkpoint.pt
+    params: [simulate, sim, roadsim]
+    outs:
+      - runs/${item.net.model}-${item.net.wiring}${item.net.size}-s${item.seed}/simulate
+
+  saliency:
+    matrix:
+      net: ${networks}
+      seed: ${seeds}
+    cmd: >-
+      python -m synbench.stages.reproduce saliency --params params.yaml
+      model=${item.net.model} wiring=${item.net.wiring} size=${item.net.size} seed=${item.seed}
+    deps:
+      - runs/${item.net.model}-${item.net.wiring}${item.net.size}-s${item.seed}/checkpoint.pt
+    params: [saliency]
+    outs:
+      - runs/${item.net.model}-${item.net.wiring}${item.net.size}-s${item.seed}/saliency/saliency.parquet
+      - runs/${item.net.model}-${item.net.wiring}${item.net.size}-s${item.seed}/saliency/maps.npz
+
+  ssim:
+    matrix:
+      net: ${networks}
+      seed: ${seeds}
+    cmd: >-
+      python -m synbench.stages.reproduce ssim --params params.yaml
+      model=${item.net.model} wiring=${item.net.wiring} size=${item.net.size} seed=${item.seed}
+    deps:
+      - runs/${item.net.model}-${item.net.wiring}${item.net.size}-s${item.seed}/saliency/saliency.parquet
+      - runs/${item.net.model}-${item.net.wiring}${item.net.size}-s${item.seed}/saliency/maps.npz
+    outs:
+      - runs/${item.net.model}-${item.net.wiring}${item.net.size}-s${item.seed}/saliency/ssim.parquet
+
+  report:
+    cmd: python -m synbench.stages.reproduce report --params params.yaml
+    deps:
+      - runs   # every run's history, evaluate, simulate and ssim outputs (DVC links the stages inside)
+    params: [report, networks, seeds]
+    outs:
+      - results/report.md
+      - results/report.html
+      - results/tables
+      - results/figures/training.png
+      - results/figures/crashes.png

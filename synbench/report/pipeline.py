@@ -24,7 +24,7 @@ STAGE_ORDER = ("ingest", "augment", "render", "wiring", "train", "evaluate", "si
 SEASONS = ("summer", "winter")
 #: keys a job sets itself, or that never change what a stage writes: not passed through from reproduce
 JOB_KEYS = ("model", "wiring", "size", "seed", "season", "run_name", "checkpoint", "overwrite", "resume", "cli",
-            "networks", "seeds", "experiment_name", "reproduce", "noise")
+            "reproduce", "noise")
 #: config keys whose stored value must equal the job's for an output to count as valid
 SHAPING = {
     "ingest": ("source", "season", "seed", "roadsim", "data"),
