@@ -1,5 +1,6 @@
 """Draw a wiring as a PNG: layers left to right (sensory, then the wiring's layers, motor last);
-excitatory synapses solid green, inhibitory dashed red; neuron -> same-layer synapses as arcs."""
+excitatory synapses solid green, inhibitory dashed red; same-layer synapses as arcs right of the column,
+self-connections as small loops."""
 from __future__ import annotations
 
 import os
@@ -30,26 +31,30 @@ def draw_wiring(wiring: Wiring, path: str | os.PathLike, title: str | None = Non
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
+    from matplotlib.collections import LineCollection
     from matplotlib.lines import Line2D
-    from matplotlib.patches import FancyArrowPatch
 
     pos, labels = _positions(wiring)
     fig, ax = plt.subplots(figsize=(2.2 * len(labels) + 2, 7))
     many = wiring.synapses > 2000    # dense wirings: thinner, fainter lines so the picture stays readable
     lw, alpha = (0.15, 0.25) if many else (0.6, 0.6)
     j_idx, i_idx = np.nonzero(wiring.adjacency)
+    lines: dict[int, list] = {1: [], -1: []}    # one LineCollection per polarity: fast even for 8192 synapses
+    tt = np.linspace(0.0, 1.0, 12)[:, None]
     for j, i in zip(j_idx, i_idx):
-        pol = wiring.adjacency[j, i]
-        (x0, y0), (x1, y1) = pos[int(j)], pos[int(i)]
-        style = dict(color=EXCITATORY if pol > 0 else INHIBITORY, lw=lw, alpha=alpha,
-                     linestyle="-" if pol > 0 else "--")
-        if x0 == x1:   # same layer (recurrent or self): an arc to the right of the column
-            rad = 0.6 if j != i else 2.0
-            ax.add_patch(FancyArrowPatch((x0, y0), (x1, y1 + (0.01 if j == i else 0.0)),
-                                         connectionstyle=f"arc3,rad={rad}", arrowstyle="-|>",
-                                         mutation_scale=6, **style))
+        pol = int(wiring.adjacency[j, i])
+        p0, p1 = np.array(pos[int(j)]), np.array(pos[int(i)])
+        if j == i:     # self-connection: a small loop right of the neuron
+            ang = np.linspace(0, 2 * np.pi, 16)
+            lines[pol].append(np.c_[p0[0] + 0.04 + 0.04 * np.cos(ang), p0[1] + 0.012 * np.sin(ang)])
+        elif p0[0] == p1[0]:   # same layer (recurrent): a quadratic Bezier arc right of the column
+            ctrl = np.array([p0[0] + 0.15 + 0.6 * abs(p1[1] - p0[1]), 0.5 * (p0[1] + p1[1])])
+            lines[pol].append((1 - tt) ** 2 * p0 + 2 * (1 - tt) * tt * ctrl + tt ** 2 * p1)
         else:
-            ax.plot([x0, x1], [y0, y1], **style)
+            lines[pol].append(np.stack([p0, p1]))
+    for pol, segs in lines.items():
+        ax.add_collection(LineCollection(segs, colors=EXCITATORY if pol > 0 else INHIBITORY, linewidths=lw,
+                                         alpha=alpha, linestyles="solid" if pol > 0 else "dashed"))
     for r, (x, y) in pos.items():
         sensory = r >= wiring.neurons
         ax.plot(x, y, "o", ms=3 if sensory else 9, color="#444444" if sensory else "#2c7fb8", zorder=3)
