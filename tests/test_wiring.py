@@ -68,6 +68,12 @@ def test_same_seed_same_adjacency_for_every_cell_and_different_seed_differs():
         assert np.array_equal(adj[0], build_wiring(group("wiring", wiring), 19, 64, 5).adjacency)
 
 
+def test_plain_dict_configs_use_the_spec_presets():
+    a = build_wiring({"name": "ncp"}, 19, 64, 4).adjacency
+    assert np.array_equal(a, build_wiring(group("wiring", "ncp"), 19, 64, 4).adjacency)
+    assert build_network({"name": "ctrnn"}, {"name": "ncp"}, 64).counts()["params"] == 1828
+
+
 def test_fully_and_random():
     w = build_wiring(group("wiring", "fully"), 19, 64, 0)
     assert w.synapses == 83 * 19 and set(w.layers) == {"all", "motor"}

@@ -131,10 +131,16 @@ def _connect_fanin(rng: np.random.RandomState, n_src: int, n_dst: int, fanin: in
 
 # ------------------------------------------------------------------------------------- ncp
 NCP_KEYS = ("inter", "command", "motor", "sensory_fanout", "inter_fanout", "recurrent_command", "motor_fanin")
+#: SPEC §2 presets, used when the wiring config has no ``presets`` (e.g. a plain {"name": "ncp"} dict);
+#: conf/wiring/ncp.yaml carries the same values
+DEFAULT_PRESETS = {
+    19: dict(inter=12, command=6, motor=1, sensory_fanout=6, inter_fanout=4, recurrent_command=6, motor_fanin=6),
+    64: dict(inter=42, command=21, motor=1, sensory_fanout=20, inter_fanout=9, recurrent_command=21, motor_fanin=21),
+}
 
 
 def _ncp_preset(cfg: Any, size: int) -> dict:
-    presets = _get(cfg, "presets", {}) or {}
+    presets = _get(cfg, "presets", None) or DEFAULT_PRESETS
     keys = {str(k): k for k in presets}
     if str(size) not in keys:
         raise UserError(f"wiring ncp: no preset for size={size}; valid sizes: {', '.join(sorted(keys, key=int))}")
