@@ -58,12 +58,13 @@ class Claim:
 
 NCP_L, FULL_L, NCP_C, NCP_C64, FULL_C = "ltc-ncp19", "ltc-fully19", "ctrnn-ncp19", "ctrnn-ncp64", "ctrnn-fully64"
 NOISY = (0.1,)  # the paper's Table IV / similarity level
+SSIM_NOISE = (0.1, 0.2)  # the levels of the paper's SSIM figure (clean-vs-clean rows, if any, stay out)
 
 
 def _arch(a: str, b: str) -> tuple[Test, ...]:
     return (Test("crash", a, b, "less"), Test("lipschitz", a, b, "less", NOISY),
             Test("similarity", a, b, "greater", NOISY), Test("activity_corr", a, b, "greater", (0.0,)),
-            Test("ssim", a, b, "greater"), Test("mse", a, b, "less"))
+            Test("ssim", a, b, "greater", SSIM_NOISE), Test("mse", a, b, "less"))
 
 
 CLAIMS: tuple[Claim, ...] = (
@@ -75,7 +76,7 @@ CLAIMS: tuple[Claim, ...] = (
           "more robust, more interpretable, smoother", "abstract, conclusions",
           (Test("crash", NCP_L, NCP_C, "less"), Test("lipschitz", NCP_L, NCP_C, "less", (0.0, 0.1)),
            Test("similarity", NCP_L, NCP_C, "greater", NOISY), Test("activity_corr", NCP_L, NCP_C, "greater", (0.0,)),
-           Test("ssim", NCP_L, NCP_C, "greater"), Test("wmse", NCP_L, NCP_C, "less"))),
+           Test("ssim", NCP_L, NCP_C, "greater", SSIM_NOISE), Test("wmse", NCP_L, NCP_C, "less"))),
     Claim("crash-order", "LTCs (either wiring) and NCP CT-RNNs do not crash at noise <= 0.1; CT-RNN fully-64 crashes more",
           "§V-B, Table III", tuple(Test("crash", n, FULL_C, "less", (0.0, 0.1)) for n in (NCP_L, FULL_L, NCP_C, NCP_C64))),
     Claim("crash-noise", "The NCP structure keeps crashes lower under the strongest noise (0.2)", "§V-B, Table III",
@@ -92,7 +93,7 @@ CLAIMS: tuple[Claim, ...] = (
           (Test("activity_corr", NCP_L, NCP_C, "greater", (0.0,)), Test("activity_corr", FULL_L, FULL_C, "greater", (0.0,)),
            Test("activity_corr", NCP_C64, FULL_C, "greater", (0.0,)), Test("activity_corr", NCP_C, FULL_C, "greater", (0.0,)))),
     Claim("ssim", "LTC NCP-19 has the most noise-robust attention (highest SSIM of clean vs noisy saliency)",
-          "§V-E, SSIM figure", tuple(Test("ssim", NCP_L, n, "greater") for n in (FULL_L, NCP_C, NCP_C64, FULL_C))),
+          "§V-E, SSIM figure", tuple(Test("ssim", NCP_L, n, "greater", SSIM_NOISE) for n in (FULL_L, NCP_C, NCP_C64, FULL_C))),
     Claim("openloop", "CT-RNN NCP-64 has the lowest MSE; LTC networks the lowest weighted MSE", "§V-A, Table II",
           tuple(Test("mse", NCP_C64, n, "less") for n in (NCP_L, FULL_L, NCP_C, FULL_C))
           + (Test("wmse", NCP_L, NCP_C, "less"), Test("wmse", FULL_L, FULL_C, "less"))),

@@ -1,0 +1,32 @@
+"""End to end: `synbench reproduce experiment=smoke` from nothing to results/report.md, then a rerun
+that skips every finished job."""
+from __future__ import annotations
+
+import pytest
+
+from conftest import last_json, run_cli
+from synbench.io import read_parquet
+
+
+@pytest.mark.slow
+def test_reproduce_smoke_end_to_end(root):
+    r = run_cli("reproduce", "experiment=smoke", f"root={root}", "threads=1", "--json", timeout=3600)
+    assert r.returncode == 0, r.stdout[-3000:] + r.stderr[-3000:]
+    out = last_json(r.stdout)
+    assert out["skipped"] == 0 and all(j["status"] == "ran" for j in out["jobs"])
+    res = root / "results"
+    md = (res / "report.md").read_text()
+    for heading in ("Claims", "Table I", "Table II", "Table III", "Table IV", "Table V", "SSIM", "Figures"):
+        assert heading in md, heading
+    assert (res / "report.html").is_file() and (res / "figures" / "training.png").is_file()
+    t3 = read_parquet(res / "tables" / "table3.parquet")
+    assert (t3["episodes"] > 0).all()          # every network drove every condition
+    t1 = read_parquet(res / "tables" / "table1.parquet")
+    assert (t1["source"] == "checkpoint").all() and (t1["params"] == t1["paper_params"]).all()
+    claims = read_parquet(res / "tables" / "claims.parquet")
+    assert set(claims["verdict"]) <= {"supported", "contradicted", "mixed", "cannot tell"} and len(claims) == 10
+    # a second run finds every output complete and valid: only the report is rebuilt
+    r = run_cli("reproduce", "experiment=smoke", f"root={root}", "threads=1", "--json", timeout=600)
+    assert r.returncode == 0, r.stderr[-3000:]
+    again = {j["job"]: j["status"] for j in last_json(r.stdout)["jobs"]}
+    assert again.pop("report") == "ran" and set(again.values()) == {"skipped"}
