@@ -5,7 +5,6 @@ import subprocess
 import sys
 import time
 
-import numpy as np
 import pandas as pd
 import torch
 
@@ -16,7 +15,7 @@ COLS = ["epoch", "train_loss", "val_loss", "val_wmse", "lr", "steps"]
 
 
 def _args(root):
-    return ["train", *tiny_overrides(root, "train.epochs=8", "train.max_steps_per_epoch=4", "run_name=r")]
+    return ["train", *tiny_overrides(root, "train.epochs=6", "train.max_steps_per_epoch=3", "run_name=r")]
 
 
 def test_killed_run_resumes_to_identical_metrics(tmp_path):
@@ -34,15 +33,15 @@ def test_killed_run_resumes_to_identical_metrics(tmp_path):
     p.wait()
     assert not (run / "metrics.json").exists(), "the run finished before it could be killed"
     killed_after = torch.load(run / "last.pt", weights_only=True)["epoch"]
-    assert 1 <= killed_after < 8
+    assert 1 <= killed_after < 6
 
-    refused = run_cli(*_args(a))                                  # an interrupted run is not silently restarted
-    assert refused.returncode == 2 and "--resume" in refused.stderr
+    # the resumed run and an uninterrupted one (another root), side by side
+    whole = subprocess.Popen([sys.executable, "-m", "synbench.cli.main", *_args(b)], env=env,
+                             stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
     resumed = run_cli(*_args(a), "--resume")
     assert resumed.returncode == 0, resumed.stderr
     assert f"after epoch {killed_after}" in resumed.stderr
-    whole = run_cli(*_args(b))
-    assert whole.returncode == 0, whole.stderr
+    assert whole.wait(timeout=600) == 0, whole.stderr.read()
 
     ha = pd.read_parquet(run / "history.parquet")[COLS]
     hb = pd.read_parquet(b / "runs" / "r" / "history.parquet")[COLS]
@@ -52,6 +51,3 @@ def test_killed_run_resumes_to_identical_metrics(tmp_path):
     assert ca["epoch"] == cb["epoch"] and ca["val_loss"] == cb["val_loss"]
     for k in cb["model"]:
         assert torch.equal(ca["model"][k], cb["model"][k]), k
-    again = run_cli(*_args(a), "--resume", "--json")               # resuming a finished run is a no-op
-    assert again.returncode == 0 and np.isclose(eval(again.stdout.splitlines()[-1].replace("true", "True")
-                                                     .replace("false", "False"))["best_val_loss"], cb["val_loss"])

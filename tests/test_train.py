@@ -124,8 +124,9 @@ def test_refuses_finished_and_interrupted_runs(root):
     (out / "metrics.json").unlink()
     with pytest.raises(UserError, match="interrupted run.*--resume"):
         train(cfg, out)
-    train(compose(tiny_overrides(root, "train.epochs=1", "overwrite=true")), out)
+    s = train(compose(tiny_overrides(root, "train.epochs=1", "overwrite=true")), out)
     assert (out / "metrics.json").exists()
+    assert train(compose(tiny_overrides(root, "train.epochs=1", "resume=true")), out) == s   # finished: no-op
     with pytest.raises(UserError, match="another config"):
         (out / "metrics.json").unlink()
         train(compose(tiny_overrides(root, "train.epochs=1", "resume=true", "train.lr=0.01")), out)
