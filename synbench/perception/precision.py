@@ -17,7 +17,8 @@ output to float32 (under CPU autocast the per-filter dense's matmul returns bflo
 ``auto``: bf16 autocast on CUDA GPUs that support bf16 and on CPUs with native bf16 arithmetic
 (``avx512_bf16`` or ``amx_bf16`` in /proc/cpuinfo, or oneDNN reporting bf16 support); float32
 otherwise, because on CPUs without those instructions oneDNN emulates bf16 and is several times
-*slower* than float32 (measured on an AVX2-only EPYC: 5x slower forward). channels_last is used
+*slower* than float32 (measured on this AVX2-only EPYC, batch 64 at 78x200: 5.6x slower
+forward, 6.2x slower forward+backward than fp32 channels_last). channels_last is used
 for ``auto`` on CPU and CUDA: oneDNN and cuDNN run NHWC convolutions without reorders, and frames
 decoded from uint8 (B, H, W, 3) are already NHWC in memory, so the first conv needs no transpose.
 """
