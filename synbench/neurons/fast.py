@@ -26,108 +26,137 @@ def available() -> bool:
 
 
 if numba is not None:
+    # Layout: the batch is the innermost (contiguous) axis of every array, so each synapse's work is one
+    # stride-1 loop over the batch instead of a scattered scalar update per (sample, synapse); the
+    # per-sample loop overhead and the scattered reads were most of the time with (B, T, ...) layouts.
     @njit(cache=True)
-    def _forward(AS, x0, sd, sw, se, rs, rd, rw, rsig, rmu, re, cm, gl, vl, dt, unfolds, eps):
-        """AS (B, T, Ks) sensory synapse activations S(sigma (u_j - mu)), x0 (B, m). Returns X (B, T, m) after
-        each frame and, for the backward pass, XU (state before each unfold), A (recurrent activations), DEN."""
-        B, T, KS = AS.shape
-        m = x0.shape[1]
+    def _forward(AS, x0, sd, swe, sw, rs, rd, rwe, rw, rsig, rmu, cm, gl, vl, dt, unfolds, eps):
+        """AS (T, Ks, B) sensory synapse activations S(sigma (u_j - mu)), x0 (m, B); swe = sw * se, rwe = rw * re.
+        Returns X (T, m, B) after each frame and, for the backward pass, XU (T, unfolds, m, B): the state
+        before each unfold, A (T, unfolds, K, B): recurrent activations, DEN (T, unfolds, m, B): denominators."""
+        T, KS, B = AS.shape
+        m = x0.shape[0]
         K = rs.shape[0]
-        X = np.empty((B, T, m), dtype=AS.dtype)
-        XU = np.empty((B, T, unfolds, m), dtype=AS.dtype)
-        A = np.empty((B, T, unfolds, K), dtype=AS.dtype)
-        DEN = np.empty((B, T, unfolds, m), dtype=AS.dtype)
-        x = np.empty(m, dtype=AS.dtype)
-        nr = np.empty(m, dtype=AS.dtype)
-        dr = np.empty(m, dtype=AS.dtype)
-        ns = np.empty(m, dtype=AS.dtype)
-        ds = np.empty(m, dtype=AS.dtype)
+        X = np.empty((T, m, B), dtype=AS.dtype)
+        XU = np.empty((T, unfolds, m, B), dtype=AS.dtype)
+        A = np.empty((T, unfolds, K, B), dtype=AS.dtype)
+        DEN = np.empty((T, unfolds, m, B), dtype=AS.dtype)
+        x = x0.copy()
+        nr = np.empty((m, B), dtype=AS.dtype)
+        dr = np.empty((m, B), dtype=AS.dtype)
+        ns = np.empty((m, B), dtype=AS.dtype)
+        ds = np.empty((m, B), dtype=AS.dtype)
         c = cm / dt                       # loop invariant
-        leak = gl * vl
-        for b in range(B):
-            x[:] = x0[b]
-            for t in range(T):
-                ns[:] = leak                  # sensory terms and the leak are constant over the unfolds
-                ds[:] = c + gl + eps
-                for k in range(KS):
-                    a = AS[b, t, k]
-                    ns[sd[k]] += sw[k] * a * se[k]
-                    ds[sd[k]] += sw[k] * a
-                for q in range(unfolds):
-                    XU[b, t, q] = x
-                    nr[:] = ns
-                    dr[:] = ds
-                    for k in range(K):
-                        a = 1.0 / (1.0 + np.exp(-rsig[k] * (x[rs[k]] - rmu[k])))
-                        A[b, t, q, k] = a
-                        nr[rd[k]] += rw[k] * a * re[k]
-                        dr[rd[k]] += rw[k] * a
-                    for i in range(m):
-                        DEN[b, t, q, i] = dr[i]
+        for t in range(T):
+            for i in range(m):            # sensory terms and the leak are constant over the unfolds
+                ns[i, :] = gl[i] * vl[i]
+                ds[i, :] = c[i] + gl[i] + eps
+            for k in range(KS):
+                d = sd[k]
+                for b in range(B):
+                    a = AS[t, k, b]
+                    ns[d, b] += swe[k] * a
+                    ds[d, b] += sw[k] * a
+            for q in range(unfolds):
+                XU[t, q] = x
+                nr[:] = ns
+                dr[:] = ds
+                for k in range(K):
+                    s, d = rs[k], rd[k]
+                    for b in range(B):
+                        a = 1.0 / (1.0 + np.exp(-rsig[k] * (x[s, b] - rmu[k])))
+                        A[t, q, k, b] = a
+                        nr[d, b] += rwe[k] * a
+                        dr[d, b] += rw[k] * a
+                for i in range(m):
+                    for b in range(B):
+                        DEN[t, q, i, b] = dr[i, b]
                         # x[i] feeds nr/dr only through the sums above, already taken: in place is safe
-                        x[i] = (c[i] * x[i] + nr[i]) / dr[i]
-                X[b, t] = x
+                        x[i, b] = (c[i] * x[i, b] + nr[i, b]) / dr[i, b]
+            X[t] = x
         return X, XU, A, DEN
 
     @njit(cache=True)
     def _backward(gX, u, X, XU, A, AS, DEN, ss, sd, sw, ssig, smu, se, rs, rd, rw, rsig, rmu, re, cm, gl, vl, dt):
-        """Reverse mode through x' = (c x + g_l v_l + N_r + N_s) / D, D = c + g_l + D_r + D_s + eps, per unfold."""
-        B, T, unfolds, m = XU.shape
+        """Reverse mode through x' = (c x + g_l v_l + N_r + N_s) / D, D = c + g_l + D_r + D_s + eps, per unfold.
+        gX, X (T, m, B); u (T, n, B); other arrays as returned by _forward. Returns gu (T, n, B), gx0 (m, B)
+        and the parameter gradients (per synapse / per neuron)."""
+        T, unfolds, m, B = XU.shape
         K, KS = rs.shape[0], ss.shape[0]
         gu = np.zeros_like(u)
-        gx0 = np.zeros((B, m), dtype=X.dtype)
         g_sw = np.zeros_like(sw); g_ssig = np.zeros_like(sw); g_smu = np.zeros_like(sw); g_se = np.zeros_like(sw)
         g_rw = np.zeros_like(rw); g_rsig = np.zeros_like(rw); g_rmu = np.zeros_like(rw); g_re = np.zeros_like(rw)
         g_cm = np.zeros_like(cm); g_gl = np.zeros_like(cm); g_vl = np.zeros_like(cm)
-        gx = np.empty(m, dtype=X.dtype)
-        gnew = np.empty(m, dtype=X.dtype)
-        gN = np.empty(m, dtype=X.dtype)
-        gD = np.empty(m, dtype=X.dtype)
-        gns = np.empty(m, dtype=X.dtype)
-        gds = np.empty(m, dtype=X.dtype)
+        gx = np.zeros((m, B), dtype=X.dtype)
+        gnew = np.empty((m, B), dtype=X.dtype)
+        gN = np.empty((m, B), dtype=X.dtype)
+        gD = np.empty((m, B), dtype=X.dtype)
+        gns = np.empty((m, B), dtype=X.dtype)
+        gds = np.empty((m, B), dtype=X.dtype)
         c = cm / dt
-        for b in range(B):
-            gx[:] = 0.0
-            for t in range(T - 1, -1, -1):
-                gx += gX[b, t]
-                gns[:] = 0.0
-                gds[:] = 0.0
-                for q in range(unfolds - 1, -1, -1):
-                    x = XU[b, t, q]
-                    xn = XU[b, t, q + 1] if q + 1 < unfolds else X[b, t]
-                    for i in range(m):
-                        gN[i] = gx[i] / DEN[b, t, q, i]             # dx'/dnum = 1/D
-                        gD[i] = -gx[i] * xn[i] / DEN[b, t, q, i]    # dx'/dD = -x'/D
-                        gnew[i] = c[i] * gN[i]
-                        g_cm[i] += (x[i] * gN[i] + gD[i]) / dt
-                        gns[i] += gN[i]
-                        gds[i] += gD[i]
-                    for k in range(K):
-                        s, d = rs[k], rd[k]
-                        a = A[b, t, q, k]
-                        gws = gN[d] * re[k] + gD[d]
-                        g_re[k] += gN[d] * rw[k] * a
-                        g_rw[k] += gws * a
-                        gz = gws * rw[k] * a * (1.0 - a)
-                        g_rsig[k] += gz * (x[s] - rmu[k])
-                        g_rmu[k] -= gz * rsig[k]
-                        gnew[s] += gz * rsig[k]
-                    gx[:] = gnew
-                for i in range(m):            # leak terms, summed over the unfolds
-                    g_gl[i] += vl[i] * gns[i] + gds[i]
-                    g_vl[i] += gl[i] * gns[i]
-                for k in range(KS):
-                    s, d = ss[k], sd[k]
-                    a = AS[b, t, k]
-                    gws = gns[d] * se[k] + gds[d]
-                    g_se[k] += gns[d] * sw[k] * a
-                    g_sw[k] += gws * a
-                    gz = gws * sw[k] * a * (1.0 - a)
-                    g_ssig[k] += gz * (u[b, t, s] - smu[k])
-                    g_smu[k] -= gz * ssig[k]
-                    gu[b, t, s] += gz * ssig[k]
-            gx0[b] = gx
-        return gu, gx0, g_sw, g_ssig, g_smu, g_se, g_rw, g_rsig, g_rmu, g_re, g_cm, g_gl, g_vl
+        for t in range(T - 1, -1, -1):
+            gx += gX[t]
+            gns[:] = 0.0
+            gds[:] = 0.0
+            for q in range(unfolds - 1, -1, -1):
+                x = XU[t, q]
+                xn = XU[t, q + 1] if q + 1 < unfolds else X[t]
+                for i in range(m):
+                    acc = 0.0
+                    for b in range(B):
+                        inv = 1.0 / DEN[t, q, i, b]
+                        n_ = gx[i, b] * inv                  # dx'/dnum = 1/D
+                        d_ = -n_ * xn[i, b]                  # dx'/dD = -x'/D
+                        gN[i, b] = n_
+                        gD[i, b] = d_
+                        gnew[i, b] = c[i] * n_
+                        acc += x[i, b] * n_ + d_
+                        gns[i, b] += n_
+                        gds[i, b] += d_
+                    g_cm[i] += acc / dt
+                for k in range(K):
+                    s, d = rs[k], rd[k]
+                    w, e, sg, mu = rw[k], re[k], rsig[k], rmu[k]
+                    a_re = 0.0; a_rw = 0.0; a_sig = 0.0; a_mu = 0.0
+                    for b in range(B):
+                        a = A[t, q, k, b]
+                        gws = gN[d, b] * e + gD[d, b]
+                        a_re += gN[d, b] * a
+                        a_rw += gws * a
+                        gz = gws * w * a * (1.0 - a)
+                        a_sig += gz * (x[s, b] - mu)
+                        a_mu += gz
+                        gnew[s, b] += gz * sg
+                    g_re[k] += a_re * w
+                    g_rw[k] += a_rw
+                    g_rsig[k] += a_sig
+                    g_rmu[k] -= a_mu * sg
+                gx[:] = gnew
+            for i in range(m):            # leak terms, summed over the unfolds
+                sn = 0.0; sd_ = 0.0
+                for b in range(B):
+                    sn += gns[i, b]
+                    sd_ += gds[i, b]
+                g_gl[i] += vl[i] * sn + sd_
+                g_vl[i] += gl[i] * sn
+            for k in range(KS):
+                s, d = ss[k], sd[k]
+                w, e, sg, mu = sw[k], se[k], ssig[k], smu[k]
+                a_se = 0.0; a_sw = 0.0; a_sig = 0.0; a_mu = 0.0
+                for b in range(B):
+                    a = AS[t, k, b]
+                    gws = gns[d, b] * e + gds[d, b]
+                    a_se += gns[d, b] * a
+                    a_sw += gws * a
+                    gz = gws * w * a * (1.0 - a)
+                    a_sig += gz * (u[t, s, b] - mu)
+                    a_mu += gz
+                    gu[t, s, b] += gz * sg
+                g_se[k] += a_se * w
+                g_sw[k] += a_sw
+                g_ssig[k] += a_sig
+                g_smu[k] -= a_mu * sg
+        return gu, gx, g_sw, g_ssig, g_smu, g_se, g_rw, g_rsig, g_rmu, g_re, g_cm, g_gl, g_vl
 
 
 def _np(t: torch.Tensor) -> np.ndarray:
@@ -141,21 +170,24 @@ class _LTCSequence(torch.autograd.Function):
     def forward(ctx, u, x0, sw, ssig, smu, se, rw, rsig, rmu, re, cm, gl, vl, idx, dt, unfolds, eps):
         ss, sd, rs, rd = idx
         p = [_np(t) for t in (sw, ssig, smu, se, rw, rsig, rmu, re, cm, gl, vl)]
-        un = _np(u)
-        # the sensory sigmoids do not depend on the state: one vectorised torch call for all (B, T) is far
-        # cheaper than scalar exps in the loop
         with torch.no_grad():
-            AS = _np(torch.sigmoid(ssig * (u[..., torch.from_numpy(ss)] - smu)))
-        X, XU, A, DEN = _forward(AS, _np(x0), sd, p[0], p[3], rs, rd, *p[4:], dt, unfolds, eps)
-        ctx.saved = (un, X, XU, A, AS, DEN, idx, p, dt)
-        return torch.from_numpy(X.copy())   # the saved X must not alias a tensor the caller may modify
+            uT = u.detach().permute(1, 2, 0).contiguous()          # (T, n, B): batch innermost
+            # the sensory sigmoids do not depend on the state: one vectorised torch call for all (T, B) is
+            # far cheaper than scalar exps in the loop
+            AS = torch.sigmoid(ssig.detach()[:, None] * (uT[:, torch.from_numpy(ss)] - smu.detach()[:, None])).numpy()
+        X, XU, A, DEN = _forward(AS, _np(x0.T), sd, p[0] * p[3], p[0], rs, rd, p[4] * p[7], p[4], p[5], p[6],
+                                 *p[8:], dt, unfolds, eps)
+        ctx.saved = (uT.numpy(), X, XU, A, AS, DEN, idx, p, dt)
+        return torch.from_numpy(X).permute(2, 0, 1).contiguous()   # (B, T, m), a copy: X stays private
 
     @staticmethod
     @torch.autograd.function.once_differentiable
     def backward(ctx, gX):
         un, X, XU, A, AS, DEN, (ss, sd, rs, rd), p, dt = ctx.saved
-        g = _backward(_np(gX).astype(X.dtype, copy=False), un, X, XU, A, AS, DEN, ss, sd, *p[:4], rs, rd, *p[4:], dt)
-        return (*(torch.from_numpy(a) for a in g), None, None, None, None)
+        gXT = _np(gX.permute(1, 2, 0)).astype(X.dtype, copy=False)
+        gu, gx0, *g = _backward(gXT, un, X, XU, A, AS, DEN, ss, sd, *p[:4], rs, rd, *p[4:], dt)
+        gu = torch.from_numpy(gu).permute(2, 0, 1)
+        return (gu, torch.from_numpy(gx0).T, *(torch.from_numpy(a) for a in g), None, None, None, None)
 
 
 def _synapses(cell) -> tuple:
