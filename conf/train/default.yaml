@@ -1,5 +1,5 @@
 # Training recipe (SPEC §4) at the default (README main job) scale: about 3 min per network on 2 CPU cores.
-epochs: 5                  # passes over the training windows (paper: 100); ~9 steps each on the default data
+epochs: 8                  # passes over the training windows (paper: 100); ~9 steps of 1024 frames each on the default data
 max_steps_per_epoch: null  # cap on optimiser steps per epoch (null = every training window once)
 seq_len: 32                # frames per training sequence, each from a zero state
 batch_size: 32             # sequences per optimiser step
