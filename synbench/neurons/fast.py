@@ -26,6 +26,49 @@ def available() -> bool:
 
 
 if numba is not None:
+    # exp without SVML is a scalar libm call, which keeps LLVM from vectorising the synapse loops. This is
+    # exp(y) = 2^k exp(r), k = round(y / ln 2), |r| <= ln2 / 2 (Cody-Waite split of ln 2, exact k ln2_hi),
+    # exp(r) by its Taylor series to r^13 (truncation < 1e-17 relative), 2^k written into the exponent bits:
+    # float64 accurate to a few ulp, in plain IEEE arithmetic (no fastmath), and vectorisable.
+    _LOG2E = 1.4426950408889634
+    _LN2_HI = 6.93147180369123816490e-01    # fdlibm's split: k * _LN2_HI is exact for |k| < 2^20
+    _LN2_LO = 1.90821492927058770002e-10
+    _SHIFT = 6755399441055744.0             # 1.5 * 2^52: adding it rounds to an integer held in the low bits
+    _YMAX = 708.0                           # |y| <= 708 keeps 2^k a normal number; beyond, sigmoid is 0 or 1
+
+    @njit(cache=True, inline="always")
+    def _sigmoid_lanes(z, out, tbuf, tint, sint, sflt):
+        """out[b] = 1 / (1 + exp(-z[b])) for 1-D float64 work arrays; tint, sflt are int64/float64 views of
+        tbuf and sint (scratch). Inputs beyond +-708 are clamped (sigmoid there is within 1e-307 of 0 or 1)."""
+        n = z.shape[0]
+        for b in range(n):
+            y = -z[b]
+            y = _YMAX if y > _YMAX else (-_YMAX if y < -_YMAX else y)
+            t = y * _LOG2E + _SHIFT
+            tbuf[b] = t
+            kf = t - _SHIFT
+            r = (y - kf * _LN2_HI) - kf * _LN2_LO
+            p = 1.0 / 6227020800.0
+            p = p * r + 1.0 / 479001600.0
+            p = p * r + 1.0 / 39916800.0
+            p = p * r + 1.0 / 3628800.0
+            p = p * r + 1.0 / 362880.0
+            p = p * r + 1.0 / 40320.0
+            p = p * r + 1.0 / 5040.0
+            p = p * r + 1.0 / 720.0
+            p = p * r + 1.0 / 120.0
+            p = p * r + 1.0 / 24.0
+            p = p * r + 1.0 / 6.0
+            p = p * r + 0.5
+            p = p * r + 1.0
+            p = p * r + 1.0
+            out[b] = p
+        for b in range(n):
+            # low mantissa bits of t hold 2^51 + k; shifted by 52 (mod 2^64) that is (k + 1023) << 52 = 2^k
+            sint[b] = (tint[b] + 1023) << 52
+        for b in range(n):
+            out[b] = 1.0 / (1.0 + out[b] * sflt[b])
+
     # Layout: the batch is the innermost (contiguous) axis of every array, so each synapse's work is one
     # stride-1 loop over the batch instead of a scattered scalar update per (sample, synapse); the
     # per-sample loop overhead and the scattered reads were most of the time with (B, T, ...) layouts.
@@ -46,6 +89,8 @@ if numba is not None:
         dr = np.empty((m, B), dtype=AS.dtype)
         ns = np.empty((m, B), dtype=AS.dtype)
         ds = np.empty((m, B), dtype=AS.dtype)
+        z = np.empty(B); av = np.empty(B); tbuf = np.empty(B); sint = np.empty(B, np.int64)
+        tint = tbuf.view(np.int64); sflt = sint.view(np.float64)
         c = cm / dt                       # loop invariant
         for t in range(T):
             for i in range(m):            # sensory terms and the leak are constant over the unfolds
@@ -63,11 +108,14 @@ if numba is not None:
                 dr[:] = ds
                 for k in range(K):
                     s, d = rs[k], rd[k]
+                    sg, mu = rsig[k], rmu[k]
                     for b in range(B):
-                        a = 1.0 / (1.0 + np.exp(-rsig[k] * (x[s, b] - rmu[k])))
-                        A[t, q, k, b] = a
-                        nr[d, b] += rwe[k] * a
-                        dr[d, b] += rw[k] * a
+                        z[b] = sg * (x[s, b] - mu)
+                    _sigmoid_lanes(z, av, tbuf, tint, sint, sflt)
+                    for b in range(B):
+                        A[t, q, k, b] = av[b]
+                        nr[d, b] += rwe[k] * av[b]
+                        dr[d, b] += rw[k] * av[b]
                 for i in range(m):
                     for b in range(B):
                         DEN[t, q, i, b] = dr[i, b]
@@ -83,16 +131,21 @@ if numba is not None:
         and the parameter gradients (per synapse / per neuron)."""
         T, unfolds, m, B = XU.shape
         K, KS = rs.shape[0], ss.shape[0]
+        dt_ = X.dtype
         gu = np.zeros_like(u)
-        g_sw = np.zeros_like(sw); g_ssig = np.zeros_like(sw); g_smu = np.zeros_like(sw); g_se = np.zeros_like(sw)
-        g_rw = np.zeros_like(rw); g_rsig = np.zeros_like(rw); g_rmu = np.zeros_like(rw); g_re = np.zeros_like(rw)
-        g_cm = np.zeros_like(cm); g_gl = np.zeros_like(cm); g_vl = np.zeros_like(cm)
-        gx = np.zeros((m, B), dtype=X.dtype)
-        gnew = np.empty((m, B), dtype=X.dtype)
-        gN = np.empty((m, B), dtype=X.dtype)
-        gD = np.empty((m, B), dtype=X.dtype)
-        gns = np.empty((m, B), dtype=X.dtype)
-        gds = np.empty((m, B), dtype=X.dtype)
+        # per-(synapse, sample) accumulators, summed over the batch once at the end: a scalar running sum in
+        # the batch loop would be a strict-order reduction, which LLVM may not vectorise without fastmath
+        s_sw = np.zeros((KS, B), dt_); s_ssig = np.zeros((KS, B), dt_); s_smu = np.zeros((KS, B), dt_)
+        s_se = np.zeros((KS, B), dt_)
+        s_rw = np.zeros((K, B), dt_); s_rsig = np.zeros((K, B), dt_); s_rmu = np.zeros((K, B), dt_)
+        s_re = np.zeros((K, B), dt_)
+        s_cm = np.zeros((m, B), dt_); s_gl = np.zeros((m, B), dt_); s_vl = np.zeros((m, B), dt_)
+        gx = np.zeros((m, B), dtype=dt_)
+        gnew = np.empty((m, B), dtype=dt_)
+        gN = np.empty((m, B), dtype=dt_)
+        gD = np.empty((m, B), dtype=dt_)
+        gns = np.empty((m, B), dtype=dt_)
+        gds = np.empty((m, B), dtype=dt_)
         c = cm / dt
         for t in range(T - 1, -1, -1):
             gx += gX[t]
@@ -102,60 +155,50 @@ if numba is not None:
                 x = XU[t, q]
                 xn = XU[t, q + 1] if q + 1 < unfolds else X[t]
                 for i in range(m):
-                    acc = 0.0
+                    ci = c[i]
                     for b in range(B):
-                        inv = 1.0 / DEN[t, q, i, b]
-                        n_ = gx[i, b] * inv                  # dx'/dnum = 1/D
+                        n_ = gx[i, b] / DEN[t, q, i, b]      # dx'/dnum = 1/D
                         d_ = -n_ * xn[i, b]                  # dx'/dD = -x'/D
                         gN[i, b] = n_
                         gD[i, b] = d_
-                        gnew[i, b] = c[i] * n_
-                        acc += x[i, b] * n_ + d_
+                        gnew[i, b] = ci * n_
+                        s_cm[i, b] += x[i, b] * n_ + d_
                         gns[i, b] += n_
                         gds[i, b] += d_
-                    g_cm[i] += acc / dt
                 for k in range(K):
                     s, d = rs[k], rd[k]
                     w, e, sg, mu = rw[k], re[k], rsig[k], rmu[k]
-                    a_re = 0.0; a_rw = 0.0; a_sig = 0.0; a_mu = 0.0
                     for b in range(B):
                         a = A[t, q, k, b]
                         gws = gN[d, b] * e + gD[d, b]
-                        a_re += gN[d, b] * a
-                        a_rw += gws * a
+                        s_re[k, b] += gN[d, b] * a
+                        s_rw[k, b] += gws * a
                         gz = gws * w * a * (1.0 - a)
-                        a_sig += gz * (x[s, b] - mu)
-                        a_mu += gz
+                        s_rsig[k, b] += gz * (x[s, b] - mu)
+                        s_rmu[k, b] += gz
                         gnew[s, b] += gz * sg
-                    g_re[k] += a_re * w
-                    g_rw[k] += a_rw
-                    g_rsig[k] += a_sig
-                    g_rmu[k] -= a_mu * sg
                 gx[:] = gnew
             for i in range(m):            # leak terms, summed over the unfolds
-                sn = 0.0; sd_ = 0.0
                 for b in range(B):
-                    sn += gns[i, b]
-                    sd_ += gds[i, b]
-                g_gl[i] += vl[i] * sn + sd_
-                g_vl[i] += gl[i] * sn
+                    s_gl[i, b] += vl[i] * gns[i, b] + gds[i, b]
+                    s_vl[i, b] += gl[i] * gns[i, b]
             for k in range(KS):
                 s, d = ss[k], sd[k]
                 w, e, sg, mu = sw[k], se[k], ssig[k], smu[k]
-                a_se = 0.0; a_sw = 0.0; a_sig = 0.0; a_mu = 0.0
                 for b in range(B):
                     a = AS[t, k, b]
                     gws = gns[d, b] * e + gds[d, b]
-                    a_se += gns[d, b] * a
-                    a_sw += gws * a
+                    s_se[k, b] += gns[d, b] * a
+                    s_sw[k, b] += gws * a
                     gz = gws * w * a * (1.0 - a)
-                    a_sig += gz * (u[t, s, b] - mu)
-                    a_mu += gz
+                    s_ssig[k, b] += gz * (u[t, s, b] - mu)
+                    s_smu[k, b] += gz
                     gu[t, s, b] += gz * sg
-                g_se[k] += a_se * w
-                g_sw[k] += a_sw
-                g_ssig[k] += a_sig
-                g_smu[k] -= a_mu * sg
+        g_sw = s_sw.sum(axis=1); g_ssig = s_ssig.sum(axis=1); g_smu = -ssig * s_smu.sum(axis=1)
+        g_se = sw * s_se.sum(axis=1)
+        g_rw = s_rw.sum(axis=1); g_rsig = s_rsig.sum(axis=1); g_rmu = -rsig * s_rmu.sum(axis=1)
+        g_re = rw * s_re.sum(axis=1)
+        g_cm = s_cm.sum(axis=1) / dt; g_gl = s_gl.sum(axis=1); g_vl = s_vl.sum(axis=1)
         return gu, gx, g_sw, g_ssig, g_smu, g_se, g_rw, g_rsig, g_rmu, g_re, g_cm, g_gl, g_vl
 
 
