@@ -26,53 +26,24 @@ def available() -> bool:
 
 
 if numba is not None:
-    # exp without SVML is a scalar libm call, which keeps LLVM from vectorising the synapse loops. This is
-    # exp(y) = 2^k exp(r), k = round(y / ln 2), |r| <= ln2 / 2 (Cody-Waite split of ln 2, exact k ln2_hi),
-    # exp(r) by its Taylor series to r^13 (truncation < 1e-17 relative), 2^k written into the exponent bits:
-    # float64 accurate to a few ulp, in plain IEEE arithmetic (no fastmath), and vectorisable.
-    _LOG2E = 1.4426950408889634
-    _LN2_HI = 6.93147180369123816490e-01    # fdlibm's split: k * _LN2_HI is exact for |k| < 2^20
-    _LN2_LO = 1.90821492927058770002e-10
-    _SHIFT = 6755399441055744.0             # 1.5 * 2^52: adding it rounds to an integer held in the low bits
-    _YMAX = 708.0                           # |y| <= 708 keeps 2^k a normal number; beyond, sigmoid is 0 or 1
-
-    @njit(cache=True, inline="always")
-    def _sigmoid_lanes(z, out, tbuf, tint, sint, sflt):
-        """out[b] = 1 / (1 + exp(-z[b])) for 1-D float64 work arrays; tint, sflt are int64/float64 views of
-        tbuf and sint (scratch). Inputs beyond +-708 are clamped (sigmoid there is within 1e-307 of 0 or 1)."""
-        n = z.shape[0]
-        for b in range(n):
-            y = -z[b]
-            y = _YMAX if y > _YMAX else (-_YMAX if y < -_YMAX else y)
-            t = y * _LOG2E + _SHIFT
-            tbuf[b] = t
-            kf = t - _SHIFT
-            r = (y - kf * _LN2_HI) - kf * _LN2_LO
-            p = 1.0 / 6227020800.0
-            p = p * r + 1.0 / 479001600.0
-            p = p * r + 1.0 / 39916800.0
-            p = p * r + 1.0 / 3628800.0
-            p = p * r + 1.0 / 362880.0
-            p = p * r + 1.0 / 40320.0
-            p = p * r + 1.0 / 5040.0
-            p = p * r + 1.0 / 720.0
-            p = p * r + 1.0 / 120.0
-            p = p * r + 1.0 / 24.0
-            p = p * r + 1.0 / 6.0
-            p = p * r + 0.5
-            p = p * r + 1.0
-            p = p * r + 1.0
-            out[b] = p
-        for b in range(n):
-            # low mantissa bits of t hold 2^51 + k; shifted by 52 (mod 2^64) that is (k + 1023) << 52 = 2^k
-            sint[b] = (tint[b] + 1023) << 52
-        for b in range(n):
-            out[b] = 1.0 / (1.0 + out[b] * sflt[b])
-
     # Layout: the batch is the innermost (contiguous) axis of every array, so each synapse's work is one
     # stride-1 loop over the batch instead of a scattered scalar update per (sample, synapse); the
     # per-sample loop overhead and the scattered reads were most of the time with (B, T, ...) layouts.
-    @njit(cache=True)
+    @njit(cache=True, error_model="numpy")
+    def _sensory_z(u, ss, ssig, smu):
+        """Sigmoid arguments sigma (u_j - mu) of the sensory synapses, (T, Ks, B), from u (T, n, B). The
+        sigmoid itself is left to torch: its vectorised exp beats numba's scalar libm call several times."""
+        T, n, B = u.shape
+        KS = ss.shape[0]
+        Z = np.empty((T, KS, B), dtype=u.dtype)
+        for t in range(T):
+            for k in range(KS):
+                s, sg, mu = ss[k], ssig[k], smu[k]
+                for b in range(B):
+                    Z[t, k, b] = sg * (u[t, s, b] - mu)
+        return Z
+
+    @njit(cache=True, error_model="numpy")
     def _forward(AS, x0, sd, swe, sw, rs, rd, rwe, rw, rsig, rmu, cm, gl, vl, dt, unfolds, eps):
         """AS (T, Ks, B) sensory synapse activations S(sigma (u_j - mu)), x0 (m, B); swe = sw * se, rwe = rw * re.
         Returns X (T, m, B) after each frame and, for the backward pass, XU (T, unfolds, m, B): the state
@@ -89,8 +60,7 @@ if numba is not None:
         dr = np.empty((m, B), dtype=AS.dtype)
         ns = np.empty((m, B), dtype=AS.dtype)
         ds = np.empty((m, B), dtype=AS.dtype)
-        z = np.empty(B); av = np.empty(B); tbuf = np.empty(B); sint = np.empty(B, np.int64)
-        tint = tbuf.view(np.int64); sflt = sint.view(np.float64)
+        z = np.empty(B, dtype=AS.dtype)  # the input's precision: float32 runs expf, like torch in float32
         c = cm / dt                       # loop invariant
         for t in range(T):
             for i in range(m):            # sensory terms and the leak are constant over the unfolds
@@ -111,11 +81,12 @@ if numba is not None:
                     sg, mu = rsig[k], rmu[k]
                     for b in range(B):
                         z[b] = sg * (x[s, b] - mu)
-                    _sigmoid_lanes(z, av, tbuf, tint, sint, sflt)
+                    for b in range(B):    # the libm exp call is scalar; the loops around it vectorise
+                        z[b] = 1.0 / (1.0 + np.exp(-z[b]))
                     for b in range(B):
-                        A[t, q, k, b] = av[b]
-                        nr[d, b] += rwe[k] * av[b]
-                        dr[d, b] += rw[k] * av[b]
+                        A[t, q, k, b] = z[b]
+                        nr[d, b] += rwe[k] * z[b]
+                        dr[d, b] += rw[k] * z[b]
                 for i in range(m):
                     for b in range(B):
                         DEN[t, q, i, b] = dr[i, b]
@@ -124,7 +95,7 @@ if numba is not None:
             X[t] = x
         return X, XU, A, DEN
 
-    @njit(cache=True)
+    @njit(cache=True, error_model="numpy")
     def _backward(gX, u, X, XU, A, AS, DEN, ss, sd, sw, ssig, smu, se, rs, rd, rw, rsig, rmu, re, cm, gl, vl, dt):
         """Reverse mode through x' = (c x + g_l v_l + N_r + N_s) / D, D = c + g_l + D_r + D_s + eps, per unfold.
         gX, X (T, m, B); u (T, n, B); other arrays as returned by _forward. Returns gu (T, n, B), gx0 (m, B)
@@ -213,14 +184,11 @@ class _LTCSequence(torch.autograd.Function):
     def forward(ctx, u, x0, sw, ssig, smu, se, rw, rsig, rmu, re, cm, gl, vl, idx, dt, unfolds, eps):
         ss, sd, rs, rd = idx
         p = [_np(t) for t in (sw, ssig, smu, se, rw, rsig, rmu, re, cm, gl, vl)]
-        with torch.no_grad():
-            uT = u.detach().permute(1, 2, 0).contiguous()          # (T, n, B): batch innermost
-            # the sensory sigmoids do not depend on the state: one vectorised torch call for all (T, B) is
-            # far cheaper than scalar exps in the loop
-            AS = torch.sigmoid(ssig.detach()[:, None] * (uT[:, torch.from_numpy(ss)] - smu.detach()[:, None])).numpy()
+        un = _np(u.permute(1, 2, 0))                               # (T, n, B): batch innermost
+        AS = torch.sigmoid_(torch.from_numpy(_sensory_z(un, ss, p[1], p[2]))).numpy()
         X, XU, A, DEN = _forward(AS, _np(x0.T), sd, p[0] * p[3], p[0], rs, rd, p[4] * p[7], p[4], p[5], p[6],
                                  *p[8:], dt, unfolds, eps)
-        ctx.saved = (uT.numpy(), X, XU, A, AS, DEN, idx, p, dt)
+        ctx.saved = (un, X, XU, A, AS, DEN, idx, p, dt)
         return torch.from_numpy(X).permute(2, 0, 1).contiguous()   # (B, T, m), a copy: X stays private
 
     @staticmethod
