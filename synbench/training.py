@@ -107,6 +107,17 @@ def dataset_dirs(cfg: DictConfig) -> list[tuple[Path, bool]]:
     return out
 
 
+def init_output_map(policy: Policy, labels: np.ndarray) -> None:
+    """Start the affine output map y = w * x_motor + b at w = std, b = mean of the training labels.
+
+    The motor state of the ODE cells lives in about [-1, 1] while scaled labels (kappa x 1000) spread
+    over several units; from ncps' w = 1, b = 0, AdamW at lr 1e-3 needs thousands of steps just to
+    grow w, which a short CPU budget does not have. Only the two output-map parameters change."""
+    with torch.no_grad():
+        policy.net.output_w.fill_(float(np.std(labels)) or 1.0)
+        policy.net.output_b.fill_(float(np.mean(labels)))
+
+
 def _save(path: Path, obj: dict) -> None:
     with atomic_path(path) as tmp:
         torch.save(obj, tmp)
@@ -138,6 +149,8 @@ def train(cfg: DictConfig, out: Path) -> dict:
 
     seed_everything(int(cfg.seed))
     policy = build_policy(cfg, data.input_size, device)
+    if bool(tc.output_init_from_labels):
+        init_output_map(policy, data.labels_of(train_eps))
     params = [p for p in policy.parameters() if p.requires_grad]
     opt = torch.optim.AdamW(params, lr=float(tc.lr), weight_decay=float(tc.weight_decay))
     # closed-form cosine (not the recursive CosineAnnealingLR) so lr(step) is exact after a resume

@@ -88,6 +88,12 @@ class SequenceData:
             labels[sel] = self.parts[p].labels[rows]
         return frames, labels
 
+    def labels_of(self, eps: np.ndarray) -> np.ndarray:
+        """float32 (n,) every scaled label of episodes ``eps`` (no frames are copied)."""
+        out = [self.parts[p].labels[self.orders[p][s:s + n]]
+               for p, s, n in zip(self.episodes.part[eps], self.episodes.start[eps], self.episodes.length[eps])]
+        return np.concatenate(out) if out else np.zeros(0, np.float32)
+
     def episode_groups(self, eps: np.ndarray, group: int):
         """Yield arrays of at most ``group`` episode indices (validated side by side)."""
         for i in range(0, len(eps), group):

@@ -1,11 +1,14 @@
 # Training recipe (SPEC §4) at the default (README main job) scale: about 3 min per network on 2 CPU cores.
-epochs: 8                  # passes over the training windows (paper: 100); ~9 steps of 1024 frames each on the default data
+# It departs from the paper's recipe (conf/train/paper.yaml) only where a 3-minute budget forces it:
+# 3 epochs, 16x16 windows (more optimiser steps for the same frames) and a 3e-3 peak learning rate.
+epochs: 3                  # passes over the training windows (paper: 100); the -aug data doubles each pass
 max_steps_per_epoch: null  # cap on optimiser steps per epoch (null = every training window once)
-seq_len: 32                # frames per training sequence, each from a zero state
-batch_size: 32             # sequences per optimiser step
-lr: 1.0e-3                 # AdamW peak learning rate, cosine-decayed to 0 over all steps of the run
+seq_len: 16                # frames per training sequence, each from a zero state (paper: 32)
+batch_size: 16             # sequences per optimiser step (paper: 32)
+lr: 3.0e-3                 # AdamW peak learning rate, cosine-decayed to 0 over all steps of the run (paper: 1e-3)
 weight_decay: 1.0e-6       # AdamW decoupled weight decay
 grad_clip: 10.0            # global gradient-norm clip
+output_init_from_labels: true   # start the output map at w = std, b = mean of the training labels (false: ncps' w=1, b=0)
 label_scale: 1000.0        # the network predicts curvature x label_scale (1/km, lineage)
 wmse_alpha: 0.1            # weighted MSE: w = exp(alpha |z|) on scaled labels
 wmse_weight_by: target     # z of the weights: target (lineage) | prediction (the paper's text)
