@@ -184,7 +184,7 @@ class _LTCSequence(torch.autograd.Function):
     def forward(ctx, u, x0, sw, ssig, smu, se, rw, rsig, rmu, re, cm, gl, vl, idx, dt, unfolds, eps):
         ss, sd, rs, rd = idx
         p = [_np(t) for t in (sw, ssig, smu, se, rw, rsig, rmu, re, cm, gl, vl)]
-        un = _np(u.permute(1, 2, 0))                               # (T, n, B): batch innermost
+        un = u.detach().permute(1, 2, 0).numpy().copy()            # (T, n, B), batch innermost; saved, so a copy
         AS = torch.sigmoid_(torch.from_numpy(_sensory_z(un, ss, p[1], p[2]))).numpy()
         X, XU, A, DEN = _forward(AS, _np(x0.T), sd, p[0] * p[3], p[0], rs, rd, p[4] * p[7], p[4], p[5], p[6],
                                  *p[8:], dt, unfolds, eps)
