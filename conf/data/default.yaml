@@ -1,5 +1,5 @@
 # Reader settings for `synbench ingest` (the reader is chosen by the top-level `source=`, the recording by `path=`).
-name: null              # dataset folder under paths.data (null: <source>-<season>)
+name: null              # dataset folder under paths.data (null: sim-<season> for roadsim, <source>-<recording name> otherwise)
 season: other           # season label written for real recordings: summer | winter | other
 crop: null              # [x0, y0, x1, y1] box in raw pixels (x1, y1 exclusive) cut before resizing; null = whole frame
 size: ["${roadsim.camera.height}", "${roadsim.camera.width}"]   # [H, W] after crop+resize: the head's input, by default roadsim's camera (so sim-trained policies fit); null = keep the crop size
