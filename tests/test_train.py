@@ -98,7 +98,8 @@ def test_recipe_schedule_best_epoch_and_checkpoint(root):
     h = pd.read_parquet(out / "history.parquet")
     assert list(h.epoch) == [1, 2, 3, 4] and (h.steps == 3).all()
     total = 12
-    expect = [1e-3 * 0.5 * (1 + math.cos(math.pi * 3 * e / total)) for e in range(4)]   # cosine to 0 per step
+    lr = float(cfg.train.lr)
+    expect = [lr * 0.5 * (1 + math.cos(math.pi * 3 * e / total)) for e in range(4)]   # cosine to 0 per step
     np.testing.assert_allclose(h.lr, expect, rtol=1e-12)
     best = int(h.val_loss.idxmin()) + 1
     assert s["best_epoch"] == best and s["best_val_loss"] == pytest.approx(h.val_loss.min(), rel=1e-12)

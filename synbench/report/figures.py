@@ -71,7 +71,7 @@ def crash_figure(t3: pd.DataFrame, path: Path) -> Path | None:
         lo = np.array([sub.loc[c, "wilson_lo"] if c in sub.index else np.nan for c in conds])
         hi = np.array([sub.loc[c, "wilson_hi"] if c in sub.index else np.nan for c in conds])
         bars = ax.bar(xs, rate, width, label=label(net))
-        ax.errorbar(xs, rate, yerr=[rate - lo, hi - rate], fmt="none", ecolor="k", lw=0.8, capsize=2)
+        ax.errorbar(xs, rate, yerr=[np.clip(rate - lo, 0, None), np.clip(hi - rate, 0, None)], fmt="none", ecolor="k", lw=0.8, capsize=2)
         pap = np.array([sub.loc[c, "paper_rate"] if c in sub.index else np.nan for c in conds])
         ax.plot(xs, pap, "x", color=bars.patches[0].get_facecolor(), mec="k", ms=6)
     ax.set_xticks(np.arange(len(conds)), [f"{s}\nnoise {n:g}" for s, n in conds])
