@@ -1,9 +1,9 @@
 # simulate settings at the default (README main job) scale (closed loop, SPEC §5)
-episodes: 20               # episodes per season x noise level (the paper: 125)
+episodes: 50               # episodes per season x noise level (the paper: 125)
 seasons: [summer, winter]  # seasons driven (sim=roadsim); replay/vista use their recording's season
 noise_levels: [0.0, 0.1, 0.2]   # camera noise levels; 0.0 must be among them for similarity/position gap
 noise_parameter: std       # std: the level is the Gaussian's std (lineage) | variance: std = sqrt(level) (paper text)
-seconds: 15.0              # episode length in s (ignored when steps is set)
+seconds: 20.0              # episode length in s (ignored when steps is set)
 steps: null                # episode length in control steps (null: seconds / dt)
 spawn_s_m: null            # spawn arc length along each test road, m (null: roadsim.spawn.s_m)
 spawn_lateral_m: 0.3       # spawn lateral offset drawn uniform in +-this, m (same per episode in every condition)

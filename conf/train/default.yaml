@@ -1,7 +1,7 @@
 # Training recipe (SPEC §4) at the default (README main job) scale: about 3 min per network on 2 CPU cores.
 # It departs from the paper's recipe (conf/train/paper.yaml) only where a 3-minute budget forces it:
-# 3 epochs, 16x16 windows (more optimiser steps for the same frames) and a 3e-3 peak learning rate.
-epochs: 3                  # passes over the training windows (paper: 100); the -aug data doubles each pass
+# 7 epochs, 16x16 windows (more optimiser steps for the same frames) and a 3e-3 peak learning rate.
+epochs: 7                  # passes over the training windows (paper: 100); the -aug data doubles each pass
 max_steps_per_epoch: null  # cap on optimiser steps per epoch (null = every training window once)
 seq_len: 16                # frames per training sequence, each from a zero state (paper: 32)
 batch_size: 16             # sequences per optimiser step (paper: 32)
