@@ -20,7 +20,10 @@ def test_bench_simulate_counts_the_grid(cli, root):
     assert out["car_steps"] == sum(n["car_steps"] for n in out["networks"])
     assert out["wall_s"] == pytest.approx(sum(n["wall_s"] for n in out["networks"]))
     assert out["episodes_per_s"] == pytest.approx(16 / out["wall_s"])
-    assert out["meets_target"] == (out["wall_s"] < 600) and out["resolution"] == [32, 80] and not out["is_paper_grid"]
+    assert out["resolution"] == [32, 80] and not out["is_paper_grid"]
+    # 3 of 40 steps were run: the target is judged on the projected full-length grid, not the short run
+    assert out["target_judged_on"] == "projection"
+    assert out["meets_target"] == (out["projected_full_length_s"] < 600)
     # smoke episodes are 4 s at 0.1 s: 40 steps each, 16 episodes, at the measured car-steps/s
     assert out["projected_full_length_s"] == pytest.approx(16 * 40 / out["car_steps_per_s"])
     assert not any(root.iterdir())            # a benchmark writes nothing

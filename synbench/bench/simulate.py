@@ -69,6 +69,8 @@ def run(cfg: DictConfig) -> dict:
     dt = float(cfg.roadsim.dt)
     full_steps = max(1, int(round(float(sc.seconds) / dt)))     # episode length without simulate.steps
     full_car_steps = episodes * full_steps                        # upper bound: no car crashes or ends early
+    truncated = bool(sc.steps) and int(sc.steps) < full_steps
+    expected_s = full_car_steps / (car_steps / total) if truncated else total   # projection when episodes were cut short
     grid = f"{len(networks)} networks x {len(sc.seasons)} seasons x {len(sc.noise_levels)} noise x {int(sc.episodes)} episodes"
     summary = {"grid": grid, "networks": rows, "wall_s": total, "episodes": episodes, "car_steps": car_steps,
                "episodes_per_s": episodes / total, "car_steps_per_s": car_steps / total,
@@ -77,8 +79,12 @@ def run(cfg: DictConfig) -> dict:
                "projected_full_length_s": full_car_steps / (car_steps / total),
                "is_paper_grid": (len(networks), len(sc.seasons), len(sc.noise_levels), int(sc.episodes)) == (5, 2, 3, 125),
                "resolution": [int(cam.height), int(cam.width)], "device": str(device),
-               "threads": torch.get_num_threads(), "target_s": TARGET_S, "meets_target": total < TARGET_S}
+               "threads": torch.get_num_threads(), "target_s": TARGET_S,
+               # judged on the full-length grid: a measurement, or the projection when simulate.steps cut it short
+               "meets_target": expected_s < TARGET_S, "target_judged_on": "projection" if truncated else "measurement"}
     console.out.print(f"[bold]grid[/] {grid} at {cam.height}x{cam.width} on {device}: {total:.1f} s, "
                       f"{episodes / total:.1f} episodes/s, {car_steps / total:.0f} car-steps/s "
-                      f"(target < {TARGET_S:.0f} s: {'met' if total < TARGET_S else 'missed'})", soft_wrap=True)
+                      f"(target < {TARGET_S:.0f} s for full-length episodes: "
+                      f"{'met' if expected_s < TARGET_S else 'missed'}"
+                      f"{f', projected {expected_s:.0f} s at this rate' if truncated else ''})", soft_wrap=True)
     return summary
