@@ -30,8 +30,10 @@ stages:
     cmd: python -m synbench.stages.reproduce render --params params.yaml
     params: [roadsim]
     outs:
-      - results/figures/roadsim_contact_sheet.png
-      - results/figures/roadsim_birdseye.png
+      - results/figures/roadsim_contact_sheet.png:
+          cache: false   # results/ is committed to git
+      - results/figures/roadsim_birdseye.png:
+          cache: false   # results/ is committed to git
 
   wiring:
     matrix:
@@ -41,8 +43,10 @@ stages:
       model=${item.net.model} wiring=${item.net.wiring} size=${item.net.size}
     params: [seed]
     outs:
-      - results/figures/wiring-${item.net.model}-${item.net.wiring}${item.net.size}.png
-      - results/figures/wiring-${item.net.model}-${item.net.wiring}${item.net.size}.parquet
+      - results/figures/wiring-${item.net.model}-${item.net.wiring}${item.net.size}.png:
+          cache: false   # results/ is committed to git
+      - results/figures/wiring-${item.net.model}-${item.net.wiring}${item.net.size}.parquet:
+          cache: false   # results/ is committed to git
 
   train:
     matrix:
@@ -121,8 +125,13 @@ stages:
       - runs   # every run's history, evaluate, simulate and ssim outputs (DVC links the stages inside)
     params: [report, networks, seeds]
     outs:
-      - results/report.md
-      - results/report.html
-      - results/tables
-      - results/figures/training.png
-      - results/figures/crashes.png
+      - results/report.md:
+          cache: false   # results/ is committed to git
+      - results/report.html:
+          cache: false   # results/ is committed to git
+      - results/tables:
+          cache: false   # results/ is committed to git
+      - results/figures/training.png:
+          cache: false   # results/ is committed to git
+      - results/figures/crashes.png:
+          cache: false   # results/ is committed to git
