@@ -62,12 +62,7 @@ def _driving_log(cfg: Any, csv: Path, camera: str) -> Recording:
     t = _times_from_names(names, float(u.log_fps))
     check_increasing(t, csv, rows, name=f"capture time in {camera} image name")
     alpha = steering * float(u.log_steering_to_wheel_rad) * float(u.log_steering_sign)
-    kappa = curvature_from_steering(alpha, float(cfg.data.vehicle.wheelbase_m), float(cfg.data.vehicle.steering_ratio))
-    sink = FrameSink(cfg, len(df), str(csv))
-    for i, name in enumerate(names):
-        sink.add(i, read_image(_resolve(csv.parent, name), f"{csv}: row {rows[i]}"), f"{csv}: row {rows[i]}")
-    return make_recording(sink.images, t, kappa, speed, cfg, str(csv), sink.intrinsics(),
-                          {"layout": "udacity driving_log.csv", "udacity_camera": camera})
+    return _assemble(cfg, csv, names, rows, t, alpha, speed, "udacity driving_log.csv", camera)
 
 
 def _interpolated(cfg: Any, csv: Path, camera: str) -> Recording:
@@ -85,12 +80,17 @@ def _interpolated(cfg: Any, csv: Path, camera: str) -> Recording:
     speed = numeric_column(df, "speed", csv, rows)
     names = [str(v).strip() for v in df["filename"]]
     check_unique(names, csv, "filename", rows)
-    kappa = curvature_from_steering(angle, float(cfg.data.vehicle.wheelbase_m), float(cfg.data.vehicle.steering_ratio))
-    sink = FrameSink(cfg, len(df), str(csv))
+    return _assemble(cfg, csv, names, rows, t, angle, speed, "udacity interpolated.csv", camera)
+
+
+def _assemble(cfg: Any, csv: Path, names: list[str], rows, t, wheel_angle, speed, layout: str, camera: str) -> Recording:
+    """Steering-wheel angles (rad) -> curvature, images read row by row (errors name the CSV row)."""
+    kappa = curvature_from_steering(wheel_angle, float(cfg.data.vehicle.wheelbase_m), float(cfg.data.vehicle.steering_ratio))
+    sink = FrameSink(cfg, len(names), str(csv))
     for i, name in enumerate(names):
         sink.add(i, read_image(_resolve(csv.parent, name), f"{csv}: row {rows[i]}"), f"{csv}: row {rows[i]}")
     return make_recording(sink.images, t, kappa, speed, cfg, str(csv), sink.intrinsics(),
-                          {"layout": "udacity interpolated.csv", "udacity_camera": camera})
+                          {"layout": layout, "udacity_camera": camera})
 
 
 def _resolve(folder: Path, name: str) -> Path:
