@@ -72,6 +72,10 @@ class Policy(nn.Module):
         self.head = head
         self.net = net
         self.label_scale = float(label_scale)
+        # the network's output is a normalised label z; scaled label = z * label_spread + label_center
+        # (set from the training labels by synbench.training.init_output_map, stored in the checkpoint)
+        self.register_buffer("label_center", torch.zeros(()))
+        self.register_buffer("label_spread", torch.ones(()))
         self.perf = perf or _Fp32Perf()
         self._state: torch.Tensor | None = None
 
@@ -116,7 +120,8 @@ class Policy(nn.Module):
         b, t = frames.shape[:2]
         u = self.features(frames.reshape(b * t, *frames.shape[2:])).reshape(b, t, -1)
         y, xs, state = self.net(u, state)
-        return (y[..., 0], xs, state) if return_state else (y[..., 0], xs)
+        y = y[..., 0] * self.label_spread + self.label_center
+        return (y, xs, state) if return_state else (y, xs)
 
     forward = forward_sequence
 
@@ -143,7 +148,8 @@ class Policy(nn.Module):
         x = frames_to_tensor(frames, device=p.device)
         x = add_noise(x, float(noise_std), generators)
         y, xs, self._state = self.net.step(self.features(x), self._state)
-        kappa = y[:, 0].double().cpu().numpy() / self.label_scale
+        y = y[:, 0].double() * self.label_spread.double() + self.label_center.double()
+        kappa = y.cpu().numpy() / self.label_scale
         return kappa, xs.float().cpu().numpy()
 
 
@@ -212,7 +218,10 @@ def load_policy(path: str | Path, device: torch.device | str = "cpu", precision:
     if stored is not None and wiring_lists(policy.net) != stored:
         raise UserError(f"{path}: the stored wiring differs from the one rebuilt from its config "
                         "(was the checkpoint made by another synbench version?)")
-    policy.load_state_dict(_to_device(ckpt["model"], device))
+    state = dict(ckpt["model"])
+    for k in ("label_center", "label_spread"):   # checkpoints from before label normalisation: identity
+        state.setdefault(k, getattr(policy, k).detach().cpu())
+    policy.load_state_dict(_to_device(state, device))
     return policy.eval()
 
 
