@@ -2,16 +2,20 @@
 
 Recipe: sequences of T = 32 frames from a zero state, batch 32, AdamW (lr 1e-3, weight decay 1e-6)
 with the learning rate cosine-decayed to 0 over every optimiser step of the run, gradient-norm clip
-10, MSE on curvature x 1000. After each epoch the whole validation split is scored with the state
+10, MSE on curvature x 1000 (taken on the normalised labels of ``init_output_map``, reported in
+curvature x 1000). Each training sequence gets fresh photometric factors every epoch
+(``train.photometric``). After each epoch the whole validation split is scored with the state
 carried across consecutive chunks of each episode; the epoch with the lowest validation MSE is kept.
 
 Files in the run folder (all written atomically):
-  last.pt          every epoch: weights + optimizer, scheduler, RNG state and history (for --resume)
+  last.pt          every epoch and every train.checkpoint_every optimiser steps: weights + optimizer,
+                   scheduler, RNG state, history and the position in the epoch (for --resume)
   checkpoint.pt    the best epoch so far (what evaluate / simulate / saliency load)
   history.parquet  one row per epoch: epoch, train_loss, val_loss, val_wmse, lr, seconds, ...
   metrics.json     written last; its presence marks the run finished
-A resumed run restarts at the epoch after last.pt's; since the batches depend only on (seed, epoch)
-and all optimiser state is restored, it ends with the same numbers as an uninterrupted run.
+A resumed run restarts at the optimiser step after last.pt's; since the batches and their photometric
+factors depend only on (seed, epoch, step) and all optimiser state is restored, it ends with the same
+numbers as an uninterrupted run. A run killed before its first last.pt simply starts again.
 """
 from __future__ import annotations
 
@@ -42,10 +46,11 @@ RECIPE_KEYS = ("model", "wiring", "size", "seed", "season", "source", "data", "p
 # ----------------------------------------------------------------------------- scoring
 @torch.no_grad()
 def score_episodes(policy: Policy, data: SequenceData, eps: np.ndarray, seq_len: int, group: int,
-                   alpha: float, weight_by: str, device: torch.device) -> dict[str, dict]:
+                   alpha: float, weight_by: str, device: torch.device, frames_out: list | None = None) -> dict[str, dict]:
     """MSE / weighted MSE (scaled labels) over every frame of episodes ``eps``, each run from a zero
     state with the state carried across consecutive chunks of ``seq_len`` frames.
-    Returns {"all": {...}, <season>: {...}} of {"mse", "wmse", "n_frames"}."""
+    Returns {"all": {...}, <season>: {...}} of {"mse", "wmse", "n_frames"}. ``frames_out``, when given,
+    receives one dict of (n,) arrays per chunk: season, episode, frame, label, pred (scaled units)."""
     policy.eval()
     accs = {"all": Accumulator(alpha, weight_by)}
     eps = eps[np.argsort(-data.episodes.length[eps], kind="stable")]   # similar lengths side by side
@@ -60,6 +65,12 @@ def score_episodes(policy: Policy, data: SequenceData, eps: np.ndarray, seq_len:
             pred, _, state = policy.forward_sequence(to_float_frames(frames, device), state, return_state=True)
             pred, y = pred.float().cpu(), torch.from_numpy(labels)
             accs["all"].add(pred, y, valid)
+            if frames_out is not None:
+                v = valid.numpy()
+                frames_out.append({"season": np.repeat(seasons[:, None], t, 1)[v],
+                                   "episode": np.repeat(g[:, None], t, 1)[v],
+                                   "frame": np.broadcast_to(t0 + np.arange(t), v.shape)[v],
+                                   "label": y.numpy()[v], "pred": pred.numpy()[v]})
             for s in np.unique(seasons):
                 m = valid & torch.from_numpy(seasons == s)[:, None]
                 accs.setdefault(str(s), Accumulator(alpha, weight_by)).add(pred, y, m)
@@ -78,7 +89,9 @@ def prepare_run_dir(cfg: DictConfig, out: Path) -> str:
         if finished:
             return "finished"
         if not started:
-            raise UserError(f"{out / 'last.pt'}: nothing to resume (run without --resume to start)")
+            console.err.print(f"{out}: no checkpoint yet (killed before the first one was written): starting the run",
+                              soft_wrap=True)
+            return "fresh"
         return "resume"
     if finished:
         raise UserError(f"{out}: a finished run is there; pass overwrite=true to train it again")
@@ -107,15 +120,43 @@ def dataset_dirs(cfg: DictConfig) -> list[tuple[Path, bool]]:
     return out
 
 
-def init_output_map(policy: Policy, labels: np.ndarray) -> None:
-    """Start the affine output map y = w * x_motor + b at w = std, b = mean of the training labels.
+OUTPUT_SCALINGS = ("range", "std", "none")
 
-    The motor state of the ODE cells lives in about [-1, 1] while scaled labels (kappa x 1000) spread
-    over several units; from ncps' w = 1, b = 0, AdamW at lr 1e-3 needs thousands of steps just to
-    grow w, which a short CPU budget does not have. Only the two output-map parameters change."""
+
+def init_output_map(policy: Policy, labels: np.ndarray, mode: str = "range", fill: float = 0.5,
+                    quantiles=(0.005, 0.995)) -> dict:
+    """Set the label normalisation and the output map y = w x_motor + b before training; returns them.
+
+    ``range`` (default): the network predicts z = (label - c) / h, with c and h the centre and half
+    width of the labels' [q_lo, q_hi] quantile range, and the output map sends the middle ``fill``
+    of the motor neuron's invariant interval [lo, hi] (synbench.neurons.bounds) to z in [-1, 1]:
+    w = 2 / (fill (hi - lo)), b = -w (lo + hi) / 2. The reachable output is then c +- h / fill, so
+    the labels' tails are inside it from the first step, for any cell and any curvature range.
+    ``std``: no normalisation, w = std, b = mean of the labels (reachable: mean +- std x motor scale,
+    which does not cover curvature tails). ``none``: ncps' w = 1, b = 0 on the raw scaled labels.
+    """
+    from synbench.neurons.bounds import motor_bound
+
+    if mode not in OUTPUT_SCALINGS:
+        raise UserError(f"config key train.output_scaling={mode!r} is not valid; valid: {', '.join(OUTPUT_SCALINGS)}")
+    labels = np.asarray(labels, np.float64)
+    c, h, w, b = 0.0, 1.0, 1.0, 0.0
+    if mode == "std" and labels.size:
+        w, b = float(np.std(labels)) or 1.0, float(np.mean(labels))
+    elif mode == "range":
+        if not 0.0 < float(fill) <= 1.0:
+            raise UserError(f"config key train.output_fill={fill} must be in (0, 1]")
+        q_lo, q_hi = (np.quantile(labels, [float(q) for q in quantiles]) if labels.size else (-1.0, 1.0))
+        c, h = 0.5 * (q_lo + q_hi), max(0.5 * (q_hi - q_lo), 1e-6)
+        lo, hi = motor_bound(policy.net)
+        w = 2.0 / (float(fill) * max(hi - lo, 1e-6))
+        b = -w * 0.5 * (lo + hi)
     with torch.no_grad():
-        policy.net.output_w.fill_(float(np.std(labels)) or 1.0)
-        policy.net.output_b.fill_(float(np.mean(labels)))
+        policy.label_center.fill_(c)
+        policy.label_spread.fill_(h)
+        policy.net.output_w.fill_(w)
+        policy.net.output_b.fill_(b)
+    return {"label_center": c, "label_spread": h, "output_w": w, "output_b": b}
 
 
 def _save(path: Path, obj: dict) -> None:
@@ -124,6 +165,50 @@ def _save(path: Path, obj: dict) -> None:
 
 
 # ----------------------------------------------------------------------------- the loop
+class _Run:
+    """Mutable state of one training run: what last.pt stores and --resume restores."""
+
+    def __init__(self):
+        self.history: list[dict] = []
+        self.best, self.best_epoch = math.inf, 0
+        self.epoch, self.step_in_epoch = 0, 0        # resume point: epoch (0-based), optimiser steps done in it
+        self.epoch_losses: list[float] = []          # training losses of the epoch in progress (scaled units)
+        self.epoch_seconds = 0.0                     # seconds spent in the epoch in progress before a resume
+
+
+def _restore(out: Path, cfg, policy, opt, sched, run: _Run, device) -> None:
+    last = torch.load(out / "last.pt", map_location="cpu", weights_only=True)
+    if _recipe(last["config"]) != _recipe(cfg):
+        raise UserError(f"{out / 'last.pt'}: was trained with another config (model/wiring/size/seed/train/"
+                        "data); resume with the same overrides or pass overwrite=true")
+    policy.load_state_dict({k: v.to(device) for k, v in last["model"].items()})
+    opt.load_state_dict(last["optimizer"])
+    sched.load_state_dict(last["scheduler"])
+    torch.set_rng_state(last["rng"]["torch"])
+    run.history, run.best, run.best_epoch = list(last["history"]), float(last["best_val_loss"]), int(last["best_epoch"])
+    run.epoch, run.step_in_epoch = int(last["resume_epoch"]), int(last["resume_step"])
+    run.epoch_losses, run.epoch_seconds = list(last["epoch_losses"]), float(last["epoch_seconds"])
+    console.err.print(f"resuming {out} at epoch {run.epoch + 1} step {run.step_in_epoch} "
+                      f"(best so far: epoch {run.best_epoch}, val {run.best:.5f})", soft_wrap=True)
+
+
+def _save_last(out: Path, base: dict, policy, opt, sched, run: _Run) -> None:
+    _save(out / "last.pt", {**base, "model": _cpu_state(policy), "epoch": len(run.history), "optimizer": opt.state_dict(),
+                            "scheduler": sched.state_dict(), "rng": {"torch": torch.get_rng_state()},
+                            "history": run.history, "best_val_loss": run.best, "best_epoch": run.best_epoch,
+                            "resume_epoch": run.epoch, "resume_step": run.step_in_epoch,
+                            "epoch_losses": run.epoch_losses, "epoch_seconds": run.epoch_seconds})
+
+
+def _photometric(frames: torch.Tensor, pcfg, seed: int, epoch: int, batch: int) -> torch.Tensor:
+    """Fresh photometric factors per sequence (synbench.data.augment's TF semantics) on float frames
+    (B, T, 3, H, W) in [0, 1]; the draws depend only on (seed, epoch, batch), so a resume replays them."""
+    from synbench.data.augment import photometric_torch
+
+    rng = np.random.default_rng(np.random.SeedSequence([int(seed), int(epoch), int(batch), 0xA06]))
+    return photometric_torch(frames, rng, pcfg)
+
+
 def train(cfg: DictConfig, out: Path) -> dict:
     """Train the policy of ``cfg`` into ``out``; returns the figures of metrics.json."""
     out = Path(out)
@@ -146,38 +231,31 @@ def train(cfg: DictConfig, out: Path) -> dict:
     cap = int(tc.max_steps_per_epoch) if tc.get("max_steps_per_epoch") else None
     steps = [min(math.ceil(n / B), cap or math.inf) for n in counts]
     total = sum(steps)
+    every = int(tc.get("checkpoint_every") or 0)
 
     seed_everything(int(cfg.seed))
     policy = build_policy(cfg, data.input_size, device)
-    if bool(tc.output_init_from_labels):
-        init_output_map(policy, data.labels_of(train_eps))
+    scaling = init_output_map(policy, data.labels_of(train_eps), str(tc.output_scaling), float(tc.output_fill),
+                              tuple(tc.label_quantiles))
     params = [p for p in policy.parameters() if p.requires_grad]
     opt = torch.optim.AdamW(params, lr=float(tc.lr), weight_decay=float(tc.weight_decay))
     # closed-form cosine (not the recursive CosineAnnealingLR) so lr(step) is exact after a resume
     sched = torch.optim.lr_scheduler.LambdaLR(opt, lambda s: 0.5 * (1.0 + math.cos(math.pi * min(s, total) / total)))
-    history: list[dict] = []
-    best, best_epoch, start = math.inf, 0, 0
+    run = _Run()
     if mode == "resume":
-        last = torch.load(out / "last.pt", map_location="cpu", weights_only=True)
-        if _recipe(last["config"]) != _recipe(cfg):
-            raise UserError(f"{out / 'last.pt'}: was trained with another config (model/wiring/size/seed/train/"
-                            "data); resume with the same overrides or pass overwrite=true")
-        policy.load_state_dict({k: v.to(device) for k, v in last["model"].items()})
-        opt.load_state_dict(last["optimizer"])
-        sched.load_state_dict(last["scheduler"])
-        torch.set_rng_state(last["rng"]["torch"])
-        history, best, best_epoch, start = list(last["history"]), float(last["best_val_loss"]), int(last["best_epoch"]), int(last["epoch"])
-        console.err.print(f"resuming {out} after epoch {start} (best so far: epoch {best_epoch}, val {best:.5f})")
+        _restore(out, cfg, policy, opt, sched, run, device)
 
     # plain JSON types only, so checkpoints load with torch.load(weights_only=True)
     # (the config keeps its own key types: wiring presets are keyed by int size)
     base = _plain({"input_size": list(data.input_size),
                    "counts": dict(policy.net.counts()), "wiring": wiring_lists(policy.net),
                    "layers": {k: [int(i) for i in v] for k, v in policy.net.layers.items()},
-                   "label_scale": policy.label_scale, "versions": provenance(),
+                   "label_scale": policy.label_scale, "output_scaling": scaling, "versions": provenance(),
                    "n_train_frames": data.n_frames(train_eps), "n_val_frames": data.n_frames(val_eps)})
     base["config"] = OmegaConf.to_container(cfg, resolve=True)
     alpha, weight_by = float(tc.wmse_alpha), str(tc.wmse_weight_by)
+    spread2 = float(policy.label_spread) ** 2          # the loss is taken on normalised labels
+    photometric = tc.photometric if bool(tc.photometric.enabled) else None
     console.err.print(f"training {out.name}: {policy.describe()}")
     console.err.print(f"data: {where}; {len(train_eps)} train episodes ({base['n_train_frames']} frames), "
                       f"{len(val_eps)} val ({base['n_val_frames']} frames); {total} steps of {B}x{T}")
@@ -186,18 +264,23 @@ def train(cfg: DictConfig, out: Path) -> dict:
                TextColumn("loss {task.fields[loss]:.4f}"), TextColumn("{task.fields[fps]:.0f} frames/s"),
                TextColumn("ETA"), TimeRemainingColumn()]
     with Progress(*columns, console=console.err, disable=not bool(tc.progress)) as bar:
-        task = bar.add_task("", total=total, completed=sum(steps[:start]), loss=float("nan"), fps=0.0)
-        for epoch in range(start, int(tc.epochs)):
-            t0 = time.perf_counter()
-            lr0 = opt.param_groups[0]["lr"]
+        task = bar.add_task("", total=total, completed=sum(steps[:run.epoch]) + run.step_in_epoch,
+                            loss=float("nan"), fps=0.0)
+        for epoch in range(run.epoch, int(tc.epochs)):
+            run.epoch = epoch
+            t0 = time.perf_counter() - run.epoch_seconds
+            lr0 = float(tc.lr) * sched.lr_lambdas[0](sum(steps[:epoch]))
             windows = data.train_windows(train_eps, T, int(cfg.seed), epoch)[: steps[epoch] * B]
             policy.train()
-            losses = []
-            for b in range(steps[epoch]):
+            b0, t_session = run.step_in_epoch, time.perf_counter()
+            for b in range(run.step_in_epoch, steps[epoch]):
                 w = windows[b * B:(b + 1) * B]
                 frames, labels = data.gather(w[:, 0], w[:, 1], T)
-                pred, _ = policy.forward_sequence(to_float_frames(frames, device))
-                loss = mse(pred.float(), torch.from_numpy(labels).to(device))
+                x = to_float_frames(frames, device)
+                if photometric is not None:
+                    x = _photometric(x, photometric, int(cfg.seed), epoch, b)
+                pred, _ = policy.forward_sequence(x)
+                loss = mse(pred.float(), torch.from_numpy(labels).to(device)) / spread2
                 _check_finite(loss, "training loss", epoch, b, out)
                 opt.zero_grad(set_to_none=True)
                 loss.backward()
@@ -205,41 +288,51 @@ def train(cfg: DictConfig, out: Path) -> dict:
                 _check_finite(gnorm, "gradient norm", epoch, b, out)
                 opt.step()
                 sched.step()
-                if hasattr(policy.net, "apply_constraints"):
-                    policy.net.apply_constraints()
-                losses.append(float(loss.detach()))
-                fps = (b + 1) * len(w) * T / (time.perf_counter() - t0)
-                bar.update(task, advance=1, loss=losses[-1], fps=fps,
+                policy.net.apply_constraints()
+                run.epoch_losses.append(float(loss.detach()) * spread2)
+                run.step_in_epoch = b + 1
+                bar.update(task, advance=1, loss=run.epoch_losses[-1],
+                           fps=(b + 1 - b0) * B * T / max(time.perf_counter() - t_session, 1e-9),
                            description=f"epoch {epoch + 1}/{tc.epochs} batch {b + 1}/{steps[epoch]}")
-            val = score_episodes(policy, data, val_eps, T, int(tc.val_batch), alpha, weight_by, device)["all"]
-            _check_finite(torch.tensor(val["mse"]), "validation loss", epoch, steps[epoch] - 1, out)
-            seconds = time.perf_counter() - t0
-            row = {"epoch": epoch + 1, "train_loss": float(np.mean(losses)), "val_loss": val["mse"],
-                   "val_wmse": val["wmse"], "lr": lr0, "seconds": seconds, "steps": steps[epoch],
-                   "train_frames_per_s": steps[epoch] * B * T / seconds}
-            history.append(row)
-            improved = val["mse"] < best
-            if improved:
-                best, best_epoch = val["mse"], epoch + 1
-                _save(out / "checkpoint.pt", {**base, "model": _cpu_state(policy), "epoch": epoch + 1,
-                                              "val_loss": val["mse"], "val_wmse": val["wmse"]})
-            _save(out / "last.pt", {**base, "model": _cpu_state(policy), "epoch": epoch + 1, "val_loss": val["mse"],
-                                    "val_wmse": val["wmse"], "optimizer": opt.state_dict(),
-                                    "scheduler": sched.state_dict(), "rng": {"torch": torch.get_rng_state()},
-                                    "history": history, "best_val_loss": best, "best_epoch": best_epoch})
-            write_parquet(pd.DataFrame(history), out / "history.parquet", {"kind": "history", **provenance()})
-            bar.console.print(f"epoch {epoch + 1}/{tc.epochs}: train {row['train_loss']:.5f}  val {val['mse']:.5f}  "
-                              f"wmse {val['wmse']:.5f}  lr {lr0:.2e}  {seconds:.1f} s" + ("  [green]best[/]" if improved else ""))
-    h = history[-1]
-    summary = {"run": out.name, "run_dir": str(out), "epochs": len(history), "best_epoch": best_epoch,
-               "best_val_loss": best, "best_val_wmse": history[best_epoch - 1]["val_wmse"],
+                if every and run.step_in_epoch % every == 0 and run.step_in_epoch < steps[epoch]:
+                    run.epoch_seconds = time.perf_counter() - t0
+                    _save_last(out, base, policy, opt, sched, run)
+            _end_epoch(cfg, out, base, policy, opt, sched, run, data, val_eps, steps[epoch], lr0,
+                       time.perf_counter() - t0, alpha, weight_by, device, bar)
+    h = run.history[-1]
+    summary = {"run": out.name, "run_dir": str(out), "epochs": len(run.history), "best_epoch": run.best_epoch,
+               "best_val_loss": run.best, "best_val_wmse": run.history[run.best_epoch - 1]["val_wmse"],
                "final_train_loss": h["train_loss"], "final_val_loss": h["val_loss"],
                "seconds_this_session": time.perf_counter() - t_run,
-               "train_frames_per_s_median": float(np.median([r["train_frames_per_s"] for r in history])),
+               "train_frames_per_s_median": float(np.median([r["train_frames_per_s"] for r in run.history])),
                "counts": base["counts"], "n_train_frames": base["n_train_frames"], "n_val_frames": base["n_val_frames"],
-               "input_size": base["input_size"], "head_path": policy.perf.describe()}
+               "input_size": base["input_size"], "head_path": policy.perf.describe(), "output_scaling": scaling}
     write_json(summary, out / "metrics.json")
     return summary
+
+
+def _end_epoch(cfg, out, base, policy, opt, sched, run: _Run, data, val_eps, n_steps: int, lr0: float,
+               seconds: float, alpha: float, weight_by: str, device, bar) -> None:
+    """Score the validation split, keep the best epoch, write last.pt and history.parquet."""
+    tc = cfg.train
+    T = int(tc.seq_len)
+    epoch = run.epoch
+    val = score_episodes(policy, data, val_eps, T, int(tc.val_batch), alpha, weight_by, device)["all"]
+    _check_finite(torch.tensor(val["mse"]), "validation loss", epoch, n_steps - 1, out)
+    row = {"epoch": epoch + 1, "train_loss": float(np.mean(run.epoch_losses)), "val_loss": val["mse"],
+           "val_wmse": val["wmse"], "lr": lr0, "seconds": seconds, "steps": n_steps,
+           "train_frames_per_s": n_steps * int(tc.batch_size) * T / seconds}
+    run.history.append(row)
+    improved = val["mse"] < run.best
+    if improved:
+        run.best, run.best_epoch = val["mse"], epoch + 1
+        _save(out / "checkpoint.pt", {**base, "model": _cpu_state(policy), "epoch": epoch + 1,
+                                      "val_loss": val["mse"], "val_wmse": val["wmse"]})
+    run.epoch, run.step_in_epoch, run.epoch_losses, run.epoch_seconds = epoch + 1, 0, [], 0.0
+    _save_last(out, base, policy, opt, sched, run)
+    write_parquet(pd.DataFrame(run.history), out / "history.parquet", {"kind": "history", **provenance()})
+    bar.console.print(f"epoch {epoch + 1}/{tc.epochs}: train {row['train_loss']:.5f}  val {val['mse']:.5f}  "
+                      f"wmse {val['wmse']:.5f}  lr {lr0:.2e}  {seconds:.1f} s" + ("  [green]best[/]" if improved else ""))
 
 
 def _plain(obj):

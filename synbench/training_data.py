@@ -4,9 +4,9 @@
 per-epoch decoding); sequences are index windows into those arrays, so a batch is one numpy
 fancy-index copy per dataset (no Python work per frame).
 
-Training windows (``train_windows(epoch)``): per train episode a random offset o in [0, T) and the
-non-overlapping windows o + kT (every frame about once per epoch, new cut points each epoch), shuffled
-across episodes. The stream depends only on (seed, epoch), so a resumed run sees the same batches.
+Training windows (``train_windows(epoch)``): per train episode a random offset o in [0, T), the
+non-overlapping windows o + kT and the windows at both ends (every frame at least once per epoch, new
+cut points each epoch), shuffled across episodes. The stream depends only on (seed, epoch), so a resumed run sees the same batches.
 Validation (``episode_groups``): whole held-out episodes side by side, cut into consecutive chunks of
 T frames whose state the caller carries across chunks; frames past an episode's end are masked.
 """
@@ -59,7 +59,12 @@ class SequenceData:
 
     # --------------------------------------------------------------------- training windows
     def train_windows(self, eps: np.ndarray, seq_len: int, seed: int, epoch: int) -> np.ndarray:
-        """int (W, 2) rows (episode index, first position) for ``epoch``, shuffled; deterministic in (seed, epoch)."""
+        """int (W, 2) rows (episode index, first position) for ``epoch``, shuffled; deterministic in (seed, epoch).
+
+        Per episode of length L >= T: the non-overlapping windows o + kT from a random offset o in
+        [0, T), plus [0, T) when o > 0 and [L - T, L) when they stop short of the end, so every
+        frame is used at least once per epoch and an episode's first frames (a recovery snippet's
+        largest offsets) as often as its last."""
         rng = np.random.default_rng(np.random.SeedSequence([int(seed), int(epoch), 0x7A1]))
         length = self.episodes.length[eps]
         ok = length >= seq_len
@@ -69,6 +74,10 @@ class SequenceData:
         ep = np.repeat(eps, count)
         k = np.arange(count.sum()) - np.repeat(np.cumsum(count) - count, count)
         first = np.repeat(offset, count) + k * seq_len
+        head = offset > 0
+        tail = offset + count * seq_len < length
+        ep = np.concatenate([ep, eps[head], eps[tail]])
+        first = np.concatenate([first, np.zeros(int(head.sum()), first.dtype), (length - seq_len)[tail]])
         return np.stack([ep, first], axis=1)[rng.permutation(len(ep))]
 
     def gather(self, ep: np.ndarray, first: np.ndarray, seq_len: int, valid: np.ndarray | None = None):

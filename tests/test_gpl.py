@@ -63,6 +63,7 @@ def test_augment_real_recording_doubles_with_synthesised_recovery(tmp_path):
     video = fx.video(tmp_path / "raw", n=64, label="curvature")
     ingest(tmp_path, "video", video, "data.size=[20,30]")
     cfg = compose([f"root={tmp_path}", "source=video", "data.name=rec", "augment.gpl.snippet_len=16",
+                   "augment.gpl.lateral_max_m=1.0", "augment.gpl.yaw_max_rad=0.12",
                    "augment.photometric.enabled=false"])
     out = augment.run(cfg)
     assert out["views"] == "synthesize" and out["frames_in"] == 64

@@ -1,4 +1,5 @@
-"""A real training process killed mid-run, then resumed, ends bit-identical to an uninterrupted run."""
+"""A real training process killed mid-run (mid-epoch too), then resumed, ends bit-identical to an
+uninterrupted run; --resume before the first checkpoint starts the run."""
 import os
 import signal
 import subprocess
@@ -15,7 +16,8 @@ COLS = ["epoch", "train_loss", "val_loss", "val_wmse", "lr", "steps"]
 
 
 def _args(root):
-    return ["train", *tiny_overrides(root, "train.epochs=6", "train.max_steps_per_epoch=3", "run_name=r")]
+    return ["train", *tiny_overrides(root, "train.epochs=6", "train.max_steps_per_epoch=3", "train.checkpoint_every=1",
+                                     "run_name=r")]
 
 
 def test_killed_run_resumes_to_identical_metrics(tmp_path):
@@ -32,15 +34,16 @@ def test_killed_run_resumes_to_identical_metrics(tmp_path):
     p.send_signal(signal.SIGKILL)
     p.wait()
     assert not (run / "metrics.json").exists(), "the run finished before it could be killed"
-    killed_after = torch.load(run / "last.pt", weights_only=True)["epoch"]
-    assert 1 <= killed_after < 6
+    last = torch.load(run / "last.pt", weights_only=True)
+    at = (last["resume_epoch"], last["resume_step"])            # checkpoint_every=1: any step of any epoch
+    assert at < (6, 0)
 
     # the resumed run and an uninterrupted one (another root), side by side
     whole = subprocess.Popen([sys.executable, "-m", "synbench.cli.main", *_args(b)], env=env,
                              stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
     resumed = run_cli(*_args(a), "--resume")
     assert resumed.returncode == 0, resumed.stderr
-    assert f"after epoch {killed_after}" in resumed.stderr
+    assert f"at epoch {at[0] + 1} step {at[1]}" in resumed.stderr
     assert whole.wait(timeout=600) == 0, whole.stderr.read()
 
     ha = pd.read_parquet(run / "history.parquet")[COLS]
@@ -51,3 +54,13 @@ def test_killed_run_resumes_to_identical_metrics(tmp_path):
     assert ca["epoch"] == cb["epoch"] and ca["val_loss"] == cb["val_loss"]
     for k in cb["model"]:
         assert torch.equal(ca["model"][k], cb["model"][k]), k
+
+
+def test_resume_before_the_first_checkpoint_starts_the_run(tmp_path):
+    make_dataset(tmp_path, episodes=4, length=32)
+    (tmp_path / "runs" / "r").mkdir(parents=True)               # killed before last.pt was written
+    res = run_cli("train", *tiny_overrides(tmp_path, "train.epochs=1", "train.max_steps_per_epoch=1", "run_name=r"),
+                  "--resume")
+    assert res.returncode == 0, res.stderr
+    assert "no checkpoint yet" in res.stderr and "starting the run" in res.stderr
+    assert (tmp_path / "runs" / "r" / "metrics.json").exists()

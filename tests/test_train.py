@@ -21,15 +21,23 @@ def _data(root, **kw):
     return d, load_datasets([d], 1000.0)
 
 
-def test_windows_are_whole_non_overlapping_and_seeded(root):
+def test_windows_cover_every_frame_both_ends_alike_and_are_seeded(root):
     _, data = _data(root, episodes=4, length=37)
     eps = data.select("train")
+    ends = np.zeros(2)
+    for epoch in range(20):
+        w = data.train_windows(eps, 8, seed=0, epoch=epoch)
+        assert set(w[:, 0]) <= set(eps)
+        for e in eps:
+            firsts = np.sort(w[w[:, 0] == e, 1])
+            assert firsts[0] >= 0 and firsts[-1] + 8 <= 37                  # whole windows
+            used = np.zeros(37, int)
+            for f in firsts:
+                used[f:f + 8] += 1
+            assert used.min() >= 1 and used.max() <= 2                     # every frame, at most twice
+            ends += used[[0, -1]]
+    assert ends[0] == ends[1] == 20 * len(eps)                              # first and last frame once per epoch
     w0 = data.train_windows(eps, 8, seed=0, epoch=0)
-    assert set(w0[:, 0]) <= set(eps)
-    for e in eps:
-        firsts = np.sort(w0[w0[:, 0] == e, 1])
-        assert len(firsts) >= 37 // 8 - 1 and firsts[-1] + 8 <= 37
-        assert np.all(np.diff(firsts) == 8)                       # non-overlapping, consecutive
     assert np.array_equal(w0, data.train_windows(eps, 8, seed=0, epoch=0))
     assert not np.array_equal(w0, data.train_windows(eps, 8, seed=0, epoch=1))
 

@@ -3,7 +3,7 @@
 seq_len: 32                 # frames per sequence: every frame of a sequence gets the same random factors
 keep_original: true         # copy the recorded episodes unchanged into the output
 photometric:
-  enabled: true             # apply random brightness/contrast/saturation to the episodes augment adds
+  enabled: false            # apply random brightness/contrast/saturation to the episodes augment adds (off: training draws fresh factors per sequence, train.photometric)
   copies: 0                 # extra photometric-only copies of every recorded episode
   brightness: 0.4           # delta ~ U[-brightness, brightness] added to [0,1] pixels
   contrast: [0.6, 1.4]      # per-channel contrast factor ~ U[lo, hi]
@@ -12,8 +12,8 @@ gpl:
   enabled: true             # add Guided Policy Learning recovery snippets
   ratio: 1.0                # recovery frames added per recorded frame (1.0 doubles the recording)
   snippet_len: 32           # frames per recovery snippet
-  lateral_max_m: 1.0        # start offset from the recorded path ~ U[-max, max], m (+ = left)
-  yaw_max_rad: 0.12         # start heading offset ~ U[-max, max], rad (+ = left)
+  lateral_max_m: 1.8        # start offset from the recorded path ~ U[-max, max], m (+ = left); 90 % of roadsim's crash boundary (crash.road_width_m / 2)
+  yaw_max_rad: 0.25         # start heading offset ~ U[-max, max], rad (+ = left); 80 % of roadsim's crash heading (crash.max_heading_rad)
   omega: 0.8                # recovery controller: closed-loop natural frequency of the lateral error, rad/s
   zeta: 0.9                 # recovery controller: damping ratio
   views: auto               # auto (exact roadsim renders for sim recordings, else homography) | render | synthesize

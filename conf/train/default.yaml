@@ -8,7 +8,15 @@ batch_size: 16             # sequences per optimiser step (paper: 32)
 lr: 3.0e-3                 # AdamW peak learning rate, cosine-decayed to 0 over all steps of the run (paper: 1e-3)
 weight_decay: 1.0e-6       # AdamW decoupled weight decay
 grad_clip: 10.0            # global gradient-norm clip
-output_init_from_labels: true   # start the output map at w = std, b = mean of the training labels (false: ncps' w=1, b=0)
+output_scaling: range      # range: labels normalised by their quantile range, output map from the motor's state bound | std | none (ncps w=1, b=0)
+output_fill: 0.5           # range: share of the motor neuron's state interval that the label quantile range fills at init
+label_quantiles: [0.005, 0.995]   # range: label quantiles that must be reachable from the first step
+checkpoint_every: 0        # also write last.pt every this many optimiser steps inside an epoch (0: at epoch ends only)
+photometric:               # fresh photometric factors for every training sequence, every epoch (TF semantics)
+  enabled: true            # false: train on the frames as stored
+  brightness: 0.4          # delta ~ U[-brightness, brightness] added to [0,1] pixels
+  contrast: [0.6, 1.4]     # per-channel contrast factor ~ U[lo, hi]
+  saturation: [0.6, 1.4]   # HSV saturation factor ~ U[lo, hi]
 label_scale: 1000.0        # the network predicts curvature x label_scale (1/km, lineage)
 wmse_alpha: 0.1            # weighted MSE: w = exp(alpha |z|) on scaled labels
 wmse_weight_by: target     # z of the weights: target (lineage) | prediction (the paper's text)

@@ -80,3 +80,20 @@ def augment_episode(images: np.ndarray, seq_len: int, pcfg: Any, seed: int, epis
         out[start:start + seq_len] = np.rint(f.apply(chunk) * 255.0).astype(np.uint8)
         factors.append(f)
     return out, factors
+
+
+def photometric_torch(frames, rng: np.random.Generator, pcfg: Any):
+    """The same three adjustments on a training batch: float frames (B, T, 3, H, W) in [0, 1], one
+    draw of factors per sequence (``draw_factors`` order: brightness, contrast, saturation per row)."""
+    import torch
+
+    f = [draw_factors(rng, pcfg) for _ in range(frames.shape[0])]
+    col = lambda v: torch.tensor(v, dtype=frames.dtype, device=frames.device).view(-1, 1, 1, 1, 1)  # noqa: E731
+    x = (frames + col([a.brightness for a in f])).clamp_(0.0, 1.0)
+    mean = x.mean(dim=(-2, -1), keepdim=True)                       # per image, per channel
+    x = ((x - mean) * col([a.contrast for a in f]) + mean).clamp_(0.0, 1.0)
+    v = x.amax(dim=2, keepdim=True)
+    s = torch.where(v > 0, (v - x.amin(dim=2, keepdim=True)) / v.clamp_min(1e-12), torch.zeros_like(v))
+    s_new = (s * col([a.saturation for a in f])).clamp_(0.0, 1.0)
+    ratio = torch.where(s > 0, s_new / s.clamp_min(1e-12), torch.ones_like(s))
+    return (v - (v - x) * ratio).clamp_(0.0, 1.0)
