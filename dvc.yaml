@@ -78,6 +78,7 @@ stages:
       - runs/${item.net.model}-${item.net.wiring}${item.net.size}-s${item.seed}/checkpoint.pt
     outs:
       - runs/${item.net.model}-${item.net.wiring}${item.net.size}-s${item.seed}/evaluate.parquet
+      - runs/${item.net.model}-${item.net.wiring}${item.net.size}-s${item.seed}/predictions.parquet
 
   simulate:
     matrix:
@@ -91,6 +92,12 @@ stages:
     params: [simulate, sim, roadsim]
     outs:
       - runs/${item.net.model}-${item.net.wiring}${item.net.size}-s${item.seed}/simulate
+
+  references:
+    cmd: python -m synbench.stages.reproduce references --params params.yaml
+    params: [simulate, sim, roadsim, seeds]
+    outs:
+      - runs/references
 
   saliency:
     matrix:

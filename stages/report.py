@@ -22,7 +22,7 @@ from synbench.metrics.stats import CRASH_TESTS
 from synbench.report import figures as figs
 from synbench.report import tables as T
 from synbench.report.claims import describe_test, evaluate_claims
-from synbench.report.collect import built_counts, label, load_experiment, networks_of
+from synbench.report.collect import built_counts, label, load_experiment, load_references, networks_of
 from synbench.report.html import to_html, to_markdown
 
 ARTIFACTS = ("counts", "history", "evaluate", "episodes", "ssim")
@@ -73,8 +73,9 @@ def run(cfg: DictConfig) -> dict:
 
     t1 = T.table1(data, built)
     t2 = T.table2(data)
-    t3 = T.table3(data, seasons, levels)
-    t4l, t4s = T.table4(data, seasons, st["noisy"], st["n_boot"], st["seed"])
+    refs = load_references(cfg)            # reference drivers: extra rows of Tables III and IV, no claims
+    t3 = T.table3({**data, **refs}, seasons, levels)
+    t4l, t4s = T.table4({**data, **refs}, seasons, st["noisy"], st["n_boot"], st["seed"])
     t5 = T.table5(data, seasons, st["n_boot"], st["seed"])
     t6 = T.table_ssim(data, seasons, _ssim_levels(data), st["n_boot"], st["seed"])
     tests, claims = evaluate_claims(data, st["alpha"], st["crash_test"], st["n_boot"], st["seed"])
@@ -87,7 +88,10 @@ def run(cfg: DictConfig) -> dict:
     shown: list[tuple[Path, str]] = []
     if bool(cfg.report.figures):
         for p, cap in ((figs.training_curves(data, fig_dir / "training.png"), "Training and validation loss per epoch"),
-                       (figs.crash_figure(t3[0], fig_dir / "crashes.png"), "Crash likelihood per condition")):
+                       (figs.crash_figure(t3[0], fig_dir / "crashes.png"), "Crash likelihood per condition"),
+                       (figs.prediction_figure(data, fig_dir / "pred_vs_true.png"),
+                        "Predicted against true curvature on held-out frames, every seed (a ceiling on the "
+                        "output shows as a flat tail)")):
             if p:
                 shown.append((p, cap))
         shown += figs.stage_figures(data, fig_dir)
@@ -149,10 +153,14 @@ def _document(cfg, st, data, seasons, levels, t1, t2, t3, t4l, t4s, t5, t6, test
                          "affine maps excluded, as in the paper)."),
         ("h", 2, "Table II — open-loop error on held-out roads"),
         ("table", t2[1], "MSE and weighted MSE (scaled labels, curvature × 1000): mean ± std over seeds "
-                         "[95 % t interval over seeds]. The paper's: 5 models each, validation set."),
+                         "[95 % t interval over seeds]. The paper's: 5 models each, validation set. Slope: "
+                         "least-squares slope of predicted on true curvature over the held-out frames (1: the "
+                         "output follows the road's curvature over its whole range)."),
         ("h", 2, "Table III — crash likelihood in closed loop"),
         ("table", t3[1], "Crashed episodes / episodes pooled over seeds [95 % Wilson interval]; S summer, W winter, "
-                         "column = noise level. The paper: 125 episodes per cell."),
+                         "column = noise level. The paper: 125 episodes per cell. The reference drivers drive the "
+                         "same roads from the same spawns with privileged state (no camera, so noise does not "
+                         "reach them): the noise-free expert, the road's curvature ahead alone, and a zero command."),
         ("h", 2, "Table IV — smoothness and trajectory similarity"),
         ("table", t4l[1], f"Lipschitz constant of the predicted curvature (1/m per s): mean ± std over episodes "
                           f"[95 % bootstrap interval of the mean], noise-free and at noise {st['noisy']:g}."),

@@ -29,7 +29,7 @@ from synbench.errors import UserError
 from synbench.report.pipeline import Job, passthrough_overrides, plan, status
 
 MODULES = {"ingest": "ingest", "augment": "augment", "render": "render", "wiring": "wiring", "train": "train",
-           "evaluate": "evaluate", "simulate": "simulate", "saliency": "saliency", "ssim": "ssim", "report": "report"}
+           "evaluate": "evaluate", "simulate": "simulate", "references": "references", "saliency": "saliency", "ssim": "ssim", "report": "report"}
 
 
 def experiment_of(cfg: DictConfig) -> str:

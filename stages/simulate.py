@@ -7,7 +7,6 @@ Returns one summary row per condition (crash rate and Wilson interval, metric me
 from __future__ import annotations
 
 import math
-import time
 
 import pandas as pd
 from omegaconf import DictConfig, OmegaConf
@@ -15,55 +14,12 @@ from omegaconf import DictConfig, OmegaConf
 from synbench import console
 from synbench.errors import UserError
 from synbench.io import atomic_path, provenance, refuse_overwrite, write_json, write_parquet
-from synbench.metrics.activity import CONSTANT_POLICIES
 from synbench.paths import checkpoint_path, run_dir
-from synbench.perception.noise import noise_std
 from synbench.seeding import resolve_device, seed_everything
-from synbench.sim.closedloop import conditions_table, drive, episode_rows
-from synbench.sim.worlds import WORLDS
+from synbench.sim.closedloop import simulate_policy
 
 SUMMARY_KEYS = ("season", "noise", "episodes", "crashes", "crash_rate", "wilson_lo", "wilson_hi",
                 "lipschitz_mean", "similarity_mean", "activity_corr_mean")
-
-
-def simulate_policy(cfg: DictConfig, policy, device) -> tuple[pd.DataFrame, pd.DataFrame, pd.DataFrame, dict]:
-    """Drive ``policy`` on every world of cfg.sim -> (steps, episodes, conditions, timing)."""
-    sc = cfg.simulate
-    levels = [float(v) for v in sc.noise_levels]
-    if len(set(levels)) != len(levels) or any(v < 0 for v in levels):
-        raise UserError(f"config key simulate.noise_levels={levels}: levels must be distinct and >= 0")
-    if str(sc.constant_neuron) not in CONSTANT_POLICIES:
-        raise UserError(f"config key simulate.constant_neuron={sc.constant_neuron!r}; valid: {', '.join(CONSTANT_POLICIES)}")
-    try:
-        stds = [noise_std(v, str(sc.noise_parameter)) for v in levels]
-    except ValueError:
-        raise UserError(f"config key simulate.noise_parameter={sc.noise_parameter!r}; valid: std, variance") from None
-    if 0.0 not in levels:
-        console.out.print("[yellow]warning[/] simulate.noise_levels has no 0.0: similarity and position gap are NaN")
-    layers = {k: list(v) for k, v in getattr(policy.net, "layers", {}).items()}
-    steps, episodes = [], []
-    t0, n_steps, n_eps = time.perf_counter(), 0, 0
-    for spec in WORLDS.get(str(cfg.sim.name))(cfg, policy.input_size, levels):
-        try:
-            ro = drive(spec.world, policy, stds, spec.episodes, spec.steps, spec.dt, int(cfg.seed), device)
-        except ValueError as e:  # the policy names both sizes when a world's frames do not fit it
-            raise UserError(f"sim={cfg.sim.name}: {e}") from None
-        s, e = episode_rows(ro, spec.season, levels, spec.episodes, int(cfg.seed), layers, str(sc.constant_neuron),
-                            int(sc.lipschitz_warmup_steps))
-        if not bool(sc.write_steps):
-            s = s.iloc[0:0]
-        steps.append(s)
-        episodes.append(e)
-        n_steps += int(ro.alive.sum())
-        n_eps += len(e)
-    wall = time.perf_counter() - t0
-    if not episodes:
-        raise UserError(f"sim={cfg.sim.name}: no episodes to drive (check simulate.seasons / the recording)")
-    eps = pd.concat(episodes, ignore_index=True)
-    timing = {"wall_s": wall, "episodes": n_eps, "car_steps": n_steps,
-              "episodes_per_s": n_eps / wall if wall > 0 else math.nan,
-              "car_steps_per_s": n_steps / wall if wall > 0 else math.nan}
-    return pd.concat(steps, ignore_index=True), eps, conditions_table(eps), timing
 
 
 def run(cfg: DictConfig) -> dict:

@@ -32,7 +32,7 @@ def test_plan_has_every_stage_in_order(root):
     assert stages == sorted(stages, key=pipeline.STAGE_ORDER.index)
     count = {s: stages.count(s) for s in pipeline.STAGE_ORDER}
     assert count == {"ingest": 2, "augment": 2, "render": 1, "wiring": 2, "train": 4, "evaluate": 4,
-                     "simulate": 4, "saliency": 4, "ssim": 4, "report": 1}
+                     "simulate": 4, "references": 1, "saliency": 4, "ssim": 4, "report": 1}
     train = [j for j in jobs if j.stage == "train"]
     assert {j.name for j in train} == {f"train {n}-s{s}" for n in ("ltc-ncp19", "ctrnn-fully64") for s in (0, 1)}
     assert "season=all" in train[0].overrides
@@ -87,7 +87,7 @@ def _fake(stage: str):
 def _job_overrides(job, cfg):
     if job.stage in ("ingest", "augment"):
         return (f"season={cfg.season}",)
-    if job.stage in ("render", "report"):
+    if job.stage in ("render", "references", "report"):
         return ()
     ov = (f"model={cfg.model.name}", f"wiring={cfg.wiring.name}", f"size={cfg.size}", f"seed={cfg.seed}")
     return ov if job.stage == "wiring" else ov + ("season=all",)
@@ -127,7 +127,7 @@ def _status(out: dict) -> dict[str, str]:
 
 def test_reproduce_runs_skips_and_rebuilds_stale(root, fake_stages):
     out = reproduce.run(_cfg(root))
-    assert set(_status(out).values()) == {"ran"} and len(fake_stages) == 28
+    assert set(_status(out).values()) == {"ran"} and len(fake_stages) == 29
     assert all(not ow for _, _, ow, _ in fake_stages[:-1])          # fresh outputs: no overwrite asked
     fake_stages.clear()
     out = reproduce.run(_cfg(root))
@@ -180,7 +180,7 @@ def test_failure_is_summarised_and_raised(root, fake_stages, monkeypatch, capsys
 
 def test_dry_run_runs_nothing(root, fake_stages):
     out = reproduce.run(_cfg(root, "reproduce.dry_run=true"))
-    assert out["dry_run"] and out["would_run"] == 28 and not fake_stages
+    assert out["dry_run"] and out["would_run"] == 29 and not fake_stages
 
 
 def test_dvc_job_applies_params_file(root, fake_stages, monkeypatch, tmp_path):

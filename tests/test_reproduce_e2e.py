@@ -20,7 +20,11 @@ def test_reproduce_smoke_end_to_end(root):
         assert heading in md, heading
     assert (res / "report.html").is_file() and (res / "figures" / "training.png").is_file()
     t3 = read_parquet(res / "tables" / "table3.parquet")
-    assert (t3["episodes"] > 0).all()          # every network drove every condition
+    refs = t3["network"].str.startswith("reference-")
+    assert (t3.loc[~refs, "episodes"] > 0).all()          # every network drove every condition
+    assert set(t3.loc[refs & (t3["episodes"] > 0), "noise"]) == {0.0}   # the references: noise-free, all three
+    assert set(t3.loc[refs, "network"]) == {"reference-expert", "reference-feedforward", "reference-zero"}
+    assert (res / "figures" / "pred_vs_true.png").is_file()
     t1 = read_parquet(res / "tables" / "table1.parquet")
     assert (t1["source"] == "checkpoint").all() and (t1["params"] == t1["paper_params"]).all()
     claims = read_parquet(res / "tables" / "claims.parquet")

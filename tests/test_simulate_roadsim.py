@@ -16,7 +16,7 @@ BASE = ["experiment=smoke", "device=cpu", "simulate.episodes=2", "simulate.steps
 
 def _run(extra):
     from synbench.policy import build_policy
-    from synbench.stages.simulate import simulate_policy
+    from synbench.sim.closedloop import simulate_policy
 
     torch.set_num_threads(1)
     cfg = compose(BASE + extra)

@@ -6,7 +6,7 @@ defaults:
   - override /simulate: default
   - override /saliency: default
 experiment_name: default    # name of this preset (shown in the report)
-seeds: [0]                  # training seeds per network
+seeds: [0, 1, 2, 3, 4]      # training seeds per network (claims about a network type need several trained instances)
 networks:                   # the paper's five networks (Table I)
   - {model: ltc, wiring: ncp, size: 19}
   - {model: ltc, wiring: fully, size: 19}
@@ -14,6 +14,6 @@ networks:                   # the paper's five networks (Table I)
   - {model: ctrnn, wiring: ncp, size: 64}
   - {model: ctrnn, wiring: fully, size: 64}
 reproduce:                  # `synbench reproduce`
-  stages: [ingest, augment, render, wiring, train, evaluate, simulate, saliency, ssim, report]   # stages run, in this order
+  stages: [ingest, augment, render, wiring, train, evaluate, simulate, references, saliency, ssim, report]   # stages run, in this order
   dry_run: false            # list each job and whether it would run or be skipped; run nothing
   progress: true            # one rich progress display on stderr for the whole run

@@ -14,6 +14,6 @@ networks:                   # the paper's five networks (Table I)
   - {model: ctrnn, wiring: ncp, size: 64}
   - {model: ctrnn, wiring: fully, size: 64}
 reproduce:                  # `synbench reproduce`
-  stages: [ingest, augment, render, wiring, train, evaluate, simulate, saliency, ssim, report]   # stages run, in this order
+  stages: [ingest, augment, render, wiring, train, evaluate, simulate, references, saliency, ssim, report]   # stages run, in this order
   dry_run: false            # list each job and whether it would run or be skipped; run nothing
   progress: true            # one rich progress display on stderr for the whole run

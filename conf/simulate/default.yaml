@@ -1,5 +1,5 @@
 # simulate settings at the default (README main job) scale (closed loop, SPEC §5)
-episodes: 50               # episodes per season x noise level (the paper: 125)
+episodes: 20               # episodes per season x noise level and seed: 5 seeds pool 100 (the paper: 125 per cell)
 seasons: [summer, winter]  # seasons driven (sim=roadsim); replay/vista use their recording's season
 noise_levels: [0.0, 0.1, 0.2]   # camera noise levels; 0.0 must be among them for similarity/position gap
 noise_parameter: std       # std: the level is the Gaussian's std (lineage) | variance: std = sqrt(level) (paper text)
@@ -10,6 +10,7 @@ spawn_lateral_m: 0.3       # spawn lateral offset drawn uniform in +-this, m (sa
 spawn_yaw_rad: 0.03        # spawn yaw offset drawn uniform in +-this, rad
 constant_neuron: zero      # |corr| of a neuron with zero variance: zero (counts as 0) | skip (left out of the mean)
 lipschitz_warmup_steps: 0  # first steps left out of the Lipschitz constant (0: the whole episode, SPEC §5; the state starts at zero)
+references: [expert, feedforward, zero]   # reference drivers of the references stage (synbench.sim.reference)
 write_steps: true          # write steps.parquet (every step, pose and every neuron's state)
 figures: true              # write the activity and crash-likelihood PNGs under runs/<run>/simulate/
 figure_season: summer      # season of the neural-activity figure

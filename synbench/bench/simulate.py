@@ -41,7 +41,7 @@ def network_cfg(cfg: DictConfig, model: str, wiring: str, size: int) -> DictConf
 def run(cfg: DictConfig) -> dict:
     from synbench.policy import build_policy
     from synbench.roadsim import Camera
-    from synbench.stages.simulate import simulate_policy
+    from synbench.sim.closedloop import simulate_policy
 
     seed_everything(int(cfg.seed))
     device = resolve_device(str(cfg.device))

@@ -27,10 +27,18 @@ def run_name(model: str, wiring: str, size: int, seed: int) -> str:
     return f"{network_id(model, wiring, size)}-s{int(seed)}"
 
 
+#: the reference drivers' display names (synbench.sim.reference), as rows of Tables III and IV
+REFERENCE_LABELS = {"expert": "expert (reference)", "feedforward": "feed-forward only (reference)",
+                    "zero": "zero command (reference)"}
+
+
 def label(net: str) -> str:
-    """Human label: the paper's for its five networks (``LTC NCP-19``), else ``sltc ncp-19``."""
+    """Human label: the paper's for its five networks (``LTC NCP-19``), a reference driver's, else ``sltc ncp-19``."""
     if net in NETWORKS:
         return NETWORKS[net][0]
+    if net.startswith("reference-"):
+        kind = net[len("reference-"):]
+        return REFERENCE_LABELS.get(kind, f"{kind} (reference)")
     model, rest = net.split("-", 1)
     wiring = rest.rstrip("0123456789")
     return f"{model} {wiring}-{rest[len(wiring):]}"
@@ -66,6 +74,7 @@ class RunData:
     counts: dict | None = None
     history: pd.DataFrame | None = None
     evaluate: pd.DataFrame | None = None
+    predictions: pd.DataFrame | None = None   # predictions.parquet (evaluate): true and predicted label per frame
     episodes: pd.DataFrame | None = None      # simulate/episodes.parquet
     conditions: pd.DataFrame | None = None    # simulate/conditions.parquet
     ssim: pd.DataFrame | None = None          # saliency/ssim.parquet
@@ -101,6 +110,7 @@ def load_run(runs_root: Path, model: str, wiring: str, size: int, seed: int) -> 
     r.counts = _counts(d, r.problems)
     r.history = _maybe(d / "history.parquet", r.problems)
     r.evaluate = _maybe(d / "evaluate.parquet", r.problems)
+    r.predictions = _maybe(d / "predictions.parquet", r.problems)
     r.episodes = _maybe(d / "simulate" / "episodes.parquet", r.problems)
     r.conditions = _maybe(d / "simulate" / "conditions.parquet", r.problems)
     r.ssim = _maybe(d / "saliency" / "ssim.parquet", r.problems)
@@ -113,6 +123,22 @@ def load_experiment(cfg: DictConfig) -> dict[str, list[RunData]]:
     for n in networks_of(cfg):
         net = network_id(**n)
         out[net] = [load_run(Path(cfg.paths.runs), n["model"], n["wiring"], n["size"], s) for s in seeds_of(cfg)]
+    return out
+
+
+def load_references(cfg: DictConfig) -> dict[str, list[RunData]]:
+    """{"reference-<kind>": [RunData per seed]} of the references stage's outputs that exist."""
+    out: dict[str, list[RunData]] = {}
+    for kind in cfg.simulate.get("references") or []:
+        runs = []
+        for s in seeds_of(cfg):
+            d = Path(cfg.paths.runs) / "references" / f"{kind}-s{int(s)}"
+            r = RunData(f"reference-{kind}", int(s), d)
+            r.episodes = _maybe(d / "simulate" / "episodes.parquet", r.problems)
+            r.conditions = _maybe(d / "simulate" / "conditions.parquet", r.problems)
+            runs.append(r)
+        if any(r.episodes is not None for r in runs):
+            out[f"reference-{kind}"] = runs
     return out
 
 

@@ -20,7 +20,8 @@ from synbench.errors import UserError
 from synbench.io import read_meta
 from synbench.report.collect import network_id, networks_of, run_name, seeds_of
 
-STAGE_ORDER = ("ingest", "augment", "render", "wiring", "train", "evaluate", "simulate", "saliency", "ssim", "report")
+STAGE_ORDER = ("ingest", "augment", "render", "wiring", "train", "evaluate", "simulate", "references", "saliency",
+               "ssim", "report")
 SEASONS = ("summer", "winter")
 #: keys a job sets itself, or that never change what a stage writes: not passed through from reproduce
 JOB_KEYS = ("model", "wiring", "size", "seed", "season", "run_name", "checkpoint", "overwrite", "resume", "cli",
@@ -31,6 +32,7 @@ SHAPING = {
     "augment": ("source", "season", "seed", "roadsim", "data", "augment"),
     "train": ("model", "wiring", "size", "seed", "season", "source", "data", "train"),
     "simulate": ("model", "wiring", "size", "seed", "simulate", "sim", "roadsim"),
+    "references": ("seeds", "simulate", "sim", "roadsim"),
     "saliency": ("seed", "saliency"),
 }
 VOLATILE = {"train": ("progress",)}  # keys inside a shaping group that do not change the output
@@ -120,6 +122,10 @@ def plan(cfg: DictConfig) -> list[Job]:
             for n in nets:
                 net = network_id(**n)
                 jobs.append(Job(stage, f"wiring {net}", _net(n, seeds[0]), (res / "figures" / f"wiring-{n['model']}-{n['wiring']}{n['size']}.png",)))
+        elif stage == "references":
+            outs = [runs / "references" / f"{k}-s{s}" / "simulate" for k in cfg.simulate.references for s in seeds]
+            jobs.append(Job(stage, "references", (), tuple(o / f for o in outs for f in ("episodes.parquet", "summary.json")),
+                            config_file=outs[-1] / "summary.json" if outs else None))
         elif stage == "report":
             jobs.append(Job("report", "report", (), (res / "report.md",), always=True))
         else:
@@ -141,7 +147,7 @@ def _run_job(stage: str, n: dict, seed: int, d: Path, train_inputs: list[Path]) 
         return Job(stage, name, ov, (ckpt, d / "history.parquet", d / "metrics.json"), tuple(train_inputs),
                    config_file=ckpt, extra={"last": d / "last.pt"})
     if stage == "evaluate":
-        return Job(stage, name, ov, (d / "evaluate.parquet",), (ckpt,))
+        return Job(stage, name, ov, (d / "evaluate.parquet", d / "predictions.parquet"), (ckpt,))
     if stage == "simulate":
         s = d / "simulate"
         return Job(stage, name, ov, (s / "episodes.parquet", s / "conditions.parquet", s / "summary.json"), (ckpt,),

@@ -16,15 +16,19 @@ group, so the clean and noisy runs of an episode differ by the noise alone.
 from __future__ import annotations
 
 import copy
+import math
+import time
 from dataclasses import dataclass
 
 import numpy as np
 import pandas as pd
 import torch
 
-from synbench.metrics.activity import activity_correlation
+from synbench import console
+from synbench.errors import UserError
+from synbench.metrics.activity import CONSTANT_POLICIES, activity_correlation
 from synbench.metrics.driving import crash_likelihood, lipschitz, mean_std, position_gap, trajectory_similarity
-from synbench.perception.noise import episode_generator
+from synbench.perception.noise import episode_generator, noise_std
 
 #: per-step fields recorded from the world's state (before the action of that step)
 STATE_FIELDS = ("t", "x", "y", "yaw", "lateral_offset", "heading_error", "road_curvature")
@@ -52,11 +56,14 @@ def drive(world, policy, noise_stds, episodes: int, steps: int, dt: float, seed:
     """Drive G = len(noise_stds) groups of ``episodes`` cars for at most ``steps`` steps of ``dt`` s.
 
     ``policy`` is copied once per group (each copy holds its group's recurrent state), so a single
-    render serves every noise level. Stops early once every car has crashed or finished.
+    render serves every noise level; a driver with ``for_group(world, g, episodes)`` (the reference
+    drivers, synbench.sim.reference) is bound to its group's cars instead. Stops early once every
+    car has crashed or finished.
     """
     stds = [float(s) for s in noise_stds]
     n = len(stds) * episodes
-    policies = [copy.deepcopy(policy) for _ in stds]
+    policies = [policy.for_group(world, g, episodes) if hasattr(policy, "for_group") else copy.deepcopy(policy)
+                for g in range(len(stds))]
     gens = [[episode_generator(seed, e, device=device) for e in range(episodes)] for _ in stds]
     for p in policies:
         p.reset(episodes)
@@ -72,7 +79,7 @@ def drive(world, policy, noise_stds, episodes: int, steps: int, dt: float, seed:
         for k in STATE_FIELDS:
             fields[k][t] = st[k]
         alive[t] = on_road
-        frames = world.observe()
+        frames = world.observe() if getattr(policy, "needs_frames", True) else np.zeros((n, 0, 0, 3), np.uint8)
         kappa = np.empty(n)
         xs = []
         for g, (p, std) in enumerate(zip(policies, stds)):
@@ -159,3 +166,45 @@ def conditions_table(episodes: pd.DataFrame) -> pd.DataFrame:
             row[f"{m}_mean"], row[f"{m}_std"] = mean, std
         out.append(row)
     return pd.DataFrame(out)
+
+
+def simulate_policy(cfg, policy, device) -> tuple[pd.DataFrame, pd.DataFrame, pd.DataFrame, dict]:
+    """Drive ``policy`` on every world of cfg.sim -> (steps, episodes, conditions, timing)."""
+    sc = cfg.simulate
+    levels = [float(v) for v in sc.noise_levels]
+    if len(set(levels)) != len(levels) or any(v < 0 for v in levels):
+        raise UserError(f"config key simulate.noise_levels={levels}: levels must be distinct and >= 0")
+    if str(sc.constant_neuron) not in CONSTANT_POLICIES:
+        raise UserError(f"config key simulate.constant_neuron={sc.constant_neuron!r}; valid: {', '.join(CONSTANT_POLICIES)}")
+    try:
+        stds = [noise_std(v, str(sc.noise_parameter)) for v in levels]
+    except ValueError:
+        raise UserError(f"config key simulate.noise_parameter={sc.noise_parameter!r}; valid: std, variance") from None
+    if 0.0 not in levels:
+        console.out.print("[yellow]warning[/] simulate.noise_levels has no 0.0: similarity and position gap are NaN")
+    layers = {k: list(v) for k, v in getattr(getattr(policy, "net", None), "layers", {}).items()}
+    steps, episodes = [], []
+    t0, n_steps, n_eps = time.perf_counter(), 0, 0
+    from synbench.sim.worlds import WORLDS
+
+    for spec in WORLDS.get(str(cfg.sim.name))(cfg, policy.input_size, levels):
+        try:
+            ro = drive(spec.world, policy, stds, spec.episodes, spec.steps, spec.dt, int(cfg.seed), device)
+        except ValueError as e:  # the policy names both sizes when a world's frames do not fit it
+            raise UserError(f"sim={cfg.sim.name}: {e}") from None
+        s, e = episode_rows(ro, spec.season, levels, spec.episodes, int(cfg.seed), layers, str(sc.constant_neuron),
+                            int(sc.lipschitz_warmup_steps))
+        if not bool(sc.write_steps):
+            s = s.iloc[0:0]
+        steps.append(s)
+        episodes.append(e)
+        n_steps += int(ro.alive.sum())
+        n_eps += len(e)
+    wall = time.perf_counter() - t0
+    if not episodes:
+        raise UserError(f"sim={cfg.sim.name}: no episodes to drive (check simulate.seasons / the recording)")
+    eps = pd.concat(episodes, ignore_index=True)
+    timing = {"wall_s": wall, "episodes": n_eps, "car_steps": n_steps,
+              "episodes_per_s": n_eps / wall if wall > 0 else math.nan,
+              "car_steps_per_s": n_steps / wall if wall > 0 else math.nan}
+    return pd.concat(steps, ignore_index=True), eps, conditions_table(eps), timing
