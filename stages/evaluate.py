@@ -1,4 +1,6 @@
-"""evaluate stage: a checkpoint -> runs/<run>/evaluate.parquet, open-loop MSE / weighted MSE per season.
+"""evaluate stage: a checkpoint -> runs/<run>/evaluate.parquet, open-loop MSE / weighted MSE per season,
+and runs/<run>/predictions.parquet, every scored frame's true and predicted label (the report's
+predicted-against-true figure; ``slope`` in evaluate.parquet is the least-squares slope of the two).
 
 Scores every frame of the held-out episodes (train.eval_split; auto = the test roads when the data
 has them, else the validation roads) of the datasets that train would use for ``season`` (augmented
@@ -14,6 +16,7 @@ from omegaconf import DictConfig
 from synbench import console
 from synbench.errors import UserError
 from synbench.io import provenance, refuse_overwrite, write_parquet
+from synbench.metrics.openloop import prediction_slope
 from synbench.paths import checkpoint_path
 from synbench.policy import load_policy
 from synbench.seeding import resolve_device
@@ -39,15 +42,22 @@ def run(cfg: DictConfig) -> dict:
     if len(eps) == 0:
         raise UserError(f"{dirs[0]}: no episode has split {split!r} (train.eval_split)")
     tc = cfg.train
+    chunks: list[dict] = []
     scores = score_episodes(policy, data, eps, int(tc.seq_len), int(tc.val_batch), float(tc.wmse_alpha),
-                            str(tc.wmse_weight_by), device)
-    rows = [{"season": s, **v, "split": split, "episodes": int(np.sum(data.episodes.season[eps] == s))}
+                            str(tc.wmse_weight_by), device, frames_out=chunks)
+    frames = pd.DataFrame({k: np.concatenate([c[k] for c in chunks]) for k in chunks[0]})
+    frames["season"] = frames["season"].astype(str)
+    rows = [{"season": s, **v, "split": split, "episodes": int(np.sum(data.episodes.season[eps] == s)),
+             "slope": prediction_slope(frames.loc[frames["season"] == s, "label"], frames.loc[frames["season"] == s, "pred"])}
             for s, v in scores.items() if s != "all"]
-    df = pd.DataFrame(rows, columns=["season", "mse", "wmse", "n_frames", "split", "episodes"])
+    df = pd.DataFrame(rows, columns=["season", "mse", "wmse", "n_frames", "split", "episodes", "slope"])
+    write_parquet(frames, ckpt.parent / "predictions.parquet", {"kind": "predictions", "checkpoint": str(ckpt),
+                                                                 "units": "curvature x label_scale", **provenance()})
     write_parquet(df, out, {"kind": "evaluate", "checkpoint": str(ckpt), "wmse_alpha": float(tc.wmse_alpha),
                             "wmse_weight_by": str(tc.wmse_weight_by), **provenance()})
     for r in rows:
         console.out.print(f"{ckpt.parent.name} {r['season']}: MSE {r['mse']:.5f}  wMSE {r['wmse']:.5f}  "
+                          f"slope {r['slope']:.3f}  "
                           f"({r['n_frames']} frames, {r['episodes']} {split} episodes)")
     return {"evaluate": str(out), "split": split, "checkpoint": str(ckpt),
             "seasons": {r["season"]: {k: r[k] for k in ("mse", "wmse", "n_frames")} for r in rows},

@@ -76,3 +76,13 @@ def wmse_np(pred: np.ndarray, target: np.ndarray, alpha: float = 0.1, weight_by:
     p, t = np.asarray(pred, np.float64), np.asarray(target, np.float64)
     w = np.exp(alpha * np.abs(t if weight_by == "target" else p))
     return float(np.sum(w * (p - t) ** 2) / np.sum(w))
+
+
+def prediction_slope(label, pred) -> float:
+    """Least-squares slope of predicted on true label (1 = the prediction follows the curvature over
+    its whole range; a ceiling on the output flattens it); NaN for fewer than 2 distinct labels."""
+    x, y = np.asarray(label, np.float64), np.asarray(pred, np.float64)
+    if x.size < 2 or np.ptp(x) == 0:
+        return float("nan")
+    xc = x - x.mean()
+    return float(np.dot(xc, y - y.mean()) / np.dot(xc, xc))

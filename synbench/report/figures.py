@@ -82,6 +82,36 @@ def crash_figure(t3: pd.DataFrame, path: Path) -> Path | None:
     return _save(fig, path)
 
 
+def prediction_figure(data: dict[str, list[RunData]], path: Path, bins: int = 15) -> Path | None:
+    """One panel per network: predicted against true curvature (1/km) on the held-out frames of every
+    seed (evaluate's predictions.parquet), as the mean and 5-95 % band of the prediction per bin of
+    the true curvature, with the identity line. Labels are curvature x label_scale (1/km by default)."""
+    nets = {n: [r.predictions for r in rs if r.predictions is not None and len(r.predictions)] for n, rs in data.items()}
+    nets = {n: pd.concat(v, ignore_index=True) for n, v in nets.items() if v}
+    if not nets:
+        return None
+    plt = _plt()
+    fig, axes = plt.subplots(1, len(nets), figsize=(2.7 * len(nets), 2.9), squeeze=False, sharey=True)
+    allx = np.concatenate([d["label"].to_numpy() for d in nets.values()])
+    edges = np.linspace(np.quantile(allx, 0.002), np.quantile(allx, 0.998), bins + 1)
+    mid = 0.5 * (edges[1:] + edges[:-1])
+    for ax, (net, d) in zip(axes[0], nets.items()):
+        x, y = d["label"].to_numpy(), d["pred"].to_numpy()
+        k = np.clip(np.digitize(x, edges) - 1, 0, bins - 1)
+        stats = np.array([[np.mean(y[k == i]), *np.quantile(y[k == i], [0.05, 0.95])] if np.any(k == i)
+                          else [np.nan] * 3 for i in range(bins)])
+        ax.fill_between(mid, stats[:, 1], stats[:, 2], alpha=0.25, lw=0)
+        ax.plot(mid, stats[:, 0], "o-", ms=3)
+        ax.plot(edges[[0, -1]], edges[[0, -1]], "k--", lw=0.8)
+        ax.set_title(label(net), fontsize=8)
+        ax.set_xlabel("true curvature (1/km)", fontsize=7)
+        ax.tick_params(labelsize=7)
+    axes[0][0].set_ylabel("predicted curvature (1/km)", fontsize=7)
+    fig.suptitle("held-out frames: mean and 5-95 % of the prediction per bin of true curvature (dashed: identity)", fontsize=8)
+    fig.tight_layout()
+    return _save(fig, path)
+
+
 def copy_figure(src: Path, dst: Path) -> Path | None:
     """Copy another stage's PNG into results/figures/ (atomically); None if it does not exist."""
     if not Path(src).is_file():

@@ -14,6 +14,7 @@ import math
 import numpy as np
 import pandas as pd
 
+from synbench.metrics.openloop import prediction_slope
 from synbench.metrics.stats import bootstrap_mean_ci, mean_std, t_interval, wilson_interval
 from synbench.report import paper
 from synbench.report.collect import RunData, label
@@ -155,10 +156,22 @@ def seed_values(runs: list[RunData], which: str) -> np.ndarray:
     return np.asarray(vals, dtype=float)
 
 
+def seed_slopes(runs: list[RunData]) -> np.ndarray:
+    """Per-seed least-squares slope of predicted on true curvature, pooled over seasons (predictions.parquet)."""
+    out = []
+    for r in runs:
+        p = r.predictions
+        if p is not None:
+            out.append(prediction_slope(p["label"], p["pred"]))
+    return np.asarray(out, dtype=float)
+
+
 def table2(data: dict[str, list[RunData]]) -> tuple[pd.DataFrame, pd.DataFrame]:
     rows = []
     for net, runs in data.items():
         row = {"network": net, "label": label(net)}
+        sl = seed_slopes(runs)
+        row.update({"slope_mean": mean_std(sl)[0], "slope_std": mean_std(sl)[1]})
         for k in ("mse", "wmse"):
             v = seed_values(runs, k)
             m, s = mean_std(v)
@@ -173,6 +186,7 @@ def table2(data: dict[str, list[RunData]]) -> tuple[pd.DataFrame, pd.DataFrame]:
         d = 3 if k == "mse" else 4
         disp[name] = [cell(r[f"{k}_mean"], r[f"{k}_std"], r[f"{k}_lo"], r[f"{k}_hi"], d) for _, r in num.iterrows()]
         disp[f"{name} (paper)"] = [paper_cell(paper.TABLE2[n][k]) if n in paper.TABLE2 else DASH for n in num["network"]]
+    disp["slope"] = [cell(r["slope_mean"], r["slope_std"], digits=3) for _, r in num.iterrows()]
     return num, disp
 
 
