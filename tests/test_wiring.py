@@ -74,6 +74,34 @@ def test_plain_dict_configs_use_the_spec_presets():
     assert build_network({"name": "ctrnn"}, {"name": "ncp"}, 64).counts()["params"] == 1828
 
 
+def _signs(mats) -> np.ndarray:
+    a = np.concatenate([np.asarray(m).ravel() for m in mats])
+    return a[a != 0]
+
+
+def _same_draw(ours: np.ndarray, theirs: np.ndarray, p: float) -> None:
+    """Excitatory fractions agree with each other and with p within 4 binomial standard errors."""
+    fo, ft = (ours > 0).mean(), (theirs > 0).mean()
+    se = np.sqrt(p * (1 - p) * (1 / ours.size + 1 / theirs.size))
+    assert abs(fo - ft) < 4 * se and abs(fo - p) < 4 * np.sqrt(p * (1 - p) / ours.size), (fo, ft, p)
+
+
+def test_polarity_draw_matches_ncps_wiring_classes_over_many_seeds():
+    """ncps's FullyConnected and Random draw choice([-1, 1, 1]) (2/3 excitatory), its NCP choice([-1, 1])."""
+    nw = pytest.importorskip("ncps.wirings")
+    seeds = range(40)
+    theirs = {"fully": [], "random": [], "ncp": []}
+    for s in seeds:
+        for name, w in (("fully", nw.FullyConnected(19, 1, erev_init_seed=s)),
+                        ("random", nw.Random(19, 1, sparsity_level=0.75, random_seed=s)),
+                        ("ncp", nw.NCP(12, 6, 1, 6, 4, 6, 6, seed=s))):
+            w.build(64)
+            theirs[name] += [w.adjacency_matrix, w.sensory_adjacency_matrix]
+    for name, p in (("fully", 2 / 3), ("random", 2 / 3), ("ncp", 1 / 2)):
+        ours = _signs(build_wiring(group("wiring", name), 19, 64, s).adjacency for s in seeds)
+        _same_draw(ours, _signs(theirs[name]), p)
+
+
 def test_fully_and_random():
     w = build_wiring(group("wiring", "fully"), 19, 64, 0)
     assert w.synapses == 83 * 19 and set(w.layers) == {"all", "motor"}

@@ -91,9 +91,15 @@ def _get(cfg: Any, key: str, default: Any = None) -> Any:
     return cfg.get(key, default) if hasattr(cfg, "get") else getattr(cfg, key, default)
 
 
-def _polarity(rng: np.random.RandomState, n: int) -> np.ndarray:
-    """Equal odds of +1 and -1 (ncps draws polarity the same way)."""
-    return rng.choice(np.array([-1, 1], dtype=np.int8), size=n)
+#: polarity pools drawn from uniformly, as ncps does: its NCP draws choice([-1, 1]) (1/2 excitatory),
+#: its FullyConnected and Random draw choice([-1, 1, 1]) (2/3 excitatory)
+NCP_POLARITIES = np.array([-1, 1], dtype=np.int8)
+DENSE_POLARITIES = np.array([-1, 1, 1], dtype=np.int8)
+
+
+def _polarity(rng: np.random.RandomState, n: int, pool: np.ndarray = NCP_POLARITIES) -> np.ndarray:
+    """(n,) int8 polarities drawn uniformly from ``pool`` (NCP_POLARITIES or DENSE_POLARITIES)."""
+    return rng.choice(pool, size=n)
 
 
 def _connect_fanout(rng: np.random.RandomState, n_src: int, n_dst: int, fanout: int) -> np.ndarray:
@@ -188,9 +194,12 @@ def ncp(cfg: Any, size: int, sensory: int, seed: int) -> Wiring:
 # ----------------------------------------------------------------------------------- fully
 @WIRINGS.register("fully")
 def fully(cfg: Any, size: int, sensory: int, seed: int) -> Wiring:
-    """All-to-all: every neuron and every sensory feature feeds every neuron (self-connections optional)."""
+    """All-to-all: every neuron and every sensory feature feeds every neuron (self-connections optional).
+
+    Polarity is +1 with odds 2/3, as ncps's FullyConnected draws it."""
     motor = int(_get(cfg, "motor", 1))
-    adj = _polarity(np.random.RandomState(seed), (size + sensory) * size).reshape(size + sensory, size)
+    adj = _polarity(np.random.RandomState(seed), (size + sensory) * size,
+                    DENSE_POLARITIES).reshape(size + sensory, size)
     if not bool(_get(cfg, "self_connections", True)):
         adj[np.arange(size), np.arange(size)] = 0
     return Wiring("fully", size, sensory, adj,
@@ -201,7 +210,8 @@ def fully(cfg: Any, size: int, sensory: int, seed: int) -> Wiring:
 # ---------------------------------------------------------------------------------- random
 @WIRINGS.register("random")
 def random_(cfg: Any, size: int, sensory: int, seed: int) -> Wiring:
-    """Exactly round(density * candidates) synapses drawn without replacement among all candidates."""
+    """Exactly round(density * candidates) synapses drawn without replacement among all candidates;
+    polarity +1 with odds 2/3, as ncps's Random draws it."""
     motor = int(_get(cfg, "motor", 1))
     density = float(_get(cfg, "density", 0.25))
     self_conn = bool(_get(cfg, "self_connections", True))
@@ -215,7 +225,7 @@ def random_(cfg: Any, size: int, sensory: int, seed: int) -> Wiring:
     k = int(round(density * len(flat)))
     chosen = rng.choice(flat, size=k, replace=False)
     adj = np.zeros(cand.size, dtype=np.int8)
-    adj[chosen] = _polarity(rng, k)
+    adj[chosen] = _polarity(rng, k, DENSE_POLARITIES)
     return Wiring("random", size, sensory, adj.reshape(cand.shape),
                   {"all": list(range(motor, size)), "motor": list(range(motor))}, seed,
                   {"motor": motor, "density": density, "self_connections": self_conn})
