@@ -13,7 +13,7 @@ from synbench.config import CONF_DIR
 from synbench.neurons import build_network
 from synbench.neurons.cells import CELLS
 from synbench.neurons.network import Network
-from synbench.neurons.wirings import Wiring
+from synbench.neurons.wirings import Wiring, build_wiring
 
 
 def group(g: str, name: str, **over):
@@ -134,11 +134,13 @@ def test_fixed_points_without_recurrence(name):
         elif name == "ctrnn":
             x_star = F.softplus(c.tau) * torch.tanh(u @ (c.sensory_W * c.sensory_mask) + c.b)
         elif name == "sctrnn":
-            f = c.gleak + (c.sensory_g * c.sensory_mask).sum(0)
-            x_star = torch.tanh(c.gleak + u @ (c.sensory_h * c.sensory_mask)) * c.vleak / torch.sigmoid(f)
+            gl = F.softplus(c.gleak)
+            f = gl + (F.softplus(c.sensory_g) * c.sensory_mask).sum(0)
+            x_star = torch.tanh(gl + u @ (c.sensory_h * c.sensory_mask)) * c.vleak / torch.sigmoid(f)
         else:
             s = torch.sigmoid(c.sensory_sigma * (u[:, None] - c.sensory_mu)) * c.sensory_mask
-            f, g = c.gleak + (s * c.sensory_w).sum(0), c.gleak + (s * c.sensory_h).sum(0)
+            gl = F.softplus(c.gleak)
+            f, g = gl + (s * F.softplus(c.sensory_w)).sum(0), gl + (s * c.sensory_h).sum(0)
             x_star = torch.tanh(g) * c.vleak / torch.sigmoid(f)
     torch.testing.assert_close(x[0, -1], x_star, rtol=1e-8, atol=1e-10)
 
@@ -152,8 +154,9 @@ def test_saturated_euler_is_the_papers_update():
     x0 = torch.randn(1, 3, dtype=torch.float64, generator=gen(3))
     _, x, _ = net(u, x0)
     with torch.no_grad():
-        f = c.gleak + (c.sensory_g * c.sensory_mask).sum(0)
-        g = c.gleak + u[0, 0] @ (c.sensory_h * c.sensory_mask)
+        gl = F.softplus(c.gleak)
+        f = gl + (F.softplus(c.sensory_g) * c.sensory_mask).sum(0)
+        g = gl + u[0, 0] @ (c.sensory_h * c.sensory_mask)
         expect = (1 - torch.sigmoid(f)) * x0[0] + torch.tanh(g) * c.vleak
     torch.testing.assert_close(x[0, 0], expect, rtol=1e-12, atol=1e-12)
 
@@ -199,3 +202,74 @@ def test_step_equals_sequence():
             torch.testing.assert_close(xt, x[:, t], rtol=1e-5, atol=1e-6)
             torch.testing.assert_close(yt, y[:, t], rtol=1e-5, atol=1e-6)
         torch.testing.assert_close(state, s)
+
+
+def _np(t: torch.Tensor) -> np.ndarray:
+    return t.detach().numpy().astype(np.float64)
+
+
+def _recurrent_wiring(m: int = 3, n: int = 2) -> Wiring:
+    """Every synapse present except 1 -> 0 and sensory 1 -> 2, mixed polarities."""
+    adj = np.array([[1, -1, 1], [0, 1, -1], [-1, 1, 1], [1, 1, -1], [-1, 1, 0]], dtype=np.int8)
+    return Wiring("hand", m, n, adj, {"all": [1, 2], "motor": [0]}, 0)
+
+
+@pytest.mark.parametrize("name", ["sctrnn", "sltc"])
+@pytest.mark.parametrize("constraint", ["softplus", "clamp"])
+def test_saturated_cells_one_euler_step_by_hand_with_constrained_conductances(name, constraint):
+    """One explicit Euler step (dt = 1) of paper eq. 4 (sctrnn) / eq. 6 (sltc), written out in numpy.
+
+    Some raw conductances are set negative: softplus maps them to softplus(raw) > 0 at run time,
+    clamp projects them to 0 (apply_constraints, as after an optimiser step)."""
+    w = _recurrent_wiring()
+    net = _net_on(name, w, constraint=constraint, ode_unfolds=1, elapsed_time=1.0, state_clip=0.0)
+    c = net.cell
+    cond = ("g", "sensory_g", "gleak") if name == "sctrnn" else ("w", "sensory_w", "gleak")
+    with torch.no_grad():
+        for p in cond:
+            getattr(c, p).view(-1)[::2] *= -1.0           # every other conductance negative
+    net.apply_constraints()
+    u = torch.randn(1, 1, 2, dtype=torch.float64, generator=gen(5))
+    x0 = torch.randn(1, 3, dtype=torch.float64, generator=gen(6))
+    _, x, _ = net(u, x0)
+
+    def cd(p):   # the conductance the paper's equation sees
+        v = _np(getattr(c, p))
+        return np.log1p(np.exp(v)) if constraint == "softplus" else v
+
+    if constraint == "clamp":
+        assert all((_np(getattr(c, p)) >= 0).all() for p in cond)
+    A = np.abs(w.adjacency).astype(np.float64)              # (m + n, m) masks, rows = sources
+    y = np.concatenate([_np(x0[0]), _np(u[0, 0])])          # sources [x, u]
+    gl, el = cd("gleak"), _np(c.vleak)
+    if name == "sctrnn":
+        G = np.concatenate([cd("g"), cd("sensory_g")]) * A
+        H = np.concatenate([_np(c.h), _np(c.sensory_h)]) * A
+        f = gl + G.sum(0)                                     # f_i = g_l + sum_j g_ji
+        g = gl + y @ H                                        # g_i = g_l + sum_j h_ji y_j
+    else:
+        Wc = np.concatenate([cd("w"), cd("sensory_w")]) * A
+        H = np.concatenate([_np(c.h), _np(c.sensory_h)]) * A
+        sig = np.concatenate([_np(c.sigma), _np(c.sensory_sigma)])
+        mu = np.concatenate([_np(c.mu), _np(c.sensory_mu)])
+        S = 1.0 / (1.0 + np.exp(-sig * (y[:, None] - mu)))   # S_ji = S(sigma_ji (y_j - mu_ji))
+        f = gl + (Wc * S).sum(0)
+        g = gl + (H * S).sum(0)
+    x_np = _np(x0[0])
+    expect = x_np + 1.0 * (-1.0 / (1.0 + np.exp(-f)) * x_np + np.tanh(g) * el)
+    np.testing.assert_allclose(_np(x[0, 0]), expect, rtol=1e-12, atol=1e-12)
+
+
+@pytest.mark.parametrize("name", ["sctrnn", "sltc"])
+@pytest.mark.parametrize("constraint", ["softplus", "clamp"])
+def test_saturated_cells_start_with_conductances_in_the_papers_range(name, constraint):
+    """Effective conductances in (0, 1] (paper: [0, 1]); per neuron, sum_j g_ji <= 1 (U[0.001, 1] / fan-in)."""
+    w = build_wiring(group("wiring", "fully"), 19, 64, 0)
+    c = _net_on(name, w, constraint=constraint).cell
+    with torch.no_grad():
+        for p in c.positive_names:
+            v = _np(c.pos(getattr(c, p)))
+            assert (v > 0).all() and (v <= 1).all(), p
+        g = ("g", "sensory_g") if name == "sctrnn" else ("w", "sensory_w")
+        total = sum((_np(c.pos(getattr(c, p))) * _np(m)).sum(0) for p, m in zip(g, (c.mask, c.sensory_mask)))
+        assert (total <= 1 + 1e-6).all()

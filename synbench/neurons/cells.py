@@ -64,6 +64,16 @@ class Cell(nn.Module):
         t = torch.rand(shape, generator=self._gen, dtype=torch.float64) * (hi - lo) + lo
         self.register_parameter(name, nn.Parameter(t.float()))
 
+    def _conductance(self, name: str, shape: tuple[int, ...], lo: float, hi: float,
+                     fan_in: torch.Tensor | None = None) -> None:
+        """A conductance whose *effective* value pos(p) starts U[lo, hi] (divided by the target's
+        ``fan_in``, shape (shape[-1],), when given): stored as softplus^-1 of it in softplus mode."""
+        c = torch.rand(shape, generator=self._gen, dtype=torch.float64) * (hi - lo) + lo
+        if fan_in is not None:
+            c = c / fan_in.clamp(min=1).double()
+        raw = torch.log(torch.expm1(c)) if self.constraint == "softplus" else c
+        self.register_parameter(name, nn.Parameter(raw.float()))
+
     def _const(self, name: str, value: torch.Tensor) -> None:
         self.register_parameter(name, nn.Parameter(value.float().clone()))
 
@@ -227,7 +237,12 @@ class CTRNN(Cell):
 
 
 class Saturated(Cell):
-    """x_i' = -S(f_i) x_i + T(g_i) e_l,i; subclasses give f, g. saturated_euler uses f, g directly."""
+    """x_i' = -S(f_i) x_i + T(g_i) e_l,i; subclasses give f, g. saturated_euler uses f, g directly.
+
+    Conductances (paper: in [0, 1]) are kept >= 0 by ``constraint``; their effective values start
+    g_l ~ U[0.001, 1] and g_ji ~ U[0.001, 1] / fan_in_i, so that f_i = g_l + sum_j g_ji <= 2 and S(f_i)
+    does not start saturated (with 32-83 inputs of order 1 it is 1 to float64 precision: no gradient).
+    """
 
     def saturated(self, x, pre_t):
         raise NotImplementedError
@@ -239,28 +254,33 @@ class Saturated(Cell):
 
 @CELLS.register("sctrnn")
 class SCTRNN(Saturated):
-    """Saturated electrical (paper eq. 4): x_i' = -S(g_l + sum_j g_ji) x_i + T(g_l + sum_j h_ji y_j) e_l,i."""
+    """Saturated electrical (paper eq. 4): x_i' = -S(g_l + sum_j g_ji) x_i + T(g_l + sum_j h_ji y_j) e_l,i.
+
+    g, g_l are conductances (see :class:`Saturated`); h = g / e_l is signed (sign from the wiring), e_l free.
+    """
 
     per_synapse, per_neuron = 2, 2
+    positive_names = ("g", "sensory_g", "gleak")
     default_solver = "euler"
 
     def __init__(self, wiring: Wiring, cfg: Any, generator: torch.Generator):
         super().__init__(wiring, cfg, generator)
         m, n = self.neurons, self.sensory
         fan_in = self.mask.sum(0) + self.sensory_mask.sum(0)
-        self._uniform("gleak", (m,), 0.001, 1.0)
+        self._conductance("gleak", (m,), 0.001, 1.0)
         self._uniform("vleak", (m,), -1.0, 1.0)
-        self._uniform("g", (m, m), -0.1, 0.1)
-        self._uniform("sensory_g", (n, m), -0.1, 0.1)
+        self._conductance("g", (m, m), 0.001, 1.0, fan_in)
+        self._conductance("sensory_g", (n, m), 0.001, 1.0, fan_in)
         _signed_init(self, "h", self.polarity, fan_in)
         _signed_init(self, "sensory_h", self.sensory_polarity, fan_in)
 
     def pre(self, u):
+        gl = self.pos(self.gleak)
         # sum_j g_ji does not depend on the state: it is one constant per neuron
-        gsum = (self.g * self.mask).sum(0) + (self.sensory_g * self.sensory_mask).sum(0)
+        gsum = (self.pos(self.g) * self.mask).sum(0) + (self.pos(self.sensory_g) * self.sensory_mask).sum(0)
         self._eff = {"h": self.h * self.mask}
-        return (self.gleak + u @ (self.sensory_h * self.sensory_mask),
-                (self.gleak + gsum).expand(u.shape[:-1] + (self.neurons,)))
+        return (gl + u @ (self.sensory_h * self.sensory_mask),
+                (gl + gsum).expand(u.shape[:-1] + (self.neurons,)))
 
     def saturated(self, x, pre_t):
         return pre_t[1], x @ self._eff["h"] + pre_t[0], self.vleak
@@ -268,27 +288,33 @@ class SCTRNN(Saturated):
 
 @CELLS.register("sltc")
 class SLTC(Saturated):
-    """Saturated chemical (paper eq. 6): f_i = g_l + sum w_ji S_ji, g_i = g_l + sum h_ji S_ji, S_ji = S(sigma_ji(y_j - mu_ji))."""
+    """Saturated chemical (paper eq. 6): f_i = g_l + sum w_ji S_ji, g_i = g_l + sum h_ji S_ji, S_ji = S(sigma_ji(y_j - mu_ji)).
+
+    w (the paper's g_ji) and g_l are conductances (see :class:`Saturated`); h is signed, e_l free.
+    """
 
     per_synapse, per_neuron = 4, 2
+    positive_names = ("w", "sensory_w", "gleak")
     default_solver = "euler"
 
     def __init__(self, wiring: Wiring, cfg: Any, generator: torch.Generator):
         super().__init__(wiring, cfg, generator)
         m, n = self.neurons, self.sensory
+        fan_in = self.mask.sum(0) + self.sensory_mask.sum(0)
         for p, rows in (("", m), ("sensory_", n)):
-            self._uniform(p + "w", (rows, m), 0.001, 1.0)
+            self._conductance(p + "w", (rows, m), 0.001, 1.0, fan_in)
             self._uniform(p + "sigma", (rows, m), 3.0, 8.0)
             self._uniform(p + "mu", (rows, m), 0.3, 0.8)
             pol = self.polarity if not p else self.sensory_polarity
             self._const(p + "h", pol.double() * torch.rand(pol.shape, generator=generator, dtype=torch.float64))
-        self._uniform("gleak", (m,), 0.001, 1.0)
+        self._conductance("gleak", (m,), 0.001, 1.0)
         self._uniform("vleak", (m,), -1.0, 1.0)
 
     def pre(self, u):
         s = _sig_act(u, self.sensory_mu, self.sensory_sigma) * self.sensory_mask
-        self._eff = {"w": self.w * self.mask, "h": self.h * self.mask}
-        return self.gleak + (s * self.sensory_w).sum(-2), self.gleak + (s * self.sensory_h).sum(-2)
+        gl = self.pos(self.gleak)
+        self._eff = {"w": self.pos(self.w) * self.mask, "h": self.h * self.mask}
+        return gl + (s * self.pos(self.sensory_w)).sum(-2), gl + (s * self.sensory_h).sum(-2)
 
     def saturated(self, x, pre_t):
         s = _sig_act(x, self.mu, self.sigma)
