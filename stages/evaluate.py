@@ -1,4 +1,5 @@
-"""evaluate stage: a checkpoint -> runs/<run>/evaluate.parquet, open-loop MSE / weighted MSE per season.
+"""evaluate stage: a checkpoint -> runs/<run>/evaluate.parquet, open-loop MSE / weighted MSE per season
+(``wmse`` = sum w se / sum w; ``wmse_paper`` = the paper's formula, wmse / n_frames: see synbench.metrics.openloop).
 
 Scores every frame of the held-out episodes (train.eval_split; auto = the test roads when the data
 has them, else the validation roads) of the datasets that train would use for ``season`` (augmented
@@ -43,12 +44,12 @@ def run(cfg: DictConfig) -> dict:
                             str(tc.wmse_weight_by), device)
     rows = [{"season": s, **v, "split": split, "episodes": int(np.sum(data.episodes.season[eps] == s))}
             for s, v in scores.items() if s != "all"]
-    df = pd.DataFrame(rows, columns=["season", "mse", "wmse", "n_frames", "split", "episodes"])
+    df = pd.DataFrame(rows, columns=["season", "mse", "wmse", "wmse_paper", "n_frames", "split", "episodes"])
     write_parquet(df, out, {"kind": "evaluate", "checkpoint": str(ckpt), "wmse_alpha": float(tc.wmse_alpha),
                             "wmse_weight_by": str(tc.wmse_weight_by), **provenance()})
     for r in rows:
         console.out.print(f"{ckpt.parent.name} {r['season']}: MSE {r['mse']:.5f}  wMSE {r['wmse']:.5f}  "
                           f"({r['n_frames']} frames, {r['episodes']} {split} episodes)")
     return {"evaluate": str(out), "split": split, "checkpoint": str(ckpt),
-            "seasons": {r["season"]: {k: r[k] for k in ("mse", "wmse", "n_frames")} for r in rows},
+            "seasons": {r["season"]: {k: r[k] for k in ("mse", "wmse", "wmse_paper", "n_frames")} for r in rows},
             "all": scores["all"]}

@@ -45,7 +45,7 @@ def score_episodes(policy: Policy, data: SequenceData, eps: np.ndarray, seq_len:
                    alpha: float, weight_by: str, device: torch.device) -> dict[str, dict]:
     """MSE / weighted MSE (scaled labels) over every frame of episodes ``eps``, each run from a zero
     state with the state carried across consecutive chunks of ``seq_len`` frames.
-    Returns {"all": {...}, <season>: {...}} of {"mse", "wmse", "n_frames"}."""
+    Returns {"all": {...}, <season>: {...}} of {"mse", "wmse", "wmse_paper", "n_frames"} (Accumulator.result)."""
     policy.eval()
     accs = {"all": Accumulator(alpha, weight_by)}
     eps = eps[np.argsort(-data.episodes.length[eps], kind="stable")]   # similar lengths side by side

@@ -34,6 +34,7 @@ def test_evaluate_per_season_on_the_test_split(root):
         assert row.n_frames == length
         assert row.mse == pytest.approx(np.mean((pred - y) ** 2), rel=1e-5)
         assert row.wmse == pytest.approx(np.sum(w * (pred - y) ** 2) / np.sum(w), rel=1e-5)
+        assert row.wmse_paper == pytest.approx(np.sum(w * (pred - y) ** 2) / (length * np.sum(w)), rel=1e-5)
     with pytest.raises(UserError, match="evaluate.parquet exists"):
         evaluate.run(cfg)
 

@@ -28,6 +28,18 @@ def test_mse_and_wmse_match_the_definition(by):
     assert mse_np(pred, target) == pytest.approx(ref_mse, rel=1e-12)
 
 
+def test_wmse_paper_is_the_papers_formula_on_a_hand_example():
+    """MSE_W = 1 / (|V| W) sum_i exp(alpha |yhat_i|) (y_i - yhat_i)^2, W = sum_i exp(alpha |yhat_i|)
+    (the paper's commented formula, a = 1): |V| = 2, yhat = (1, -2), y = (0, 0), alpha = 0.1."""
+    acc = Accumulator(0.1, "prediction")
+    acc.add(torch.tensor([1.0, -2.0]), torch.tensor([0.0, 0.0]))
+    w1, w2 = math.exp(0.1), math.exp(0.2)
+    r = acc.result()
+    assert r["wmse_paper"] == pytest.approx((w1 * 1 + w2 * 4) / (2 * (w1 + w2)), rel=1e-12)
+    assert r["wmse"] == pytest.approx((w1 * 1 + w2 * 4) / (w1 + w2), rel=1e-12)
+    assert math.isnan(Accumulator().result()["wmse_paper"])
+
+
 def test_mask_and_streaming_equal_one_shot_on_the_kept_frames():
     rng = np.random.default_rng(0)
     p, t = rng.normal(size=(3, 7)) * 5, rng.normal(size=(3, 7)) * 5

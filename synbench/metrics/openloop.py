@@ -2,7 +2,13 @@
 
 Weighted MSE = sum w (yhat - y)^2 / sum w with w = exp(alpha |z|), alpha = 0.1, where z is the target
 (``weight_by="target"``, the 2020 lineage) or the prediction (``"prediction"``, the paper's text);
-weights never carry gradient. ``mask`` (same shape, bool) selects the frames that count, so padded
+weights never carry gradient.
+
+The paper's (commented-out) formula, MSE_W = a / (|V| W) sum_i w_i (y_i - yhat_i)^2 with
+W = sum_i w_i, divides by |V| once more: :class:`Accumulator` reports it as ``wmse_paper`` =
+wmse / n (a = 1, as for MSE). It is the only reading that puts the paper's weighted MSE (0.011)
+below its MSE (0.173); it is a different quantity from ``wmse`` and shrinks with the set's size.
+``mask`` (same shape, bool) selects the frames that count, so padded
 frames of episodes of unequal length are left out exactly.
 """
 from __future__ import annotations
@@ -60,10 +66,12 @@ class Accumulator:
         self.n += n
 
     def result(self) -> dict:
-        """{"mse", "wmse", "n_frames"}; NaN metrics when no frame was added."""
+        """{"mse", "wmse", "wmse_paper", "n_frames"} (wmse_paper = wmse / n_frames, the paper's
+        formula); NaN metrics when no frame was added."""
         if self.n == 0:
-            return {"mse": float("nan"), "wmse": float("nan"), "n_frames": 0}
-        return {"mse": self.se / self.n, "wmse": self.wse / self.w, "n_frames": int(self.n)}
+            return {"mse": float("nan"), "wmse": float("nan"), "wmse_paper": float("nan"), "n_frames": 0}
+        wmse = self.wse / self.w
+        return {"mse": self.se / self.n, "wmse": wmse, "wmse_paper": wmse / self.n, "n_frames": int(self.n)}
 
 
 def mse_np(pred: np.ndarray, target: np.ndarray) -> float:
