@@ -23,7 +23,7 @@ from synbench.sim.closedloop import conditions_table, drive, episode_rows
 from synbench.sim.worlds import WORLDS
 
 SUMMARY_KEYS = ("season", "noise", "episodes", "crashes", "crash_rate", "wilson_lo", "wilson_hi",
-                "lipschitz_mean", "similarity_mean", "activity_corr_mean")
+                "lipschitz_mean", "lipschitz_warm_mean", "similarity_mean", "activity_corr_mean")
 
 
 def simulate_policy(cfg: DictConfig, policy, device) -> tuple[pd.DataFrame, pd.DataFrame, pd.DataFrame, dict]:
@@ -99,7 +99,8 @@ def run(cfg: DictConfig) -> dict:
     for c in summary["conditions"]:
         console.out.print(f"{c['season']:>7} noise {c['noise']:<4g} crashes {c['crashes']}/{c['episodes']} "
                           f"({_f(c['crash_rate'])}, 95% {_f(c['wilson_lo'])}-{_f(c['wilson_hi'])}) "
-                          f"lipschitz {_f(c['lipschitz_mean'], '.4g')} similarity {_f(c['similarity_mean'])} "
+                          f"lipschitz {_f(c['lipschitz_mean'], '.4g')} (after warm-up {_f(c['lipschitz_warm_mean'], '.4g')}) "
+                          f"similarity {_f(c['similarity_mean'])} "
                           f"activity {_f(c['activity_corr_mean'])}", soft_wrap=True)
     console.out.print(f"[green]simulated[/] {timing['episodes']} episodes in {timing['wall_s']:.1f} s "
                       f"({timing['episodes_per_s']:.1f} episodes/s) -> {out}", soft_wrap=True)

@@ -143,10 +143,11 @@ def test_stage_writes_the_three_tables_figures_and_refuses_overwrite(root, monke
     eps = read_parquet(out / "episodes.parquet")
     conds = read_parquet(out / "conditions.parquet")
     assert list(eps.columns) == ["season", "noise", "episode", "crashed", "steps", "time_s", "distance_m",
-                                 "lipschitz", "similarity", "position_gap_m", "activity_corr",
+                                 "lipschitz", "lipschitz_warm", "similarity", "position_gap_m", "activity_corr",
                                  "activity_corr_inter", "activity_corr_motor", "seed"]
     assert list(conds.columns) == ["season", "noise", "episodes", "crashes", "crash_rate", "wilson_lo", "wilson_hi",
-                                   "lipschitz_mean", "lipschitz_std", "similarity_mean", "similarity_std",
+                                   "lipschitz_mean", "lipschitz_std", "lipschitz_warm_mean", "lipschitz_warm_std",
+                                   "similarity_mean", "similarity_std",
                                    "activity_corr_mean", "activity_corr_std"]
     assert len(conds) == 4 and (conds["episodes"] == 5).all() and (conds["crashes"] == 0).all()
     assert len(read_parquet(out / "steps.parquet")) == 2 * 2 * 5 * 25
@@ -196,7 +197,8 @@ def test_lipschitz_warmup_drops_the_first_steps():
             return np.full(self.b, 0.05 * (self.k > 1) + 1e-4 * self.k), x
 
     ro = drive(FakeWorld(2), Kick(follow=False), [0.0], 2, 10, DT, seed=0)
-    _, whole = episode_rows(ro, "summer", [0.0], 2, 0)
-    _, warm = episode_rows(ro, "summer", [0.0], 2, 0, lipschitz_warmup=1)
-    assert whole["lipschitz"].tolist() == pytest.approx([(0.05 + 1e-4) / DT] * 2)
-    assert warm["lipschitz"].tolist() == pytest.approx([1e-4 / DT] * 2)
+    _, e = episode_rows(ro, "summer", [0.0], 2, 0, lipschitz_warmup=1)
+    assert e["lipschitz"].tolist() == pytest.approx([(0.05 + 1e-4) / DT] * 2)     # whole episode
+    assert e["lipschitz_warm"].tolist() == pytest.approx([1e-4 / DT] * 2)         # after the first step
+    _, none = episode_rows(ro, "summer", [0.0], 2, 0)
+    assert none["lipschitz_warm"].tolist() == none["lipschitz"].tolist()

@@ -111,9 +111,10 @@ def episode_rows(ro: Rollout, season: str, noise_levels, episodes: int, seed: in
     Similarity and position gap compare each episode with the same episode at noise 0 (the clean
     run, itself included: 1 and 0); without a noise-0 group they are NaN. The "driven curvature"
     of the similarity is the curvature the policy commanded at each step (kappa_pred, 1/m), as
-    frames.parquet's curvature is the expert's command; Lipschitz is taken over the same series,
-    after its first ``lipschitz_warmup`` steps (0 = SPEC §5's whole episode; the network starts from a
-    zero state, and its first outputs can jump while the state settles).
+    frames.parquet's curvature is the expert's command; Lipschitz is taken over the same series, twice:
+    ``lipschitz`` over the whole episode (the paper's definition, SPEC §5) and ``lipschitz_warm`` after
+    its first ``lipschitz_warmup`` steps (the network starts from a zero state, and its first outputs
+    can jump while the state settles; NaN when fewer than 2 steps remain).
     """
     levels = [float(v) for v in noise_levels]
     clean = levels.index(0.0) if 0.0 in levels else None
@@ -130,7 +131,8 @@ def episode_rows(ro: Rollout, season: str, noise_levels, episodes: int, seed: in
             rows, kp, xy = series(i)
             row = {"season": season, "noise": level, "episode": e, "crashed": bool(ro.crash_step[i] >= 0),
                    "steps": int(rows.size), "time_s": rows.size * ro.dt, "distance_m": float(ro.distance[i]),
-                   "lipschitz": lipschitz(kp[lipschitz_warmup:], ro.dt), "similarity": np.nan, "position_gap_m": np.nan}
+                   "lipschitz": lipschitz(kp, ro.dt), "lipschitz_warm": lipschitz(kp[lipschitz_warmup:], ro.dt),
+                   "similarity": np.nan, "position_gap_m": np.nan}
             if clean is not None:
                 _, kc, xyc = series(clean * episodes + e)
                 row["similarity"] = trajectory_similarity(kc, kp)
@@ -154,7 +156,7 @@ def conditions_table(episodes: pd.DataFrame) -> pd.DataFrame:
     out = []
     for (season, noise), d in episodes.groupby(["season", "noise"], sort=False):
         row = {"season": season, "noise": float(noise), **crash_likelihood(d["crashed"].to_numpy())}
-        for m in ("lipschitz", "similarity", "activity_corr"):
+        for m in ("lipschitz", "lipschitz_warm", "similarity", "activity_corr"):
             mean, std, _ = mean_std(d[m].to_numpy())
             row[f"{m}_mean"], row[f"{m}_std"] = mean, std
         out.append(row)
