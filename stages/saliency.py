@@ -5,8 +5,10 @@ sees the very same frames) are explained clean and at every noise level; frame i
 ``episode_generator(seed, i)``, the stream simulate gives episode i. Writes runs/<run>/saliency/ at
 once (atomic folder; replacing it drops a stale ssim.parquet):
 
-- maps.npz: ``maps`` float32 (K, H, W) in [0, 1], ``inputs`` uint8 (K, H, W, 3) (the noisy frames)
-- saliency.parquet: one row per map: season, noise, frame, map_file, map_index, variant, noise_std,
+- maps.npz: ``maps`` float32 (K, H, W) in [0, 1] (|mask| scaled when ``saliency.abs``), ``raw`` float32
+  (K, H, W) the unscaled masks (so the ssim stage can score both abs settings), ``inputs`` uint8
+  (K, H, W, 3) (the noisy frames)
+- saliency.parquet: one row per map: season, noise, frame, map_file, map_index, variant, abs, noise_std,
   origin (where the frame came from), curvature (1/m at that frame)
 - grid.png (clean) and grid_noise<level>.png: input and overlaid mask, summer row above winter row
 """
@@ -27,7 +29,7 @@ from synbench.paths import checkpoint_path, dataset_dir, run_dir
 from synbench.perception.head import frames_to_tensor
 from synbench.perception.noise import add_noise, episode_generator, noise_std
 from synbench.perception.saliency_plot import saliency_grid
-from synbench.perception.visualbackprop import VARIANTS, visualbackprop
+from synbench.perception.visualbackprop import VARIANTS, raw_mask, scale
 from synbench.registry import Registry
 from synbench.seeding import resolve_device, seed_everything
 
@@ -94,20 +96,25 @@ def dataset_frames(cfg: DictConfig, season: str, n: int, input_size) -> tuple[np
     return np.ascontiguousarray(images[pick]), info
 
 
-def explain(head, frames: np.ndarray, stds: list[float], variant: str, seed: int, device, batch: int):
-    """frames uint8 (n, H, W, 3) -> maps float32 (L, n, H, W), noisy inputs uint8 (L, n, H, W, 3) for
-    the L noise stds; frame i's noise is drawn from episode_generator(seed, i) on ``device``."""
+def explain(head, frames: np.ndarray, stds: list[float], variant: str, seed: int, device, batch: int,
+            absolute: bool = False):
+    """frames uint8 (n, H, W, 3) -> maps float32 (L, n, H, W) (scaled, of |raw| when ``absolute``), raw
+    masks float32 (L, n, H, W), noisy inputs uint8 (L, n, H, W, 3) for the L noise stds; frame i's noise
+    is drawn from episode_generator(seed, i) on ``device``."""
     n = len(frames)
     maps = np.empty((len(stds), n, *frames.shape[1:3]), np.float32)
+    raws = np.empty_like(maps)
     inputs = np.empty((len(stds), *frames.shape), np.uint8)
     for lv, std in enumerate(stds):
         for a in range(0, n, batch):
             x = frames_to_tensor(frames[a:a + batch], device=device)
             gens = [episode_generator(seed, i, device=device) for i in range(a, min(a + batch, n))]
             x = add_noise(x, std, gens)
-            maps[lv, a:a + len(x)] = visualbackprop(head, x, variant).cpu().numpy()
+            raw = raw_mask(head, x, variant)
+            raws[lv, a:a + len(x)] = raw.cpu().numpy()
+            maps[lv, a:a + len(x)] = scale(raw, absolute).cpu().numpy()
             inputs[lv, a:a + len(x)] = (x * 255).round().byte().permute(0, 2, 3, 1).cpu().numpy()
-    return maps, inputs
+    return maps, raws, inputs
 
 
 def _levels(sc) -> tuple[list[float], list[float]]:
@@ -136,31 +143,35 @@ def run(cfg: DictConfig) -> dict:
     policy = load_policy(checkpoint_path(cfg), device=device)
     head = policy.head.eval()
     t0 = time.perf_counter()
-    rows, maps, inputs = [], [], []
+    rows, maps, raws, inputs = [], [], [], []
+    absolute = bool(sc.abs)
     for season in sc.seasons:
         frames, info = source(cfg, str(season), n, policy.input_size)
-        m, x = explain(head, frames, stds, str(sc.variant), int(cfg.seed), device, int(sc.batch_size))
+        m, r, x = explain(head, frames, stds, str(sc.variant), int(cfg.seed), device, int(sc.batch_size), absolute)
         for lv, (level, std) in enumerate(zip(levels, stds)):
             for i in range(n):
                 rows.append({"season": str(season), "noise": level, "frame": i, "map_file": "maps.npz",
-                             "map_index": len(rows), "variant": str(sc.variant), "noise_std": std,
+                             "map_index": len(rows), "variant": str(sc.variant), "abs": absolute, "noise_std": std,
                              "origin": info["origin"].iloc[i], "curvature": float(info["curvature"].iloc[i])})
         maps.append(m.reshape(-1, *m.shape[2:]))
+        raws.append(r.reshape(-1, *r.shape[2:]))
         inputs.append(x.reshape(-1, *x.shape[2:]))
     wall = time.perf_counter() - t0
     index = pd.DataFrame(rows)
     meta = {**provenance(cfg), "kind": "saliency", "label": run_label(cfg), "run": str(cfg.run_name),
-            "variant": str(sc.variant), "checkpoint": str(checkpoint_path(cfg))}
-    result = SaliencyRun(meta["label"], index, np.concatenate(maps), np.concatenate(inputs), meta)
+            "variant": str(sc.variant), "abs": absolute, "checkpoint": str(checkpoint_path(cfg))}
+    result = SaliencyRun(meta["label"], index, np.concatenate(maps), np.concatenate(inputs), meta,
+                         raw=np.concatenate(raws))
     shown = list(range(min(n, int(sc.plot_frames))))
     pngs = ["grid.png"] + [f"grid_noise{lv:g}.png" for lv in levels if lv > 0]
     with atomic_path(out) as tmp:                   # every file of the folder appears together
         tmp.mkdir()
-        np.savez_compressed(tmp / "maps.npz", maps=result.maps, inputs=result.inputs)
+        np.savez_compressed(tmp / "maps.npz", maps=result.maps, raw=result.raw, inputs=result.inputs)
         write_parquet(index, tmp / "saliency.parquet", meta)
         for lv, png in zip(levels, pngs):
             saliency_grid([result], tmp / png, noise=lv, frames=shown)
-    summary = {"run": str(cfg.run_name), "label": meta["label"], "variant": str(sc.variant), "frames": n,
+    summary = {"run": str(cfg.run_name), "label": meta["label"], "variant": str(sc.variant), "abs": absolute,
+               "frames": n,
                "seasons": [str(s) for s in sc.seasons], "noise_levels": levels, "maps": int(len(index)),
                "height": int(result.maps.shape[1]), "width": int(result.maps.shape[2]),
                "seconds": wall, "maps_per_s": len(index) / wall if wall > 0 else float("nan"),

@@ -1,7 +1,8 @@
 """ssim stage: SSIM between each clean saliency map and its noisy twin (same season and frame; SPEC §5).
 
 Reads runs/<run>/saliency/ (from `synbench saliency`); writes runs/<run>/saliency/ssim.parquet
-(season, noise, frame, ssim) and ssim.png (bars per season and noise level). Returns the per
+(season, noise, frame, ssim of the maps as saliency.abs made them; ssim_noabs and ssim_abs under both
+settings when the folder has the raw masks) and ssim.png (bars per season and noise level). Returns the per
 season x level mean, std over frames, standard error and 95 % frame quantiles.
 """
 from __future__ import annotations
@@ -22,10 +23,10 @@ def run(cfg: DictConfig) -> dict:
     out = folder / "saliency" / "ssim.parquet"
     refuse_overwrite(out, bool(cfg.overwrite))
     sal = load_saliency(folder)
-    table = ssim_table(sal.maps, sal.index)
+    table = ssim_table(sal.maps, sal.index, sal.raw)
     summary = summarize(table)
     meta = {**provenance(), "kind": "ssim", "label": sal.label, "run": str(cfg.run_name),
-            "variant": sal.meta.get("variant"), "ssim_settings": SSIM_SETTINGS,
+            "variant": sal.meta.get("variant"), "abs": sal.meta.get("abs"), "ssim_settings": SSIM_SETTINGS,
             "saliency_config_hash": sal.meta.get("config_hash")}
     png = ssim_bars([(sal.label, table)], folder / "saliency" / "ssim.png")
     write_parquet(table, out, meta)    # last: a finished ssim.parquet implies its figure exists

@@ -99,11 +99,13 @@ def test_saliency_then_ssim_cli(root, trained, cli):
     assert r.returncode == 0, r.stderr
     out = last_json(r.stdout)
     t = read_parquet(root / "runs" / str(cfg.run_name) / "saliency" / "ssim.parquet")
-    assert list(t.columns) == ["season", "noise", "frame", "ssim"] and len(t) == 2 * 2 * 5
+    assert list(t.columns) == ["season", "noise", "frame", "ssim", "ssim_noabs", "ssim_abs"] and len(t) == 2 * 2 * 5
     row = t.iloc[0]
     clean = ix[(ix.season == row.season) & (ix.noise == 0) & (ix.frame == row.frame)].map_index.item()
     noisy = ix[(ix.season == row.season) & (ix.noise == row.noise) & (ix.frame == row.frame)].map_index.item()
-    assert row.ssim == pytest.approx(map_ssim(sal.maps[clean], sal.maps[noisy]))
+    assert row.ssim == pytest.approx(map_ssim(sal.maps[clean], sal.maps[noisy])) == pytest.approx(row.ssim_noabs)
+    mm = [(a - a.min()) / (a.max() - a.min()) for a in np.abs(sal.raw[[clean, noisy]].astype(np.float64))]
+    assert row.ssim_abs == pytest.approx(map_ssim(*mm))      # saliency.abs=true's maps, by hand
     c = {(d["season"], d["noise"]): d for d in out["conditions"]}
     assert c[("summer", 0.1)]["ssim_mean"] == pytest.approx(t[(t.season == "summer") & (t.noise == 0.1)].ssim.mean())
     assert read_meta(root / "runs" / str(cfg.run_name) / "saliency" / "ssim.parquet")["label"] == "LTC NCP-19"

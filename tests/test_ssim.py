@@ -73,6 +73,24 @@ def test_table_pairs_each_noisy_map_with_its_clean_twin():
         ssim_table(maps, _index([("winter", 0.0, 0, 2), ("winter", 0.2, 1, 4)]))
 
 
+def test_table_scores_both_abs_settings_from_the_raw_masks():
+    """raw (signed) masks -> ssim_noabs on min-max(raw), ssim_abs on min-max(|raw|), by hand."""
+    rng = np.random.default_rng(4)
+    raw = rng.normal(size=(2, 16, 16))
+    raw[1, :8] *= -1.0                                    # the noisy mask flips sign on its upper half
+    idx = _index([("summer", 0.0, 0, 0), ("summer", 0.1, 0, 1)])
+
+    def mm(a):
+        return (a - a.min()) / (a.max() - a.min())
+
+    t = ssim_table(np.stack([mm(raw[0]), mm(raw[1])]), idx, raw)
+    assert list(t.columns) == ["season", "noise", "frame", "ssim", "ssim_noabs", "ssim_abs"]
+    r = t.iloc[0]
+    assert r.ssim_noabs == pytest.approx(map_ssim(mm(raw[0]), mm(raw[1]))) == pytest.approx(r.ssim)
+    assert r.ssim_abs == pytest.approx(map_ssim(mm(np.abs(raw[0])), mm(np.abs(raw[1]))))
+    assert r.ssim_abs > r.ssim_noabs + 0.1                # |a| ignores the flipped sign
+
+
 def test_summary_mean_and_spread():
     t = pd.DataFrame({"season": ["summer"] * 3 + ["winter"], "noise": [0.1] * 4, "frame": [0, 1, 2, 0],
                       "ssim": [0.5, 0.7, 0.9, 0.4]})

@@ -54,6 +54,19 @@ def test_ncp2020_one_layer_by_hand():
     np.testing.assert_allclose(got, expected, rtol=0, atol=1e-6)
 
 
+def test_ncp2020_absolute_one_layer_by_hand():
+    """saliency.abs=true: the paper's |a| at the input, then min-max; level 0 makes the raw mask signed."""
+    z = Z
+    f0, f1 = np.maximum(z, 0), np.maximum(-z + 0.5, 0)
+    raw = z / (z.max() + 1e-4) * (f0 / (f0.max() + 1e-4) + f1 / (f1.max() + 1e-4)) / 2
+    assert raw.min() < 0 < raw.max()
+    a = np.abs(raw)
+    expected = (a - a.min()) / (a.max() - a.min())
+    got = visualbackprop(_one_layer_head(), X, "ncp2020", absolute=True)[0, 0].numpy()
+    np.testing.assert_allclose(got, expected, rtol=0, atol=1e-6)
+    assert not np.allclose(got, visualbackprop(_one_layer_head(), X, "ncp2020")[0, 0].numpy(), atol=1e-3)
+
+
 # ------------------------------------------------------------------ numpy re-derivation, two layers
 def _np_conv_relu(x: np.ndarray, w: np.ndarray, b: np.ndarray, stride: int) -> np.ndarray:
     """x (C, H, W), w (F, C, k, k), zero padding k//2 -> relu output (F, ceil(H/s), ceil(W/s))."""

@@ -1,5 +1,6 @@
 # Saliency (VisualBackprop) and SSIM settings (SPEC §5) at the default (README main job) scale.
 variant: ncp2020              # VisualBackprop variant: ncp2020 (NCP-2020 code) | original (Bojarski 2016)
+abs: false                    # |mask| before min-max: false (lineage code; the report's maps) | true (paper text); ssim scores both
 frames: 16                    # test frames sampled per season (the same frames for every run)
 seasons: [summer, winter]     # seasons sampled; the PNG grids put them in this order, top to bottom
 noise_levels: [0.0, 0.1, 0.2] # camera noise levels; 0.0 (the clean twin) is required for SSIM

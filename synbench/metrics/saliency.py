@@ -31,12 +31,21 @@ def map_ssim(clean: np.ndarray, noisy: np.ndarray) -> float:
     return float(structural_similarity(clean, noisy, **SSIM_SETTINGS))
 
 
-def ssim_table(maps: np.ndarray, index: pd.DataFrame) -> pd.DataFrame:
+def minmax_np(raw: np.ndarray) -> np.ndarray:
+    """One map (H, W) min-max scaled to [0, 1] (float64); a constant map becomes zeros (as visualbackprop)."""
+    raw = np.asarray(raw, dtype=np.float64)
+    span = raw.max() - raw.min()
+    return (raw - raw.min()) / span if span > 0 else np.zeros_like(raw)
+
+
+def ssim_table(maps: np.ndarray, index: pd.DataFrame, raw: np.ndarray | None = None) -> pd.DataFrame:
     """SSIM of every noisy map against its clean twin (same season and frame, noise == 0).
 
     maps: float (K, H, W); index: one row per map with ``season``, ``noise``, ``frame``, ``map_index``.
-    Returns one row per noisy map: season, noise, frame, ssim (sorted). A noisy map without a clean
-    twin is a UserError naming it.
+    Returns one row per noisy map: season, noise, frame, ssim (of ``maps``; sorted). With ``raw``
+    (K, H, W), the unscaled masks, also ssim_noabs and ssim_abs: SSIM of min-max(raw) (lineage code)
+    and of min-max(|raw|) (paper text), whichever ``saliency.abs`` the maps were made with.
+    A noisy map without a clean twin is a UserError naming it.
     """
     clean = index[index["noise"] == 0].set_index(["season", "frame"])["map_index"]
     if clean.index.has_duplicates:
@@ -46,9 +55,14 @@ def ssim_table(maps: np.ndarray, index: pd.DataFrame) -> pd.DataFrame:
         key = (r.season, r.frame)
         if key not in clean.index:
             raise UserError(f"saliency.parquet: no clean (noise 0) map for season {r.season!r} frame {r.frame}")
-        rows.append((r.season, float(r.noise), int(r.frame),
-                     map_ssim(maps[int(clean.loc[key])], maps[int(r.map_index)])))
-    out = pd.DataFrame(rows, columns=["season", "noise", "frame", "ssim"])
+        a, b = int(clean.loc[key]), int(r.map_index)
+        row = (r.season, float(r.noise), int(r.frame), map_ssim(maps[a], maps[b]))
+        if raw is not None:
+            row += (map_ssim(minmax_np(raw[a]), minmax_np(raw[b])),
+                    map_ssim(minmax_np(np.abs(raw[a])), minmax_np(np.abs(raw[b]))))
+        rows.append(row)
+    cols = ["season", "noise", "frame", "ssim"] + (["ssim_noabs", "ssim_abs"] if raw is not None else [])
+    out = pd.DataFrame(rows, columns=cols)
     return out.sort_values(["season", "noise", "frame"], kind="stable").reset_index(drop=True)
 
 
@@ -69,13 +83,15 @@ class SaliencyRun:
     """One run's saliency artifacts: ``maps`` float32 (K, H, W) in [0, 1], ``inputs`` uint8 (K, H, W, 3)
     (each map's input frame as the network saw it, noise included), ``index`` one row per map
     (INDEX_COLUMNS, ``map_index`` = row of ``maps``), ``label`` e.g. "LTC NCP-19", ``meta`` the
-    saliency.parquet metadata."""
+    saliency.parquet metadata, ``raw`` float32 (K, H, W) the unscaled masks (None in folders written
+    before they were saved)."""
     label: str
     index: pd.DataFrame
     maps: np.ndarray
     inputs: np.ndarray
     meta: dict = field(default_factory=dict)
     path: Path | None = None
+    raw: np.ndarray | None = None
 
 
 def load_saliency(run_dir: str | Path) -> SaliencyRun:
@@ -95,10 +111,11 @@ def load_saliency(run_dir: str | Path) -> SaliencyRun:
     try:
         with np.load(npz) as z:
             maps, inputs = z["maps"], z["inputs"]
+            raw = z["raw"] if "raw" in z.files else None
     except (OSError, KeyError, ValueError) as e:
         raise UserError(f"{npz}: not a readable saliency npz with 'maps' and 'inputs' ({e})") from None
     bad = index.index[(index["map_index"] < 0) | (index["map_index"] >= len(maps))]
     if len(bad):
         raise UserError(f"{table}: row {int(bad[0])}: column 'map_index' outside the {len(maps)} maps of {npz.name}")
     label = str(meta.get("label") or Path(run_dir).name)
-    return SaliencyRun(label, index, maps, inputs, meta, Path(run_dir))
+    return SaliencyRun(label, index, maps, inputs, meta, Path(run_dir), raw)

@@ -14,6 +14,12 @@ Two variants, chosen by name from :data:`VARIANTS`:
     result is min-max scaled to [0, 1]. Its masks carry the deconvolution's checkerboard (a 5-wide
     kernel at stride 2 covers alternate pixels 3 and 2 times): that is the method, not a bug.
 
+Absolute value (``absolute``, config key ``saliency.abs``): the paper's text takes |a| of the mask
+once it reaches the input ("because the image standardization layer shifted the pixel values"); the
+lineage code does not. ``absolute=True`` min-max scales |raw|, ``False`` (default, the lineage code)
+raw itself. Only ``ncp2020`` has a signed raw mask (its level 0 is the standardised input); for
+``original`` every level is a ReLU output, so both settings give the same map.
+
 Bilinear resizing is ``F.interpolate(mode="bilinear", align_corners=False)``: half-pixel centres,
 the same sampling as OpenCV's ``INTER_LINEAR`` and TensorFlow 2's ``tf.image.resize`` when
 enlarging. Min-max scaling maps a constant mask to all zeros (nothing stands out).
@@ -117,15 +123,27 @@ def minmax(mask: torch.Tensor) -> torch.Tensor:
     return torch.where(span > 0, (mask - lo) / span.clamp_min(torch.finfo(mask.dtype).tiny), torch.zeros_like(mask))
 
 
-def visualbackprop(head: nn.Module, x: torch.Tensor, variant: str = "ncp2020", noise_std: float = 0.0,
-                   generators: list[torch.Generator] | None = None) -> torch.Tensor:
-    """Saliency masks of ``head`` for frames x (B, 3, H, W) float in [0, 1].
-
-    ``noise_std`` > 0 adds camera noise first (:func:`synbench.perception.noise.add_noise`, one
-    generator per row for reproducible noise). Returns float32 (B, H, W) in [0, 1] on x's device.
-    The head's weights and training mode are left as they were (it runs under ``no_grad``).
-    """
+def raw_mask(head: nn.Module, x: torch.Tensor, variant: str = "ncp2020", noise_std: float = 0.0,
+             generators: list[torch.Generator] | None = None) -> torch.Tensor:
+    """The mask before scaling: float32 (B, H, W), signed for ``ncp2020``; arguments as :func:`visualbackprop`."""
     fn = VARIANTS.get(variant)
     x = add_noise(x.float(), float(noise_std), generators)
     levels = [a.float() for a in capture_levels(head, x)]
-    return minmax(fn(levels, conv_layers(head), tuple(x.shape[-2:])))
+    return fn(levels, conv_layers(head), tuple(x.shape[-2:]))
+
+
+def scale(raw: torch.Tensor, absolute: bool = False) -> torch.Tensor:
+    """raw (B, H, W) -> min-max scaled to [0, 1], of |raw| when ``absolute`` (the paper's text)."""
+    return minmax(raw.abs() if absolute else raw)
+
+
+def visualbackprop(head: nn.Module, x: torch.Tensor, variant: str = "ncp2020", noise_std: float = 0.0,
+                   generators: list[torch.Generator] | None = None, absolute: bool = False) -> torch.Tensor:
+    """Saliency masks of ``head`` for frames x (B, 3, H, W) float in [0, 1].
+
+    ``noise_std`` > 0 adds camera noise first (:func:`synbench.perception.noise.add_noise`, one
+    generator per row for reproducible noise); ``absolute`` takes |mask| before scaling (module doc).
+    Returns float32 (B, H, W) in [0, 1] on x's device.
+    The head's weights and training mode are left as they were (it runs under ``no_grad``).
+    """
+    return scale(raw_mask(head, x, variant, noise_std, generators), absolute)
