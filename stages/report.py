@@ -77,9 +77,11 @@ def run(cfg: DictConfig) -> dict:
     t4l, t4s = T.table4(data, seasons, st["noisy"], st["n_boot"], st["seed"])
     t5 = T.table5(data, seasons, st["n_boot"], st["seed"])
     t6 = T.table_ssim(data, seasons, _ssim_levels(data), st["n_boot"], st["seed"])
+    t6abs = T.table_ssim_abs(data, _ssim_levels(data), st["n_boot"], st["seed"])
     tests, claims = evaluate_claims(data, st["alpha"], st["crash_test"], st["n_boot"], st["seed"])
     tables = {"table1": t1[0], "table2": t2[0], "table3": t3[0], "table4_lipschitz": t4l[0],
-              "table4_similarity": t4s[0], "table5": t5[0], "ssim": t6[0], "claim_tests": tests, "claims": claims}
+              "table4_similarity": t4s[0], "table5": t5[0], "ssim": t6[0], "ssim_abs": t6abs[0],
+              "claim_tests": tests, "claims": claims}
     for name, df in tables.items():
         write_parquet(df, res / "tables" / f"{name}.parquet", {"kind": f"report_{name}"})
 
@@ -94,7 +96,8 @@ def run(cfg: DictConfig) -> dict:
         mine = {p.name for p, _ in shown}
         shown += [(p, f"{p.stem} (from another stage)") for p in sorted(fig_dir.glob("*.png")) if p.name not in mine]
 
-    blocks = _document(cfg, st, data, seasons, levels, t1, t2, t3, t4l, t4s, t5, t6, tests, claims, shown, res)
+    blocks = _document(cfg, st, data, seasons, levels, t1, t2, t3, t4l, t4s, t5, t6, t6abs, tests, claims, shown,
+                       res)
     if bool(cfg.report.html):
         with atomic_path(res / "report.html") as tmp:
             tmp.write_text(to_html(blocks, f"synbench report ({cfg.experiment_name})"))
@@ -109,7 +112,8 @@ def run(cfg: DictConfig) -> dict:
             "gaps": len(_gaps(data))}
 
 
-def _document(cfg, st, data, seasons, levels, t1, t2, t3, t4l, t4s, t5, t6, tests, claims, shown, res) -> list:
+def _document(cfg, st, data, seasons, levels, t1, t2, t3, t4l, t4s, t5, t6, t6abs, tests, claims, shown,
+              res) -> list:
     alpha = st["alpha"]
     seeds = sorted({r.seed for rs in data.values() for r in rs})
     noise_note = ("the level is the standard deviation of Gaussian noise on [0, 1] pixels (lineage code)"
@@ -149,13 +153,17 @@ def _document(cfg, st, data, seasons, levels, t1, t2, t3, t4l, t4s, t5, t6, test
                          "affine maps excluded, as in the paper)."),
         ("h", 2, "Table II — open-loop error on held-out roads"),
         ("table", t2[1], "MSE and weighted MSE (scaled labels, curvature × 1000): mean ± std over seeds "
-                         "[95 % t interval over seeds]. The paper's: 5 models each, validation set."),
+                         "[95 % t interval over seeds]. The paper's: 5 models each, validation set. synbench's "
+                         "weighted MSE (Σw·se/Σw) and the paper's are different quantities: the paper's numbers "
+                         "sit beside its own (commented-out) formula, which divides by the |V| frames once more."),
         ("h", 2, "Table III — crash likelihood in closed loop"),
         ("table", t3[1], "Crashed episodes / episodes pooled over seeds [95 % Wilson interval]; S summer, W winter, "
                          "column = noise level. The paper: 125 episodes per cell."),
         ("h", 2, "Table IV — smoothness and trajectory similarity"),
         ("table", t4l[1], f"Lipschitz constant of the predicted curvature (1/m per s): mean ± std over episodes "
-                          f"[95 % bootstrap interval of the mean], noise-free and at noise {st['noisy']:g}."),
+                          f"[95 % bootstrap interval of the mean], noise-free and at noise {st['noisy']:g}; over "
+                          f"the whole episode (the paper's definition) and, beside it, after the first "
+                          f"{int(cfg.simulate.lipschitz_warmup_steps)} steps (simulate.lipschitz_warmup_steps)."),
         ("table", t4s[1], f"Similarity of the trajectory clean vs noise {st['noisy']:g} (Pearson correlation of the "
                           "driven curvature series): mean ± std over episodes [95 % bootstrap interval]."),
         ("h", 2, "Table V — neural activity and road curvature"),
@@ -163,7 +171,11 @@ def _document(cfg, st, data, seasons, levels, t1, t2, t3, t4l, t4s, t5, t6, test
                          "[95 % bootstrap interval]."),
         ("h", 2, "SSIM of saliency under noise (the paper's SSIM figure)"),
         ("table", t6[1], "SSIM between clean and noisy VisualBackprop maps of the same frame: mean ± std over frames "
-                         "[95 % bootstrap interval]. The paper gives these only as a bar plot."),
+                         "[95 % bootstrap interval]. The paper gives these only as a bar plot. Maps as "
+                         f"saliency.abs={str(bool(cfg.saliency.abs)).lower()} makes them (false: the lineage code, "
+                         "no absolute value; true: the paper's text, |a| at the input)."),
+        ("table", t6abs[1], "The same SSIM under both saliency.abs settings, seasons pooled, from each run's raw "
+                            "(unscaled) masks: mean ± std over frames [95 % bootstrap interval]."),
         ("h", 2, "Figures"),
     ]
     for p, cap in shown:

@@ -34,6 +34,7 @@ def _episodes(net: str, seed: int) -> pd.DataFrame:
                 rows.append({"season": season, "noise": noise, "episode": e, "crashed": e < k, "steps": 100,
                              "time_s": 10.0, "distance_m": 100.0, "seed": seed,
                              "lipschitz": LIP[net] + 0.001 * rng.standard_normal(),
+                             "lipschitz_warm": LIP[net] / 2,                       # after the warm-up
                              "similarity": 0.9 + 0.01 * rng.standard_normal(),    # same law for all: no claim
                              "position_gap_m": 0.1, "activity_corr": (0.6 if net.startswith("ltc") else 0.3)
                              + 0.02 * rng.standard_normal()})
@@ -53,7 +54,9 @@ def make_runs(root: Path, seeds=(0, 1)) -> None:
             write_parquet(_episodes(net, seed), d / "simulate" / "episodes.parquet")
             ssim = 0.9 if net == "ltc-ncp19" else 0.5
             write_parquet(pd.DataFrame({"season": ["summer", "winter"] * 10, "noise": [0.1] * 20, "frame": range(20),
-                                        "ssim": ssim + 0.01 * np.sin(np.arange(20))}), d / "saliency" / "ssim.parquet")
+                                        "ssim": ssim + 0.01 * np.sin(np.arange(20)),
+                                        "ssim_noabs": ssim + 0.01 * np.sin(np.arange(20)), "ssim_abs": [0.8] * 20}),
+                          d / "saliency" / "ssim.parquet")
 
 
 def _report(root: Path, *extra: str) -> dict:
@@ -74,6 +77,17 @@ def test_report_tables_and_claims(root):
     assert t2.loc["ltc-ncp19", "mse_std"] == pytest.approx(np.std([0.5, 0.7], ddof=1))
     assert t2.loc["ltc-ncp19", "paper_mse_mean"] == paper.TABLE2["ltc-ncp19"]["mse"][0]
     assert "0.600 ± 0.141" in md
+    # the paper's formula divides synbench's wMSE (2 x MSE here) by the run's 400 frames once more
+    assert t2.loc["ltc-ncp19", "wmse_paper_mean"] == pytest.approx(np.mean([2 * 0.5 / 400, 2 * 0.7 / 400]))
+
+    t4 = read_parquet(res / "tables" / "table4_lipschitz.parquet").set_index(["network", "season", "noise"])
+    row = t4.loc[("ltc-ncp19", "winter", 0.1)]
+    assert row["warm_mean"] == pytest.approx(LIP["ltc-ncp19"] / 2) and row["paper_mean"] == 0.0113
+    assert "S 0 after warm-up" in md
+    sa = read_parquet(res / "tables" / "ssim_abs.parquet").set_index(["network", "metric"])
+    assert sa.loc[("ltc-ncp19", "ssim_abs"), "mean"] == pytest.approx(0.8)
+    assert sa.loc[("ltc-ncp19", "ssim_noabs"), "mean"] == pytest.approx(0.9 + 0.01 * np.sin(np.arange(20)).mean())
+    assert "0.1 abs=true (paper text)" in md and "saliency.abs=false" in md
 
     t3 = read_parquet(res / "tables" / "table3.parquet")
     row = t3[(t3.network == "ctrnn-fully64") & (t3.season == "winter") & np.isclose(t3.noise, 0.2)].iloc[0]

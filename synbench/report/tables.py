@@ -137,42 +137,53 @@ def table1(data: dict[str, list[RunData]], built: dict[str, dict | None]) -> tup
 
 
 # ------------------------------------------------------------------------------ Table II
-def openloop(ev: pd.DataFrame) -> tuple[float, float]:
-    """(MSE, weighted MSE) of one run over all seasons: the 'all' row if present, else the
-    frame-weighted mean of the season rows (exact for MSE; for wMSE exact only when the seasons'
-    weight sums are proportional to their frame counts)."""
+#: open-loop figures per seed: synbench's wMSE (sum w se / sum w) and the paper's formula (that / |V|)
+OPENLOOP = ("mse", "wmse", "wmse_paper")
+
+
+def openloop(ev: pd.DataFrame) -> tuple[float, float, float]:
+    """(MSE, weighted MSE, the paper's weighted MSE) of one run over all seasons: the 'all' row if
+    present, else the frame-weighted mean of the season rows (exact for MSE; for wMSE exact only when
+    the seasons' weight sums are proportional to their frame counts). The paper's is wMSE / frames
+    (synbench.metrics.openloop), so it is derived here even for runs evaluated before it existed."""
     if "all" in set(ev["season"].astype(str)):
         row = ev[ev["season"].astype(str) == "all"].iloc[0]
-        return float(row["mse"]), float(row["wmse"])
+        return float(row["mse"]), float(row["wmse"]), float(row["wmse"]) / float(row["n_frames"])
     w = ev["n_frames"].to_numpy(dtype=float)
-    return float(np.sum(w * ev["mse"]) / w.sum()), float(np.sum(w * ev["wmse"]) / w.sum())
+    wmse = float(np.sum(w * ev["wmse"]) / w.sum())
+    return float(np.sum(w * ev["mse"]) / w.sum()), wmse, wmse / w.sum()
 
 
 def seed_values(runs: list[RunData], which: str) -> np.ndarray:
-    """Per-seed open-loop figure ``which`` in {"mse", "wmse"}."""
-    vals = [openloop(r.evaluate)[0 if which == "mse" else 1] for r in runs
+    """Per-seed open-loop figure ``which`` in OPENLOOP."""
+    vals = [openloop(r.evaluate)[OPENLOOP.index(which)] for r in runs
             if r.evaluate is not None and len(r.evaluate)]
     return np.asarray(vals, dtype=float)
 
 
 def table2(data: dict[str, list[RunData]]) -> tuple[pd.DataFrame, pd.DataFrame]:
+    """MSE, synbench's weighted MSE and the paper's formula per network. The paper's weighted-MSE
+    numbers sit beside the paper's formula: synbench's wMSE is a different quantity (|V| times it)."""
     rows = []
     for net, runs in data.items():
         row = {"network": net, "label": label(net)}
-        for k in ("mse", "wmse"):
+        for k in OPENLOOP:
             v = seed_values(runs, k)
             m, s = mean_std(v)
             lo, hi = t_interval(v)
+            row.update({f"{k}_mean": m, f"{k}_std": s, f"{k}_lo": lo, f"{k}_hi": hi, "seeds": int(v.size)})
+        for k in ("mse", "wmse"):
             p = paper.TABLE2.get(net, {}).get(k, (math.nan, math.nan))
-            row.update({f"{k}_mean": m, f"{k}_std": s, f"{k}_lo": lo, f"{k}_hi": hi, "seeds": int(v.size),
-                        f"paper_{k}_mean": p[0], f"paper_{k}_std": p[1]})
+            row.update({f"paper_{k}_mean": p[0], f"paper_{k}_std": p[1]})
         rows.append(row)
     num = pd.DataFrame(rows)
     disp = pd.DataFrame({"network": num["label"], "seeds": num["seeds"].astype(str)})
-    for k, name in (("mse", "MSE"), ("wmse", "weighted MSE")):
-        d = 3 if k == "mse" else 4
+    for k, name, d, pk in (("mse", "MSE", 3, "mse"), ("wmse", "weighted MSE Σw·se/Σw", 4, None),
+                           ("wmse_paper", "weighted MSE, paper's formula Σw·se/(|V|·Σw)", 6, "wmse")):
         disp[name] = [cell(r[f"{k}_mean"], r[f"{k}_std"], r[f"{k}_lo"], r[f"{k}_hi"], d) for _, r in num.iterrows()]
-        disp[f"{name} (paper)"] = [paper_cell(paper.TABLE2[n][k]) if n in paper.TABLE2 else DASH for n in num["network"]]
+        if pk:
+            disp[f"{'MSE' if pk == 'mse' else 'weighted MSE'} (paper)"] = [
+                paper_cell(paper.TABLE2[n][pk]) if n in paper.TABLE2 else DASH for n in num["network"]]
     return num, disp
 
 
@@ -224,8 +235,20 @@ def metric_table(data, metric: str, conds: list[tuple[str, float]], paper_vals: 
 
 
 def table4(data, seasons, noisy: float, n_boot: int, seed: int):
-    lip = metric_table(data, "lipschitz", [(s, lv) for lv in (0.0, noisy) for s in seasons],
-                       paper.TABLE4_LIPSCHITZ, "episodes", 4, n_boot, seed)
+    """Lipschitz over the whole episode (the paper's definition) with, beside each of its columns, the
+    same after the warm-up (``lipschitz_warm``: numeric columns warm_mean, warm_std, warm_lo, warm_hi);
+    then the trajectory similarity."""
+    conds = [(s, lv) for lv in (0.0, noisy) for s in seasons]
+    lip = metric_table(data, "lipschitz", conds, paper.TABLE4_LIPSCHITZ, "episodes", 4, n_boot, seed)
+    warm = metric_table(data, "lipschitz_warm", conds, {}, "episodes", 4, n_boot, seed)
+    num = lip[0].copy()
+    for k in ("mean", "std", "lo", "hi"):
+        num[f"warm_{k}"] = warm[0][k].to_numpy()        # same (network, season, noise) order
+    disp = lip[1].copy()
+    for s, lv in conds:
+        col = f"{SEASON_ABBR.get(s, s)} {lv:g}"
+        disp.insert(disp.columns.get_loc(col) + 1, f"{col} after warm-up", warm[1][col])
+    lip = (num, disp)
     sim = metric_table(data, "similarity", [(s, noisy) for s in seasons], paper.TABLE4_SIMILARITY,
                        "episodes", 3, n_boot, seed)
     return lip, sim
@@ -240,3 +263,16 @@ def table_ssim(data, seasons, levels, n_boot: int, seed: int):
     """SSIM of clean vs noisy saliency per frame (the paper shows it only as a figure: no paper column)."""
     conds = [(s, lv) for lv in levels if lv > 0 for s in seasons]
     return metric_table(data, "ssim", conds, {}, "ssim", 3, n_boot, seed)
+
+
+def table_ssim_abs(data, levels, n_boot: int, seed: int):
+    """SSIM once under both VisualBackprop abs settings (``saliency.abs``: ssim_noabs = lineage code,
+    ssim_abs = paper text), seasons pooled: one column per noisy level and setting. Runs whose saliency
+    folder predates the raw masks have neither column (their cells are gaps)."""
+    rows, disp = [], pd.DataFrame({"network": [label(n) for n in data]})
+    for metric, name in (("ssim_noabs", "abs=false (lineage code)"), ("ssim_abs", "abs=true (paper text)")):
+        for lv in (lv for lv in levels if lv > 0):
+            st = [pooled_stats(run_values(runs, metric, None, lv, "ssim"), n_boot, seed) for runs in data.values()]
+            rows += [{"network": n, "metric": metric, "noise": lv, **x} for n, x in zip(data, st)]
+            disp[f"{lv:g} {name}"] = [cell(x["mean"], x["std"], x["lo"], x["hi"], 3) for x in st]
+    return pd.DataFrame(rows), disp
