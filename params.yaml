@@ -218,7 +218,7 @@ simulate:
   spawn_lateral_m: 0.3
   spawn_yaw_rad: 0.03
   constant_neuron: zero
-  lipschitz_warmup_steps: 0
+  lipschitz_warmup_steps: 10
   write_steps: true
   figures: true
   figure_season: summer
@@ -228,6 +228,7 @@ sim:
   name: roadsim
 saliency:
   variant: ncp2020
+  abs: false
   frames: 16
   seasons:
   - summer
