@@ -99,7 +99,8 @@ def run(cfg: DictConfig) -> dict:
     for c in summary["conditions"]:
         console.out.print(f"{c['season']:>7} noise {c['noise']:<4g} crashes {c['crashes']}/{c['episodes']} "
                           f"({_f(c['crash_rate'])}, 95% {_f(c['wilson_lo'])}-{_f(c['wilson_hi'])}) "
-                          f"lipschitz {_f(c['lipschitz_mean'], '.4g')} (after warm-up {_f(c['lipschitz_warm_mean'], '.4g')}) "
+                          f"lipschitz {_f(c['lipschitz_mean'], '.4g')} "
+                          f"(after warm-up {_f(c['lipschitz_warm_mean'], '.4g')}) "
                           f"similarity {_f(c['similarity_mean'])} "
                           f"activity {_f(c['activity_corr_mean'])}", soft_wrap=True)
     console.out.print(f"[green]simulated[/] {timing['episodes']} episodes in {timing['wall_s']:.1f} s "
