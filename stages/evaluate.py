@@ -1,4 +1,5 @@
-"""evaluate stage: a checkpoint -> runs/<run>/evaluate.parquet, open-loop MSE / weighted MSE per season,
+"""evaluate stage: a checkpoint -> runs/<run>/evaluate.parquet, open-loop MSE / weighted MSE per season
+(``wmse`` = sum w se / sum w; ``wmse_paper`` = the paper's formula, wmse / n_frames: see synbench.metrics.openloop),
 and runs/<run>/predictions.parquet, every scored frame's true and predicted label (the report's
 predicted-against-true figure; ``slope`` in evaluate.parquet is the least-squares slope of the two).
 
@@ -50,7 +51,7 @@ def run(cfg: DictConfig) -> dict:
     rows = [{"season": s, **v, "split": split, "episodes": int(np.sum(data.episodes.season[eps] == s)),
              "slope": prediction_slope(frames.loc[frames["season"] == s, "label"], frames.loc[frames["season"] == s, "pred"])}
             for s, v in scores.items() if s != "all"]
-    df = pd.DataFrame(rows, columns=["season", "mse", "wmse", "n_frames", "split", "episodes", "slope"])
+    df = pd.DataFrame(rows, columns=["season", "mse", "wmse", "wmse_paper", "n_frames", "split", "episodes", "slope"])
     write_parquet(frames, ckpt.parent / "predictions.parquet", {"kind": "predictions", "checkpoint": str(ckpt),
                                                                  "units": "curvature x label_scale", **provenance()})
     write_parquet(df, out, {"kind": "evaluate", "checkpoint": str(ckpt), "wmse_alpha": float(tc.wmse_alpha),
@@ -60,5 +61,5 @@ def run(cfg: DictConfig) -> dict:
                           f"slope {r['slope']:.3f}  "
                           f"({r['n_frames']} frames, {r['episodes']} {split} episodes)")
     return {"evaluate": str(out), "split": split, "checkpoint": str(ckpt),
-            "seasons": {r["season"]: {k: r[k] for k in ("mse", "wmse", "n_frames")} for r in rows},
+            "seasons": {r["season"]: {k: r[k] for k in ("mse", "wmse", "wmse_paper", "n_frames")} for r in rows},
             "all": scores["all"]}

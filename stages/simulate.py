@@ -19,7 +19,7 @@ from synbench.seeding import resolve_device, seed_everything
 from synbench.sim.closedloop import simulate_policy
 
 SUMMARY_KEYS = ("season", "noise", "episodes", "crashes", "crash_rate", "wilson_lo", "wilson_hi",
-                "lipschitz_mean", "similarity_mean", "activity_corr_mean")
+                "lipschitz_mean", "lipschitz_warm_mean", "similarity_mean", "activity_corr_mean")
 
 
 def run(cfg: DictConfig) -> dict:
@@ -55,7 +55,9 @@ def run(cfg: DictConfig) -> dict:
     for c in summary["conditions"]:
         console.out.print(f"{c['season']:>7} noise {c['noise']:<4g} crashes {c['crashes']}/{c['episodes']} "
                           f"({_f(c['crash_rate'])}, 95% {_f(c['wilson_lo'])}-{_f(c['wilson_hi'])}) "
-                          f"lipschitz {_f(c['lipschitz_mean'], '.4g')} similarity {_f(c['similarity_mean'])} "
+                          f"lipschitz {_f(c['lipschitz_mean'], '.4g')} "
+                          f"(after warm-up {_f(c['lipschitz_warm_mean'], '.4g')}) "
+                          f"similarity {_f(c['similarity_mean'])} "
                           f"activity {_f(c['activity_corr_mean'])}", soft_wrap=True)
     console.out.print(f"[green]simulated[/] {timing['episodes']} episodes in {timing['wall_s']:.1f} s "
                       f"({timing['episodes_per_s']:.1f} episodes/s) -> {out}", soft_wrap=True)

@@ -49,7 +49,7 @@ def score_episodes(policy: Policy, data: SequenceData, eps: np.ndarray, seq_len:
                    alpha: float, weight_by: str, device: torch.device, frames_out: list | None = None) -> dict[str, dict]:
     """MSE / weighted MSE (scaled labels) over every frame of episodes ``eps``, each run from a zero
     state with the state carried across consecutive chunks of ``seq_len`` frames.
-    Returns {"all": {...}, <season>: {...}} of {"mse", "wmse", "n_frames"}. ``frames_out``, when given,
+    Returns {"all": {...}, <season>: {...}} of {"mse", "wmse", "wmse_paper", "n_frames"}. ``frames_out``, when given,
     receives one dict of (n,) arrays per chunk: season, episode, frame, label, pred (scaled units)."""
     policy.eval()
     accs = {"all": Accumulator(alpha, weight_by)}
