@@ -265,7 +265,6 @@ source: sim
 path: null
 size: 19
 season: summer
-noise: 0.0
 seed: 0
 device: auto
 threads: 2

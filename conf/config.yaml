@@ -18,7 +18,6 @@ source: sim             # ingest reader: sim udacity video vista ncp_h5
 path: null              # ingest: the recording (file or folder) for real sources
 size: 19                # network size in neurons: 19 or 64 select the NCP presets; any int for fully/random
 season: summer          # summer | winter | all (all = both seasons, e.g. for training)
-noise: 0.0              # camera noise level: std of Gaussian noise on [0,1] pixels (SPEC §5)
 seed: 0                 # one seed for every generator of a run
 device: auto            # auto (CUDA if present) | cpu | cuda
 threads: 2              # CPU threads for torch and OpenCV (0 = library default)

@@ -1,7 +1,10 @@
 """The CLI contract: config composition, one-line errors with valid names, exit code 2."""
 import pytest
+import torch
+from omegaconf import OmegaConf
 
-from synbench.config import compose
+from synbench.config import CONF_DIR, compose
+from synbench.neurons import build_network
 from synbench.errors import UserError
 from tests.conftest import run_cli
 
@@ -39,3 +42,28 @@ def test_cli_help_lists_every_stage():
     for cmd in ["ingest", "augment", "train", "evaluate", "simulate", "saliency", "ssim", "report",
                 "reproduce", "wiring", "render", "export-trace", "bench"]:
         assert cmd in r.stdout
+
+
+def test_no_dead_top_level_noise_key():
+    """Camera noise is simulate.noise_levels / saliency.noise_levels; a top-level `noise` read by nothing is gone."""
+    assert "noise" not in compose([])
+
+
+MODELS = sorted(p.stem for p in (CONF_DIR / "model").glob("*.yaml"))
+
+
+@pytest.mark.parametrize("model", [m for m in MODELS if m not in ("sltc", "sctrnn")])
+def test_a_model_group_with_constraint_is_changed_by_it(model):
+    """A model group lists `constraint` only if its cell reads it: softplus and clamp give other outputs
+    from the same raw parameters (softplus(p) != p)."""
+    cfg = OmegaConf.load(CONF_DIR / "model" / f"{model}.yaml")
+    if "constraint" not in cfg:
+        return
+    u = torch.rand(2, 3, 64, generator=torch.Generator().manual_seed(0))
+    ys = []
+    for mode in ("softplus", "clamp"):
+        cfg.constraint = mode
+        net = build_network(cfg, OmegaConf.load(CONF_DIR / "wiring" / "ncp.yaml"), 19, 64, 1, 0)
+        with torch.no_grad():
+            ys.append(net(u)[0])
+    assert not torch.allclose(ys[0], ys[1]), f"{model}: model.constraint changes nothing"

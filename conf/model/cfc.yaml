@@ -1,4 +1,3 @@
 name: cfc              # registry name of the cell (synbench.neurons)
 solver: null           # closed-form cell: no ODE solver
 elapsed_time: 1.0      # time t in the closed-form gate S(z_a t + z_b)
-constraint: softplus   # unused by cfc (no positive parameters); kept for a uniform model schema

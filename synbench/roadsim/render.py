@@ -16,7 +16,7 @@ from synbench.roadsim.camera import Camera
 from synbench.roadsim.looks import FINE, TEX, TREES, Look
 from synbench.roadsim.road import RoadPack
 
-try:  # optional dependency: `pip install synbench[fast]`
+try:  # a core dependency (pyproject); the numpy backend stands in where it does not import
     import numba
 except ImportError:  # pragma: no cover - exercised where numba is absent
     numba = None
@@ -48,7 +48,7 @@ def backend_name(name: str) -> str:
     if name == "auto":
         return "numba" if numba is not None else "numpy"
     if name == "numba" and numba is None:
-        raise UserError("roadsim.backend=numba but numba is not installed (pip install 'synbench[fast]'); "
+        raise UserError("roadsim.backend=numba but numba does not import here (pip install numba); "
                         "use roadsim.backend=auto or numpy")
     if name not in ("numba", "numpy"):
         raise UserError(f"roadsim.backend={name!r} is not valid; valid: auto, numba, numpy")
