@@ -9,11 +9,9 @@ from omegaconf import OmegaConf
 
 from synbench.config import CONF_DIR
 from synbench.neurons import CELLS, build_network
-from synbench.neurons import fast
 
-ncps = pytest.importorskip("ncps")
-from ncps.torch import CfCCell, LTCCell  # noqa: E402
-from ncps.wirings import Wiring as NcpsWiring  # noqa: E402
+from ncps.torch import CfCCell, LTCCell   # ncps is in the test extra: missing, the suite fails
+from ncps.wirings import Wiring as NcpsWiring
 
 
 def group(g: str, name: str, **over):
@@ -46,8 +44,6 @@ def ncps_twin(net, implicit: bool) -> LTCCell:
 @pytest.mark.parametrize("seed", [0, 1, 2])
 @pytest.mark.parametrize("use_fast", [True, False])
 def test_ltc_equals_ncps_outputs_and_gradients(constraint, seed, use_fast):
-    if use_fast and not fast.available():
-        pytest.skip("numba not installed")
     net = build_network(group("model", "ltc", constraint=constraint), group("wiring", "ncp"), 19, 64, 1, seed).double()
     net.fast = use_fast
     with torch.no_grad():   # move every parameter off its init so the input/output maps are exercised too
@@ -168,7 +164,6 @@ def test_every_registered_cell_is_gradchecked():
     assert {c for c, _ in CASES} == set(CELLS.names())
 
 
-@pytest.mark.skipif(not fast.available(), reason="numba not installed")
 @pytest.mark.parametrize("constraint", ["softplus", "clamp"])
 def test_gradcheck_fast_ltc_kernel(constraint):
     net = _tiny("ltc", "fused", constraint=constraint)
@@ -176,7 +171,6 @@ def test_gradcheck_fast_ltc_kernel(constraint):
     _gradcheck(net)
 
 
-@pytest.mark.skipif(not fast.available(), reason="numba not installed")
 def test_fast_kernel_float32_matches_torch_path():
     net = build_network(group("model", "ltc"), group("wiring", "ncp"), 19, 64, 1, 4)
     u = torch.randn(8, 10, 64, generator=gen(5))

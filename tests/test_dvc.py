@@ -36,8 +36,8 @@ def test_dvc_yaml_stages_match_the_reproduce_graph():
 @pytest.mark.slow
 def test_dvc_repro_dry_from_a_fresh_clone_lists_every_stage(tmp_path):
     dvc = _dvc()
-    if subprocess.run(["git", "-C", str(REPO), "cat-file", "-e", "HEAD:dvc.yaml"]).returncode:
-        pytest.skip("dvc.yaml is not committed")
+    assert subprocess.run(["git", "-C", str(REPO), "cat-file", "-e", "HEAD:dvc.yaml"]).returncode == 0, \
+        "dvc.yaml is not committed"
     clone = tmp_path / "clone"
     subprocess.run(["git", "clone", "-q", str(REPO), str(clone)], check=True)
     gen = subprocess.run([sys.executable, "-m", "synbench.stages.reproduce", "params", "experiment=smoke"],

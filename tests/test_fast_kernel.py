@@ -2,7 +2,6 @@
 A batch run must equal each sample run alone, outputs and gradients (input and parameters), in float64."""
 from __future__ import annotations
 
-import pytest
 import torch
 from omegaconf import OmegaConf
 
@@ -10,7 +9,10 @@ from synbench.config import CONF_DIR
 from synbench.neurons import build_network
 from synbench.neurons import fast
 
-pytestmark = pytest.mark.skipif(not fast.available(), reason="numba not installed")
+
+def test_the_kernel_is_available():
+    """numba is a core dependency (pyproject): without it the fused kernel's tests must fail, not skip."""
+    assert fast.available()
 
 
 def _net():

@@ -107,7 +107,6 @@ def test_augment_photometric_copies_keep_labels(tmp_path):
 
 
 def test_augment_sim_recording_renders_exact_views(tmp_path):
-    pytest.importorskip("synbench.data.sources.sim")
     from synbench.roadsim import Camera, make_roads, render_views
     from synbench.stages import augment
     small = ["experiment=smoke", "roadsim.dataset.train_episodes=1", "roadsim.dataset.val_episodes=1",

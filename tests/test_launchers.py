@@ -25,8 +25,8 @@ def _has(module: str) -> bool:
 @pytest.mark.parametrize("preset", sorted(PRESETS))
 def test_launcher_preset_composes(preset):
     module, cls, key, value = PRESETS[preset]
-    if not _has(module):
-        pytest.skip(f"{module} is not installed (optional extra)")
+    if preset == "synbench_ray" and not _has(module):   # joblib and submitit are in the test extra: they must be there
+        pytest.skip(f"{module} is not installed (optional extra: pip install 'synbench[ray]')")
     from hydra import compose, initialize_config_dir
     from hydra.core.global_hydra import GlobalHydra
 
@@ -41,8 +41,6 @@ def test_launcher_preset_composes(preset):
 
 @pytest.mark.slow
 def test_joblib_multirun_runs_every_job(root):
-    if not _has("hydra_plugins.hydra_joblib_launcher"):
-        pytest.skip("hydra-joblib-launcher is not installed")
     # two ingest jobs (a cheap real stage with distinct outputs) in two joblib worker processes
     r = run_cli("ingest", "-m", "season=summer,winter", "experiment=smoke", f"root={root}", "threads=1",
                 "hydra/launcher=synbench_local", timeout=900)

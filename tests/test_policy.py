@@ -77,7 +77,6 @@ def test_fully_wiring_neurons_get_the_specific_layer():
 
 
 def test_features_are_float32_under_bf16_autocast():
-    pytest.importorskip("synbench.perception.precision")
     cfg = compose(tiny_overrides("/x", "precision=bf16"))
     p = build_policy(cfg, SIZE)
     u = p.features(torch.rand(2, 3, *SIZE))

@@ -32,7 +32,6 @@ def test_shapes_dtypes_and_batched_equals_one_by_one(rc):
         np.testing.assert_array_equal(one[0], batch[n])
 
 
-@pytest.mark.skipif(numba is None, reason="numba not installed")
 @pytest.mark.parametrize("season", ["summer", "winter"])
 def test_numba_is_bit_identical_to_numpy(rc, season):
     cam = Camera(30, 72, hfov_deg=70.0, pitch_deg=4.0)

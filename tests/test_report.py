@@ -147,11 +147,8 @@ def test_report_refuses_overwrite_and_cli_errors(root):
 
 
 def test_table1_counts_from_wiring_match_paper(root):
-    pytest.importorskip("synbench.neurons")
     _report(root, "report.n_boot=200")
     t1 = read_parquet(root / "results" / "tables" / "table1.parquet").set_index("network")
-    if t1["params"].isna().all():
-        pytest.skip("build_network unavailable")
     for net, p in paper.TABLE1.items():
         assert (t1.loc[net, "neurons"], t1.loc[net, "synapses"], t1.loc[net, "params"]) == \
                (p["neurons"], p["synapses"], p["params"]), net

@@ -17,6 +17,7 @@ from synbench.io import read_meta, read_parquet, write_frames, write_parquet
 from synbench.metrics.saliency import load_saliency, map_ssim
 from synbench.perception.noise import add_noise, episode_generator
 from synbench.perception.saliency_plot import saliency_grid, ssim_bars
+from synbench.policy import build_policy
 from synbench.perception.visualbackprop import visualbackprop
 
 H, W = 24, 48
@@ -54,9 +55,8 @@ def _overrides(root, *more):
 
 def _checkpoint(root, *more):
     """A checkpoint in the train wing's format (random weights) -> (cfg, policy)."""
-    policy_mod = pytest.importorskip("synbench.policy")
     cfg = compose(_overrides(root, *more))
-    policy = policy_mod.build_policy(cfg, (H, W))
+    policy = build_policy(cfg, (H, W))
     path = root / "runs" / str(cfg.run_name) / "checkpoint.pt"
     path.parent.mkdir(parents=True)
     torch.save({"model": policy.state_dict(), "config": OmegaConf.to_container(cfg, resolve=True),
@@ -150,7 +150,6 @@ def test_report_figures_from_two_runs(root, trained):
 
 
 def test_roadsim_sample_is_the_same_for_every_run_seed(root):
-    pytest.importorskip("synbench.roadsim")
     from synbench.stages.saliency import roadsim_frames
     cfgs = [compose(["experiment=smoke", f"root={root}", f"seed={s}", "saliency.warmup_steps=5"]) for s in (0, 3)]
     size = (int(cfgs[0].roadsim.camera.height), int(cfgs[0].roadsim.camera.width))

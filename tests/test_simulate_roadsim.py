@@ -3,13 +3,9 @@ from __future__ import annotations
 
 import numpy as np
 import pandas as pd
-import pytest
 import torch
 
 from synbench.config import compose
-
-pytest.importorskip("synbench.roadsim.fleet")
-pytest.importorskip("synbench.neurons.network")
 
 BASE = ["experiment=smoke", "device=cpu", "simulate.episodes=2", "simulate.steps=6", "simulate.seasons=[winter]"]
 

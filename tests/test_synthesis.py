@@ -126,9 +126,6 @@ def test_batch_shapes_and_bad_input():
 @pytest.mark.parametrize("lateral, yaw", [(0.5, 0.03), (-0.8, -0.05), (0.0, 0.08), (1.0, 0.0)])
 def test_against_roadsim_render_views(lateral, yaw):
     """roadsim's exact renders of the offset pose vs the synthesised view: lane lines within ~1 px."""
-    roadsim = pytest.importorskip("synbench.roadsim")
-    if not hasattr(roadsim, "render_views"):
-        pytest.skip("synbench.roadsim.render_views not there yet")
     from tests.fixtures_recordings import roadsim_views_pair
     exact, synth = roadsim_views_pair(lateral=lateral, yaw=yaw, size=(66, 200))
     exact, synth = exact[0], synth[0]
