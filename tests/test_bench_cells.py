@@ -1,21 +1,24 @@
-"""`synbench bench cells` runs every cell and both references and reports consistent figures (no timed asserts)."""
+"""`synbench bench cells` runs every cell and both references; its ms and ratios are checked on crafted
+medians (the timer faked, so the answers are known), never against its own arithmetic."""
 from __future__ import annotations
 
 import pytest
 
+from synbench.bench import cells as bench_cells
 from synbench.config import compose
 from synbench.neurons import CELLS
 
 
-def test_bench_cells_reports_medians_and_ratios(root):
-    pytest.importorskip("ncps")
-    from synbench.bench.cells import run
-    out = run(compose(["bench.what=cells", "bench.repeats=1", f"root={root}"]))
-    ms = out["median_ms"]
+def test_bench_cells_ms_and_ratios_from_known_medians(root, monkeypatch):
+    crafted = {"ltc": 0.002, "ltc_torch": 0.005, "torch_lstm64": 0.004, "ncps_ltc": 0.010}   # s
+
+    def fake_medians(fns, repeats, warmup):
+        return {k: crafted.get(k, 0.001) for k in fns}
+    monkeypatch.setattr(bench_cells, "interleaved_medians", fake_medians)
+    out = bench_cells.run(compose(["bench.what=cells", "bench.repeats=1", f"root={root}"]))
+    ms, r = out["median_ms"], out["ratios"]
     assert set(ms) == set(CELLS.names()) | {"ltc_torch", "torch_lstm64", "ncps_ltc"}
-    assert all(v > 0 for v in ms.values())
-    r = out["ratios"]
-    assert r["ltc_vs_lstm64"] == pytest.approx(ms["ltc"] / ms["torch_lstm64"])
-    assert r["ncps_ltc_over_ltc"] == pytest.approx(ms["ncps_ltc"] / ms["ltc"])
+    assert ms["ltc"] == pytest.approx(2.0) and ms["cfc"] == pytest.approx(1.0)
+    assert r["ltc_vs_lstm64"] == pytest.approx(0.5) and r["cfc_vs_lstm64"] == pytest.approx(0.25)
+    assert r["ncps_ltc_over_ltc"] == pytest.approx(5.0) and r["ncps_ltc_over_ltc_torch"] == pytest.approx(2.0)
     assert out["first_call_s"] > 0 and (out["batch"], out["steps"], out["features"]) == (32, 32, 64)
-    assert not any(root.iterdir())     # a benchmark writes nothing

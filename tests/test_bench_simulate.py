@@ -1,11 +1,15 @@
-"""bench simulate: the grid it reports is the grid it drove (counts), with timings and the target flag."""
+"""bench simulate: the grid it reports is the grid it drove (counts); its rates, projection and the
+10-minute target are checked on a faked drive and clock whose answers are known."""
 from __future__ import annotations
 
+import types
+
+import pandas as pd
 import pytest
 
+from synbench.bench import simulate as bench_simulate
+from synbench.config import compose
 from tests.conftest import last_json
-
-pytest.importorskip("synbench.roadsim.fleet")
 
 
 def test_bench_simulate_counts_the_grid(cli, root):
@@ -18,15 +22,34 @@ def test_bench_simulate_counts_the_grid(cli, root):
     assert out["episodes"] == 16 and [n["network"] for n in out["networks"]] == ["ltc-ncp19", "ctrnn-fully8"]
     assert all(n["episodes"] == 8 and 0 < n["car_steps"] <= 8 * 3 for n in out["networks"])
     assert out["car_steps"] == sum(n["car_steps"] for n in out["networks"])
-    assert out["wall_s"] == pytest.approx(sum(n["wall_s"] for n in out["networks"]))
-    assert out["episodes_per_s"] == pytest.approx(16 / out["wall_s"])
     assert out["resolution"] == [32, 80] and not out["is_paper_grid"]
-    # 3 of 40 steps were run: the target is judged on the projected full-length grid, not the short run
-    assert out["target_judged_on"] == "projection"
-    assert out["meets_target"] == (out["projected_full_length_s"] < 600)
-    # smoke episodes are 4 s at 0.1 s: 40 steps each, 16 episodes, at the measured car-steps/s
-    assert out["projected_full_length_s"] == pytest.approx(16 * 40 / out["car_steps_per_s"])
+    assert out["target_judged_on"] == "projection"    # 3 of 40 steps were run
     assert not any(root.iterdir())            # a benchmark writes nothing
+
+
+@pytest.mark.parametrize("steps, car_steps, projected, judged_on, meets", [
+    (3, 20, 320.0, "projection", True),       # 40 car-steps in 20 s: 2/s; 16 episodes x 40 steps = 640 -> 320 s
+    (3, 10, 640.0, "projection", False),      # 1 car-step/s -> 640 s, over the 600 s target
+    ("null", 10, 640.0, "measurement", True),  # full-length episodes: the measured 20 s is judged
+])
+def test_bench_simulate_rates_and_target_on_a_known_drive(root, monkeypatch, steps, car_steps, projected,
+                                                          judged_on, meets):
+    clock = types.SimpleNamespace(t=0.0)
+    clock.perf_counter = lambda: clock.t
+
+    def fake_drive(cfg, policy, device):      # each network: 8 episodes, ``car_steps`` steps, 10 s on the clock
+        clock.t += 10.0
+        return None, pd.DataFrame({"crashed": [True] + [False] * 7}), None, {"episodes": 8, "car_steps": car_steps}
+    monkeypatch.setattr(bench_simulate, "time", clock)
+    monkeypatch.setattr("synbench.stages.simulate.simulate_policy", fake_drive)
+    cfg = compose(["experiment=smoke", "device=cpu", f"root={root}", "simulate.episodes=2", f"simulate.steps={steps}",
+                   "simulate.noise_levels=[0.0,0.1]", "networks=[{model:ltc,wiring:ncp,size:19},{model:ctrnn,wiring:fully,size:8}]"])
+    out = bench_simulate.run(cfg)
+    assert out["wall_s"] == 20.0 and out["episodes"] == 16 and out["car_steps"] == 2 * car_steps
+    assert [n["wall_s"] for n in out["networks"]] == [10.0, 10.0] and out["networks"][0]["crash_rate"] == 0.125
+    assert out["episodes_per_s"] == pytest.approx(0.8) and out["car_steps_per_s"] == pytest.approx(car_steps / 10)
+    assert out["projected_full_length_s"] == pytest.approx(projected)
+    assert out["target_judged_on"] == judged_on and out["meets_target"] is meets
 
 
 def test_unknown_network_is_one_line(cli, root):

@@ -6,19 +6,21 @@ import time
 from typing import Callable
 
 
-def median_time(fn: Callable[[], object], repeats: int = 20, warmup: int = 3) -> float:
-    """Median wall time of ``fn()`` in seconds."""
+def median_time(fn: Callable[[], object], repeats: int = 20, warmup: int = 3,
+                clock: Callable[[], float] = time.perf_counter) -> float:
+    """Median wall time of ``fn()`` in seconds (``clock()`` in s; tests pass a fake one)."""
     for _ in range(warmup):
         fn()
     times = []
     for _ in range(repeats):
-        t0 = time.perf_counter()
+        t0 = clock()
         fn()
-        times.append(time.perf_counter() - t0)
+        times.append(clock() - t0)
     return statistics.median(times)
 
 
-def interleaved_medians(fns: dict[str, Callable[[], object]], repeats: int = 20, warmup: int = 3) -> dict[str, float]:
+def interleaved_medians(fns: dict[str, Callable[[], object]], repeats: int = 20, warmup: int = 3,
+                        clock: Callable[[], float] = time.perf_counter) -> dict[str, float]:
     """Median wall times (s) of several functions timed round-robin, so machine noise hits all alike."""
     for fn in fns.values():
         for _ in range(warmup):
@@ -26,7 +28,7 @@ def interleaved_medians(fns: dict[str, Callable[[], object]], repeats: int = 20,
     times: dict[str, list[float]] = {k: [] for k in fns}
     for _ in range(repeats):
         for k, fn in fns.items():
-            t0 = time.perf_counter()
+            t0 = clock()
             fn()
-            times[k].append(time.perf_counter() - t0)
+            times[k].append(clock() - t0)
     return {k: statistics.median(v) for k, v in times.items()}
