@@ -4,6 +4,7 @@ from __future__ import annotations
 from omegaconf import DictConfig
 
 from synbench import console
+from synbench.contract import ingest_geometry
 from synbench.data.sources import get_reader
 from synbench.data.validate import validate_recording
 from synbench.io import atomic_path, provenance, refuse_overwrite, write_frames, write_parquet
@@ -17,7 +18,7 @@ def run(cfg: DictConfig) -> dict:
     seed_everything(int(cfg.seed))
     rec = get_reader(str(cfg.source))(cfg)
     validate_recording(rec)
-    meta = {**provenance(cfg), **rec.meta, "source": str(cfg.source), "origin": rec.origin}
+    meta = {**provenance(cfg), **rec.meta, **ingest_geometry(cfg), "source": str(cfg.source), "origin": rec.origin}
     with atomic_path(out) as tmp:   # both files appear together or not at all
         tmp.mkdir()
         write_frames(tmp / "frames.parquet", rec.images, rec.columns, meta)

@@ -20,6 +20,7 @@ import torch
 from omegaconf import DictConfig
 
 from synbench import console
+from synbench.contract import check_world, contract_of_frames, contract_of_roadsim
 from synbench.errors import UserError
 from synbench.io import atomic_path, provenance, read_frames, read_parquet, refuse_overwrite, write_parquet
 from synbench.metrics.saliency import SaliencyRun
@@ -72,10 +73,7 @@ def roadsim_frames(cfg: DictConfig, season: str, n: int, input_size) -> tuple[np
 def dataset_frames(cfg: DictConfig, season: str, n: int, input_size) -> tuple[np.ndarray, pd.DataFrame]:
     """n frames drawn without replacement from the ``saliency.split`` episodes of a recording's season."""
     sc = cfg.saliency
-    names = [str(sc.dataset)] if sc.dataset else [f"{cfg.source}-{season}", f"{cfg.source}-all"]
-    folder = next((dataset_dir(cfg, nm) for nm in names if (dataset_dir(cfg, nm) / "frames.parquet").exists()), None)
-    if folder is None:
-        raise UserError(f"saliency.source=dataset: no frames.parquet in {', '.join(str(dataset_dir(cfg, nm)) for nm in names)}")
+    folder = _dataset_folder(cfg, season)
     images, cols, meta = read_frames(folder / "frames.parquet")
     eps = read_parquet(folder / "episodes.parquet", columns=["episode", "split"])
     keep = set(eps.loc[eps["split"] == str(sc.split), "episode"])
@@ -92,6 +90,30 @@ def dataset_frames(cfg: DictConfig, season: str, n: int, input_size) -> tuple[np
                                     zip(cols["episode"].to_numpy()[pick], cols["frame"].to_numpy()[pick])],
                          "curvature": cols["curvature"].to_numpy(np.float64)[pick]})
     return np.ascontiguousarray(images[pick]), info
+
+
+def _dataset_folder(cfg: DictConfig, season: str):
+    """The dataset folder saliency.source=dataset draws ``season``'s frames from."""
+    sc = cfg.saliency
+    names = [str(sc.dataset)] if sc.dataset else [f"{cfg.source}-{season}", f"{cfg.source}-all"]
+    folder = next((dataset_dir(cfg, nm) for nm in names if (dataset_dir(cfg, nm) / "frames.parquet").exists()), None)
+    if folder is None:
+        raise UserError(f"saliency.source=dataset: no frames.parquet in {', '.join(str(dataset_dir(cfg, nm)) for nm in names)}")
+    return folder
+
+
+def source_contract(cfg: DictConfig, season: str) -> dict:
+    """The world contract (synbench.contract) of the frames saliency.source shows for ``season``; no dt:
+    saliency explains single frames."""
+    source = str(cfg.saliency.source)
+    if source == "roadsim":
+        c = contract_of_roadsim(cfg)
+    elif source == "dataset":
+        c = contract_of_frames(_dataset_folder(cfg, season) / "frames.parquet")
+    else:
+        return {}
+    c.pop("dt", None)
+    return c
 
 
 def explain(head, frames: np.ndarray, stds: list[float], variant: str, seed: int, device, batch: int):
@@ -134,6 +156,10 @@ def run(cfg: DictConfig) -> dict:
     device = resolve_device(str(cfg.device))
     from synbench.policy import load_policy
     policy = load_policy(checkpoint_path(cfg), device=device)
+    notes = [check_world(getattr(policy, "world", None), source_contract(cfg, str(season)), str(checkpoint_path(cfg)),
+                         f"saliency.source={sc.source}") for season in sc.seasons]   # all checked before any work
+    for note in dict.fromkeys(n for n in notes if n):
+        console.err.print(f"[yellow]warning[/] {note}", soft_wrap=True)
     head = policy.head.eval()
     t0 = time.perf_counter()
     rows, maps, inputs = [], [], []

@@ -13,6 +13,7 @@ import pandas as pd
 from omegaconf import DictConfig, OmegaConf
 
 from synbench import console
+from synbench.contract import check_world
 from synbench.errors import UserError
 from synbench.io import atomic_path, provenance, refuse_overwrite, write_json, write_parquet
 from synbench.metrics.activity import CONSTANT_POLICIES
@@ -20,7 +21,7 @@ from synbench.paths import checkpoint_path, run_dir
 from synbench.perception.noise import noise_std
 from synbench.seeding import resolve_device, seed_everything
 from synbench.sim.closedloop import conditions_table, drive, episode_rows
-from synbench.sim.worlds import WORLDS
+from synbench.sim.worlds import WORLDS, world_contract
 
 SUMMARY_KEYS = ("season", "noise", "episodes", "crashes", "crash_rate", "wilson_lo", "wilson_hi",
                 "lipschitz_mean", "similarity_mean", "activity_corr_mean")
@@ -80,6 +81,9 @@ def run(cfg: DictConfig) -> dict:
     from synbench.policy import load_policy
     ckpt = checkpoint_path(cfg)
     policy = load_policy(ckpt, device=device)
+    note = check_world(getattr(policy, "world", None), world_contract(cfg), str(ckpt), f"sim={cfg.sim.name}")
+    if note:
+        console.err.print(f"[yellow]warning[/] {note}", soft_wrap=True)
     fn, n_neurons = cfg.simulate.figure_neuron, len(policy.neurons)
     if fn is not None and not 0 <= int(fn) < n_neurons:   # checked before the expensive drive
         raise UserError(f"config key simulate.figure_neuron={fn}: the policy has neurons 0..{n_neurons - 1}")

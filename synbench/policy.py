@@ -213,6 +213,7 @@ def load_policy(path: str | Path, device: torch.device | str = "cpu", precision:
         raise UserError(f"{path}: the stored wiring differs from the one rebuilt from its config "
                         "(was the checkpoint made by another synbench version?)")
     policy.load_state_dict(_to_device(ckpt["model"], device))
+    policy.world = ckpt.get("world")   # the world contract (synbench.contract); None in older checkpoints
     return policy.eval()
 
 

@@ -27,6 +27,7 @@ from omegaconf import DictConfig, OmegaConf
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
 
 from synbench import console
+from synbench.contract import contract_of_data
 from synbench.errors import UserError
 from synbench.io import atomic_path, provenance, write_json, write_parquet
 from synbench.metrics.openloop import Accumulator, mse
@@ -176,6 +177,7 @@ def train(cfg: DictConfig, out: Path) -> dict:
                    "layers": {k: [int(i) for i in v] for k, v in policy.net.layers.items()},
                    "label_scale": policy.label_scale, "versions": provenance(),
                    "n_train_frames": data.n_frames(train_eps), "n_val_frames": data.n_frames(val_eps)})
+    base["world"] = contract_of_data(data.parts[0].path)   # dt, camera, image size, crop/resize (synbench.contract)
     base["config"] = OmegaConf.to_container(cfg, resolve=True)
     alpha, weight_by = float(tc.wmse_alpha), str(tc.wmse_weight_by)
     console.err.print(f"training {out.name}: {policy.describe()}")

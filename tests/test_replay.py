@@ -120,7 +120,7 @@ def test_stage_replays_a_recording_with_real_view_synthesis(root, monkeypatch):
     p = root / "rec" / "frames.parquet"
     write_frames(p, images, cols, {"camera": INTR})
     monkeypatch.setattr(synbench.policy, "load_policy", lambda path, device="cpu": ConstPolicy(0.0))
-    out = simulate.run(compose([f"root={root}", "sim=replay", f"sim.path={p}", "sim.segment_seconds=2.0",
+    out = simulate.run(compose([f"root={root}", "sim=replay", f"sim.path={p}", "sim.split=null", "sim.segment_seconds=2.0",
                                 "simulate.episodes=3", "simulate.noise_levels=[0.0]", "device=cpu",
                                 "simulate.spawn_lateral_m=0.5", "simulate.spawn_yaw_rad=0.0"]))
     eps = read_parquet(root / "runs" / "ltc-ncp19-s0" / "simulate" / "episodes.parquet")
@@ -152,6 +152,22 @@ def test_split_filter_uses_episodes_parquet(root, monkeypatch):
     assert steps["episode"].nunique() == 2 and len(steps) == 2 * 29
     with pytest.raises(UserError, match="no episode has split 'test'"):
         simulate.run(compose(ov + ["sim.split=test", "overwrite=true"]))
+
+
+@pytest.mark.parametrize("splits, driven", [
+    (["train", "val", "train"], [1]),            # no test split: the val episodes
+    (["train", "val", "test"], [2]),             # a test split: only it
+])
+def test_default_drives_held_out_episodes_never_training_ones(root, splits, driven):
+    from synbench.io import write_parquet
+    from synbench.sim.replay import replay_worlds
+
+    images, cols = straight_recording(n=30, episodes=3)
+    p = root / "rec" / "frames.parquet"
+    write_frames(p, images, cols, {"camera": INTR})
+    write_parquet(pd.DataFrame({"episode": [0, 1, 2], "split": splits}), p.with_name("episodes.parquet"))
+    spec = next(replay_worlds(compose(["sim=replay", f"sim.path={p}", "sim.segment_seconds=10.0"]), (H, W), [0.0]))
+    assert (spec.world.start // 30).tolist() == driven       # recorded episode of each segment (30 rows each)
 
 
 def test_interleaved_episodes_are_refused(root):

@@ -165,23 +165,36 @@ def segments_of(df, n_frames: int, season: str):
 
 
 def _only_split(df, frames_path, split: str):
-    """Rows of the episodes that episodes.parquet (beside frames.parquet) puts in ``split``."""
+    """Rows of the episodes that episodes.parquet (beside frames.parquet) puts in ``split``;
+    ``held_out``: the test episodes if the recording has any, else the val ones (never training episodes)."""
     from pathlib import Path
 
     from synbench.io import read_parquet
     ep_path = Path(frames_path).with_name("episodes.parquet")
     eps = read_parquet(ep_path, columns=["episode", "split"])
+    if split == "held_out":
+        split = "test" if (eps["split"] == "test").any() else "val"
     keep = set(eps.loc[eps["split"] == split, "episode"])
     if not keep:
         raise UserError(f"{ep_path}: no episode has split {split!r} (sim.split)")
     return df[df["episode"].isin(keep)]
 
 
+def recording_path(cfg):
+    """The frames.parquet sim=replay drives: sim.path, else data/<data.name or source-season>/."""
+    from synbench.paths import dataset_dir
+    return cfg.sim.path or dataset_dir(cfg) / "frames.parquet"
+
+
+def replay_contract(cfg) -> dict:
+    """The world contract of the recording: views are synthesised at its camera, size and frame period."""
+    from synbench.contract import contract_of_frames
+    return contract_of_frames(recording_path(cfg))
+
+
 def replay_worlds(cfg, input_size, noise_levels):
     """sim=replay backend: one ReplayWorld per season of the recording, segments x noise groups."""
-    from synbench.paths import dataset_dir
-
-    path = cfg.sim.path or dataset_dir(cfg) / "frames.parquet"
+    path = recording_path(cfg)
     images, df, intr, dt = load_recording(path, input_size, str(cfg.sim.pose_from))
     for ep, d in df.groupby("episode", sort=False):   # segments are row ranges: episodes must be contiguous
         if d.index[-1] - d.index[0] + 1 != len(d) or (np.diff(d["frame"].to_numpy()) <= 0).any():

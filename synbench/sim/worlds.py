@@ -44,6 +44,20 @@ def spawn_offsets(seed: int, episodes: int, lateral_m: float, yaw_rad: float) ->
     return lat, yaw
 
 
+def world_contract(cfg) -> dict:
+    """The world contract (synbench.contract) of the world sim=<name> is about to drive."""
+    name = str(cfg.sim.name)
+    if name == "roadsim":
+        from synbench.contract import contract_of_roadsim
+        return contract_of_roadsim(cfg)
+    if name == "replay":
+        from synbench.sim.replay import replay_contract
+        return replay_contract(cfg)
+    if name == "vista" and cfg.sim.get("camera_size"):   # the adapter resizes VISTA's frames to the policy's size
+        return {"image_size": [int(v) for v in cfg.sim.camera_size], "adapts": ["image_size"]}
+    return {}
+
+
 @WORLDS.register("roadsim")
 def roadsim_worlds(cfg, input_size, noise_levels):
     """roadsim test roads (never seen in training), one Fleet per season, roads repeated per noise group."""
