@@ -49,16 +49,14 @@ def test_no_dead_top_level_noise_key():
     assert "noise" not in compose([])
 
 
-MODELS = sorted(p.stem for p in (CONF_DIR / "model").glob("*.yaml"))
+WITH_CONSTRAINT = sorted(p.stem for p in (CONF_DIR / "model").glob("*.yaml") if "constraint" in OmegaConf.load(p))
 
 
-@pytest.mark.parametrize("model", [m for m in MODELS if m not in ("sltc", "sctrnn")])
+@pytest.mark.parametrize("model", [m for m in WITH_CONSTRAINT if m not in ("sltc", "sctrnn")])
 def test_a_model_group_with_constraint_is_changed_by_it(model):
     """A model group lists `constraint` only if its cell reads it: softplus and clamp give other outputs
     from the same raw parameters (softplus(p) != p)."""
     cfg = OmegaConf.load(CONF_DIR / "model" / f"{model}.yaml")
-    if "constraint" not in cfg:
-        return
     u = torch.rand(2, 3, 64, generator=torch.Generator().manual_seed(0))
     ys = []
     for mode in ("softplus", "clamp"):
