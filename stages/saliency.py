@@ -20,7 +20,7 @@ import torch
 from omegaconf import DictConfig
 
 from synbench import console
-from synbench.contract import check_world, contract_of_frames, contract_of_roadsim
+from synbench.contract import check_world, contract_of_data, contract_of_roadsim
 from synbench.errors import UserError
 from synbench.io import atomic_path, provenance, read_frames, read_parquet, refuse_overwrite, write_parquet
 from synbench.metrics.saliency import SaliencyRun
@@ -109,7 +109,7 @@ def source_contract(cfg: DictConfig, season: str) -> dict:
     if source == "roadsim":
         c = contract_of_roadsim(cfg)
     elif source == "dataset":
-        c = contract_of_frames(_dataset_folder(cfg, season) / "frames.parquet")
+        c = contract_of_data(_dataset_folder(cfg, season) / "frames.parquet")
     else:
         return {}
     c.pop("dt", None)

@@ -38,8 +38,9 @@ def frame_period(df) -> float:
     return float(np.median(dts)) if dts.size else math.nan
 
 
-def contract_of_frames(path) -> dict:
-    """The contract of the frames in one frames.parquet, from its metadata (and its t column for dt)."""
+def contract_of_data(path) -> dict:
+    """The contract of the frames in one frames.parquet, from its metadata (and its t column for dt). A
+    checkpoint's is that of its first dataset (training requires every dataset to share one image size)."""
     from synbench.io import read_frames
 
     _, df, meta = read_frames(path, with_images=False)
@@ -53,12 +54,6 @@ def contract_of_frames(path) -> dict:
         if k in meta:
             out[k] = meta[k]
     return out
-
-
-def contract_of_data(frames_path) -> dict:
-    """The contract of a checkpoint: that of the first dataset it was trained on (training already
-    requires every dataset to have the same image size)."""
-    return contract_of_frames(frames_path)
 
 
 def contract_of_roadsim(cfg) -> dict:

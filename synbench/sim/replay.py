@@ -188,8 +188,8 @@ def recording_path(cfg):
 
 def replay_contract(cfg) -> dict:
     """The world contract of the recording: views are synthesised at its camera, size and frame period."""
-    from synbench.contract import contract_of_frames
-    return contract_of_frames(recording_path(cfg))
+    from synbench.contract import contract_of_data
+    return contract_of_data(recording_path(cfg))
 
 
 def replay_worlds(cfg, input_size, noise_levels):
