@@ -5,7 +5,7 @@ A contract is a dict with any of these keys (a key that is absent is unknown and
   image_size  [H, W] px of the frames the policy takes
   camera      intrinsics of those frames: fx, fy, cx, cy (px), height_m (m), pitch_rad (rad, + = down)
   crop        [x0, y0, x1, y1] px box cut from the raw frames (x1, y1 exclusive); None = whole frame
-  resize      {"size": [H, W], "interpolation": name} the crop was resized with; None = not resized
+  resize      {"size": [H, W], "interpolation": name} of data.size / data.interpolation; None = the crop's own size
 A world's contract may also list ``adapts``: keys it adapts itself to the checkpoint (e.g. a resize).
 """
 from __future__ import annotations
@@ -46,10 +46,11 @@ def contract_of_data(path) -> dict:
     _, df, meta = read_frames(path, with_images=False)
     out = {"image_size": [int(meta["height"]), int(meta["width"])]}
     dt = meta.get("dt") or frame_period(df)
-    if not math.isnan(dt):
+    if dt > 0:                      # NaN or 0: frames without a usable clock, dt unknown
         out["dt"] = float(dt)
-    if meta.get("camera"):
-        out["camera"] = {k: float(v) for k, v in meta["camera"].items()}
+    camera = {k: float(v) for k, v in (meta.get("camera") or {}).items() if isinstance(v, (int, float))}
+    if camera:
+        out["camera"] = camera
     for k in ("crop", "resize"):
         if k in meta:
             out[k] = meta[k]
