@@ -22,3 +22,4 @@ def test_bench_cells_ms_and_ratios_from_known_medians(root, monkeypatch):
     assert r["ltc_vs_lstm64"] == pytest.approx(0.5) and r["cfc_vs_lstm64"] == pytest.approx(0.25)
     assert r["ncps_ltc_over_ltc"] == pytest.approx(5.0) and r["ncps_ltc_over_ltc_torch"] == pytest.approx(2.0)
     assert out["first_call_s"] > 0 and (out["batch"], out["steps"], out["features"]) == (32, 32, 64)
+    assert not any(root.iterdir())     # a benchmark writes nothing

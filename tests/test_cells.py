@@ -5,13 +5,12 @@ from __future__ import annotations
 import numpy as np
 import pytest
 import torch
+from ncps.torch import CfCCell, LTCCell   # ncps is in the test extra: missing, the suite fails
+from ncps.wirings import Wiring as NcpsWiring
 from omegaconf import OmegaConf
 
 from synbench.config import CONF_DIR
 from synbench.neurons import CELLS, build_network
-
-from ncps.torch import CfCCell, LTCCell   # ncps is in the test extra: missing, the suite fails
-from ncps.wirings import Wiring as NcpsWiring
 
 
 def group(g: str, name: str, **over):

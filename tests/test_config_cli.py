@@ -4,8 +4,8 @@ import torch
 from omegaconf import OmegaConf
 
 from synbench.config import CONF_DIR, compose
-from synbench.neurons import build_network
 from synbench.errors import UserError
+from synbench.neurons import build_network
 from tests.conftest import run_cli
 
 
