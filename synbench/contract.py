@@ -27,7 +27,8 @@ def ingest_geometry(cfg) -> dict:
     if str(cfg.source) == "sim":
         return {"crop": None, "resize": None}
     d = cfg.data
-    resize = None if d.get("size") is None else {"size": [int(v) for v in d.size], "interpolation": str(d.interpolation)}
+    resize = None if d.get("size") is None else {"size": [int(v) for v in d.size],
+                                                 "interpolation": str(d.interpolation)}
     return {"crop": None if d.get("crop") is None else [int(v) for v in d.crop], "resize": resize}
 
 

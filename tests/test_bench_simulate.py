@@ -43,7 +43,8 @@ def test_bench_simulate_rates_and_target_on_a_known_drive(root, monkeypatch, ste
     monkeypatch.setattr(bench_simulate, "time", clock)
     monkeypatch.setattr("synbench.stages.simulate.simulate_policy", fake_drive)
     cfg = compose(["experiment=smoke", "device=cpu", f"root={root}", "simulate.episodes=2", f"simulate.steps={steps}",
-                   "simulate.noise_levels=[0.0,0.1]", "networks=[{model:ltc,wiring:ncp,size:19},{model:ctrnn,wiring:fully,size:8}]"])
+                   "simulate.noise_levels=[0.0,0.1]",
+                   "networks=[{model:ltc,wiring:ncp,size:19},{model:ctrnn,wiring:fully,size:8}]"])
     out = bench_simulate.run(cfg)
     assert out["wall_s"] == 20.0 and out["episodes"] == 16 and out["car_steps"] == 2 * car_steps
     assert [n["wall_s"] for n in out["networks"]] == [10.0, 10.0] and out["networks"][0]["crash_rate"] == 0.125

@@ -44,6 +44,7 @@ def test_interleaved_medians_time_each_function_round_robin():
 def test_real_clock_times_a_known_sleep_and_a_known_ratio():
     # sleep() never returns early; on a busy machine it may overrun by a few ms, hence the loose upper bounds
     assert 0.02 <= median_time(lambda: time.sleep(0.02), repeats=3, warmup=0) < 0.2
-    med = interleaved_medians({"short": lambda: time.sleep(0.01), "long": lambda: time.sleep(0.04)}, repeats=3, warmup=0)
+    med = interleaved_medians({"short": lambda: time.sleep(0.01), "long": lambda: time.sleep(0.04)},
+                              repeats=3, warmup=0)
     assert med["short"] >= 0.01 and med["long"] >= 0.04
     assert 2.0 < med["long"] / med["short"] < 6.0              # 4 by construction
