@@ -222,6 +222,7 @@ def load_policy(path: str | Path, device: torch.device | str = "cpu", precision:
     for k in ("label_center", "label_spread"):   # checkpoints from before label normalisation: identity
         state.setdefault(k, getattr(policy, k).detach().cpu())
     policy.load_state_dict(_to_device(state, device))
+    policy.world = ckpt.get("world")   # the world contract (synbench.contract); None in older checkpoints
     return policy.eval()
 
 
