@@ -25,6 +25,15 @@ def test_fisher_matches_scipy(k1, n1, k2, n2, alt):
     assert fisher_exact(k1, n1, k2, n2, alt) == pytest.approx(ref, rel=1e-9, abs=1e-12)
 
 
+def test_fisher_tea_tasting():
+    # Fisher (1935): 3 of 4 milk-first cups and 1 of 4 tea-first cups called milk-first.
+    # P(K1 >= 3) = 17/70; two-sided 17/35 = 0.4857; the sides must not swap.
+    assert fisher_exact(3, 4, 1, 4, "two-sided") == pytest.approx(17 / 35, rel=1e-12)
+    assert fisher_exact(3, 4, 1, 4, "greater") == pytest.approx(17 / 70, rel=1e-12)
+    assert fisher_exact(3, 4, 1, 4, "less") == pytest.approx(69 / 70, rel=1e-12)
+    assert fisher_exact(1, 4, 3, 4, "less") == pytest.approx(17 / 70, rel=1e-12)
+
+
 @pytest.mark.parametrize("k1,n1,k2,n2", [t for t in TABLES if t[1] <= 125])
 @pytest.mark.parametrize("alt", ["less", "greater", "two-sided"])
 def test_barnard_matches_scipy(k1, n1, k2, n2, alt):
@@ -73,9 +82,22 @@ def test_exact_tests_direction_and_ties():
 def test_wilson_known_values():
     lo, hi = wilson_interval(0, 125)
     z2 = 1.959963984540054 ** 2   # k = 0: the interval is [0, z^2 / (n + z^2)]
-    assert lo == pytest.approx(0.0, abs=1e-15) and hi == pytest.approx(z2 / (125 + z2))
+    assert lo == 0.0 and hi == pytest.approx(z2 / (125 + z2))
     lo, hi = wilson_interval(10, 20)  # symmetric about 1/2
     assert lo + hi == pytest.approx(1.0)
+    # Newcombe (1998), Stat. Med. 17:857, Table I, method 3 (score interval without correction)
+    for (k, n), ref in {(81, 263): (0.2553, 0.3662), (15, 148): (0.0624, 0.1605),
+                        (0, 20): (0.0, 0.1611), (1, 29): (0.0061, 0.1718)}.items():
+        assert wilson_interval(k, n) == pytest.approx(ref, abs=5e-5)
+
+
+@pytest.mark.parametrize("n", [1, 3, 7, 20, 125, 160, 320])
+def test_wilson_bounds_exact_at_the_ends(n):
+    # the report's error bars need lo <= k/n <= hi; rounding once left lo ~1e-18 above 0 at k = 0
+    assert wilson_interval(0, n)[0] == 0.0 and wilson_interval(n, n)[1] == 1.0
+    for k in range(n + 1):
+        lo, hi = wilson_interval(k, n)
+        assert 0.0 <= lo <= k / n <= hi <= 1.0
 
 
 def test_mean_std_and_t_interval_match_scipy():

@@ -10,23 +10,22 @@ import math
 from typing import Callable, Sequence
 
 import numpy as np
+from scipy import stats as sps
 
 Z95 = 1.959963984540054
 ALTERNATIVES = ("less", "greater", "two-sided")
 
 
 def wilson_interval(k: int, n: int, z: float = Z95) -> tuple[float, float]:
-    """Wilson score interval for k successes in n trials (95 % by default); (0, 1) when n == 0."""
+    """Wilson score interval for k successes in n trials (95 % by default); (0, 1) when n == 0.
+
+    The bounds are exactly 0 at k = 0 and 1 at k = n (SciPy sets them so; the report's error bars
+    need lo <= k/n <= hi).
+    """
     if n <= 0:
         return 0.0, 1.0
-    p = k / n
-    denom = 1 + z * z / n
-    centre = (p + z * z / (2 * n)) / denom
-    half = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / denom
-    # the bounds are exactly 0 at k = 0 and 1 at k = n (rounding would leave ~1e-18 and lo > p)
-    lo = 0.0 if k == 0 else max(0.0, centre - half)
-    hi = 1.0 if k == n else min(1.0, centre + half)
-    return lo, hi
+    ci = sps.binomtest(k, n).proportion_ci(confidence_level=math.erf(z / math.sqrt(2)), method="wilson")
+    return float(ci.low), float(ci.high)
 
 
 def _check(k1: int, n1: int, k2: int, n2: int, alternative: str) -> None:
@@ -43,27 +42,19 @@ def _log_comb(n: int) -> np.ndarray:
 
 
 # ------------------------------------------------------------------------------ exact 2x2 tests
+def _table(k1: int, n1: int, k2: int, n2: int) -> list[list[int]]:
+    """The 2x2 table SciPy expects: one column per sample, events in the first row."""
+    return [[k1, k2], [n1 - k1, n2 - k2]]
+
+
 def fisher_exact(k1: int, n1: int, k2: int, n2: int, alternative: str = "two-sided") -> float:
     """Fisher's exact test of p1 = k1/n1 against p2 = k2/n2 (conditional on the total k1 + k2).
 
-    Under H0, k1 is hypergeometric: drawing n1 of n1 + n2 trials, k1 + k2 of which are events.
-    "less": P(K1 <= k1); "greater": P(K1 >= k1); two-sided: sum of the tables no likelier than
-    the observed one (relative tolerance 1e-7, as R and SciPy do). Returns the p-value.
+    "less": P(K1 <= k1), the claim p1 < p2; "greater": P(K1 >= k1); two-sided: the tables no
+    likelier than the observed one. Returns the p-value (``scipy.stats.fisher_exact``).
     """
     _check(k1, n1, k2, n2, alternative)
-    m, n = k1 + k2, n1 + n2
-    lo, hi = max(0, m - n2), min(m, n1)
-    support = np.arange(lo, hi + 1)
-    lc1, lc2, lcn = _log_comb(n1), _log_comb(n2), math.lgamma(n + 1) - math.lgamma(m + 1) - math.lgamma(n - m + 1)
-    logp = lc1[support] + lc2[m - support] - lcn
-    p = np.exp(logp - logp.max())
-    p /= p.sum()
-    i = k1 - lo
-    if alternative == "less":
-        return float(min(1.0, p[: i + 1].sum()))
-    if alternative == "greater":
-        return float(min(1.0, p[i:].sum()))
-    return float(min(1.0, p[p <= p[i] * (1 + 1e-7)].sum()))
+    return float(sps.fisher_exact(_table(k1, n1, k2, n2), alternative=alternative).pvalue)
 
 
 def barnard_exact(k1: int, n1: int, k2: int, n2: int, alternative: str = "two-sided",
@@ -75,6 +66,10 @@ def barnard_exact(k1: int, n1: int, k2: int, n2: int, alternative: str = "two-si
     or P_pi(|T| >= |T_obs|), with K1 ~ Bin(n1, pi), K2 ~ Bin(n2, pi) independent. The supremum is
     found on a ``grid`` of pi values and refined by golden-section search around the best one.
     More powerful than Fisher's test when the row totals (episodes) are fixed by design, as here.
+
+    Hand-written because ``scipy.stats.barnard_exact`` is not exact enough here: it decides ties in
+    T in floating point and misses tables tied with the observed one (0/160 vs 4/160: 0.02442
+    instead of 0.02462), and its optimiser can only undershoot the supremum.
     """
     _check(k1, n1, k2, n2, alternative)
     if n1 == 0 or n2 == 0:
@@ -172,8 +167,12 @@ def welch_interval(a: Sequence[float], b: Sequence[float], conf: float = 0.95) -
 def _resample_mean(groups: list[np.ndarray], rng: np.random.Generator, n_boot: int) -> np.ndarray:
     """Two-level bootstrap of the pooled mean: resample runs (seeds), then values within each run.
 
-    With one run this is the ordinary bootstrap of the mean. Returns (n_boot,) replicates.
+    With one run this is the ordinary bootstrap of the mean (``scipy.stats.bootstrap``); SciPy has
+    no two-level bootstrap. Returns (n_boot,) replicates.
     """
+    if len(groups) == 1 and groups[0].size > 1:  # SciPy needs two or more values
+        return sps.bootstrap((groups[0],), np.mean, n_resamples=n_boot, method="percentile",
+                             rng=rng).bootstrap_distribution
     n_runs = len(groups)
     pick = rng.integers(0, n_runs, (n_boot, n_runs)) if n_runs > 1 else np.zeros((n_boot, 1), dtype=int)
     total = np.zeros(n_boot)
