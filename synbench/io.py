@@ -140,6 +140,28 @@ def read_parquet(path: str | os.PathLike, columns: list[str] | None = None) -> p
         raise UserError(f"{path}: not a readable Parquet file ({e})") from None
 
 
+# ------------------------------------------------------------------------------------ checkpoints
+def load_checkpoint(path: str | os.PathLike) -> dict:
+    """A train checkpoint (checkpoint.pt, last.pt) as data: tensors, numbers, strings, lists, dicts.
+
+    ``torch.load(weights_only=True)`` rebuilds only those types, so a crafted file cannot run code;
+    a file holding anything else (a pickled object, or not a checkpoint at all) is a UserError
+    naming it. The one loader of checkpoints: every stage that reads one calls this.
+    """
+    import torch
+
+    path = Path(path)
+    if not path.exists():
+        raise UserError(f"{path}: no such checkpoint (train first, or pass checkpoint=...)")
+    try:
+        obj = torch.load(path, map_location="cpu", weights_only=True)
+    except Exception as e:  # noqa: BLE001 - any failure means the file is not a checkpoint of plain data
+        raise UserError(f"{path}: not a readable checkpoint of tensors and plain data ({type(e).__name__})") from None
+    if not isinstance(obj, dict):
+        raise UserError(f"{path}: not a synbench checkpoint (holds a {type(obj).__name__}, not a dict)")
+    return obj
+
+
 # ------------------------------------------------------------------------------------ frames
 #: Columns of frames.parquet besides ``image`` (dtype, unit / meaning).
 FRAME_COLUMNS: dict[str, tuple[str, str]] = {

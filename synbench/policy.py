@@ -192,13 +192,10 @@ def load_policy(path: str | Path, device: torch.device | str = "cpu", precision:
     """
     from omegaconf import OmegaConf
 
+    from synbench.io import load_checkpoint
+
     path = Path(path)
-    if not path.exists():
-        raise UserError(f"{path}: no such checkpoint (train first, or pass checkpoint=...)")
-    try:
-        ckpt = torch.load(path, map_location="cpu", weights_only=True)
-    except Exception as e:  # noqa: BLE001 - any failure means an unreadable file
-        raise UserError(f"{path}: not a readable checkpoint ({type(e).__name__})") from None
+    ckpt = load_checkpoint(path)
     missing = [k for k in ("model", "config", "input_size") if k not in ckpt]
     if missing:
         raise UserError(f"{path}: not a synbench checkpoint (lacks {', '.join(missing)})")

@@ -28,7 +28,7 @@ from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, T
 
 from synbench import console
 from synbench.errors import UserError
-from synbench.io import atomic_path, provenance, write_json, write_parquet
+from synbench.io import atomic_path, load_checkpoint, provenance, write_json, write_parquet
 from synbench.metrics.openloop import Accumulator, mse
 from synbench.policy import Policy, build_policy, wiring_lists
 from synbench.seeding import resolve_device, seed_everything
@@ -158,7 +158,7 @@ def train(cfg: DictConfig, out: Path) -> dict:
     history: list[dict] = []
     best, best_epoch, start = math.inf, 0, 0
     if mode == "resume":
-        last = torch.load(out / "last.pt", map_location="cpu", weights_only=True)
+        last = load_checkpoint(out / "last.pt")
         if _recipe(last["config"]) != _recipe(cfg):
             raise UserError(f"{out / 'last.pt'}: was trained with another config (model/wiring/size/seed/train/"
                             "data); resume with the same overrides or pass overwrite=true")

@@ -13,7 +13,7 @@ import pandas as pd
 from omegaconf import DictConfig
 
 from synbench.errors import UserError
-from synbench.io import read_parquet
+from synbench.io import load_checkpoint, read_parquet
 from synbench.report.paper import NETWORKS
 
 
@@ -82,23 +82,20 @@ def _maybe(path: Path, problems: list[str]) -> pd.DataFrame | None:
         return None
 
 
-def _counts(run_dir: Path, problems: list[str]) -> dict | None:
+def _counts(run_dir: Path) -> dict | None:
+    """Table I counts from the run's checkpoint.pt; None without one. A checkpoint that is not plain
+    data is a UserError (the report refuses rather than quietly leaving a gap)."""
     ckpt = run_dir / "checkpoint.pt"
     if not ckpt.exists():
         return None
-    try:
-        import torch
-        obj = torch.load(ckpt, map_location="cpu", weights_only=False)
-        return dict(obj["counts"]) if isinstance(obj, dict) and "counts" in obj else None
-    except Exception as e:  # noqa: BLE001 - a broken checkpoint is a gap in Table I, named in the notes
-        problems.append(f"{ckpt}: unreadable checkpoint ({type(e).__name__})")
-        return None
+    obj = load_checkpoint(ckpt)
+    return dict(obj["counts"]) if "counts" in obj else None
 
 
 def load_run(runs_root: Path, model: str, wiring: str, size: int, seed: int) -> RunData:
     d = Path(runs_root) / run_name(model, wiring, size, seed)
     r = RunData(network_id(model, wiring, size), seed, d)
-    r.counts = _counts(d, r.problems)
+    r.counts = _counts(d)
     r.history = _maybe(d / "history.parquet", r.problems)
     r.evaluate = _maybe(d / "evaluate.parquet", r.problems)
     r.episodes = _maybe(d / "simulate" / "episodes.parquet", r.problems)

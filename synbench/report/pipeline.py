@@ -17,7 +17,7 @@ from typing import Any
 from omegaconf import DictConfig, OmegaConf
 
 from synbench.errors import UserError
-from synbench.io import read_meta
+from synbench.io import load_checkpoint, read_meta
 from synbench.report.collect import network_id, networks_of, run_name, seeds_of
 
 STAGE_ORDER = ("ingest", "augment", "render", "wiring", "train", "evaluate", "simulate", "saliency", "ssim", "report")
@@ -160,9 +160,7 @@ def stored_config(path: Path) -> dict | None:
     if path.suffix == ".json":
         return json.loads(path.read_text()).get("config")
     if path.suffix == ".pt":
-        import torch
-        obj = torch.load(path, map_location="cpu", weights_only=False)
-        return obj.get("config") if isinstance(obj, dict) else None
+        return load_checkpoint(path).get("config")
     return None
 
 
@@ -196,6 +194,8 @@ def status(job: Job, cfg: DictConfig) -> tuple[str, str]:
     if job.config_file is not None and job.stage in SHAPING:
         try:
             stored = stored_config(job.config_file)
+        except UserError:
+            raise  # a checkpoint that is not plain data: refused, never silently retrained over
         except Exception:  # noqa: BLE001
             return "rerun", f"{job.config_file.name} unreadable"
         if stored is not None:
