@@ -1,5 +1,5 @@
-"""Files from others are data: a crafted checkpoint runs no code whichever stage reads it. Each refusal
-is one line naming the file, exit code 2, nothing written."""
+"""Files from others are data: a crafted checkpoint runs no code whichever stage reads it, and a
+params.xml with a DTD is refused. Each refusal is one line naming the file, exit code 2, nothing written."""
 from __future__ import annotations
 
 import os
@@ -12,6 +12,8 @@ import pandas as pd
 import pytest
 import torch
 
+from synbench.data.vista_trace import read_params
+from synbench.errors import UserError
 from synbench.io import write_json, write_parquet
 from tests.conftest import run_cli
 from tests.test_train_support import make_dataset, tiny_overrides
@@ -86,3 +88,31 @@ def test_crafted_checkpoint_runs_nothing_and_is_refused(tmp_path, setup):
     assert r.stderr.strip().splitlines() == [f"error: {ckpt}: not a readable checkpoint of tensors and plain data "
                                              "(UnpicklingError)"]
     assert snapshot(root) == before
+
+
+BILLION_LAUGHS = """<?xml version="1.0"?>
+<!DOCTYPE lolz [
+ <!ENTITY lol "lol">
+ <!ENTITY lol2 "&lol;&lol;&lol;&lol;&lol;&lol;&lol;&lol;&lol;&lol;">
+ <!ENTITY lol3 "&lol2;&lol2;&lol2;&lol2;&lol2;&lol2;&lol2;&lol2;&lol2;&lol2;">
+ <!ENTITY lol4 "&lol3;&lol3;&lol3;&lol3;&lol3;&lol3;&lol3;&lol3;&lol3;&lol3;">
+ <!ENTITY lol5 "&lol4;&lol4;&lol4;&lol4;&lol4;&lol4;&lol4;&lol4;&lol4;&lol4;">
+ <!ENTITY lol6 "&lol5;&lol5;&lol5;&lol5;&lol5;&lol5;&lol5;&lol5;&lol5;&lol5;">
+ <!ENTITY lol7 "&lol6;&lol6;&lol6;&lol6;&lol6;&lol6;&lol6;&lol6;&lol6;&lol6;">
+ <!ENTITY lol8 "&lol7;&lol7;&lol7;&lol7;&lol7;&lol7;&lol7;&lol7;&lol7;&lol7;">
+ <!ENTITY lol9 "&lol8;&lol8;&lol8;&lol8;&lol8;&lol8;&lol8;&lol8;&lol8;&lol8;">
+]>
+<sensors><camera name="camera_front"><property name="width" value="&lol9;"/></camera></sensors>
+"""
+EXTERNAL = """<?xml version="1.0"?>
+<!DOCTYPE sensors [<!ENTITY secret SYSTEM "file:///etc/hostname">]>
+<sensors><camera name="camera_front"><property name="width" value="&secret;"/></camera></sensors>
+"""
+
+
+@pytest.mark.parametrize("text", [BILLION_LAUGHS, EXTERNAL], ids=["billion-laughs", "external-entity"])
+def test_params_xml_with_a_dtd_is_refused(tmp_path, text):
+    path = tmp_path / "params.xml"
+    path.write_text(text)
+    with pytest.raises(UserError, match=f"{path}: has a DTD"):
+        read_params(path)

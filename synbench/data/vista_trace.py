@@ -59,11 +59,15 @@ def read_params(path: Path) -> dict:
     """params.xml -> {width, height, fx, fy, cx, cy, height_m, pitch_rad} of camera_front.
 
     Tags and names are matched case-insensitively, as VISTA does; vectors may be comma- or
-    space-separated.
+    space-separated. A file with a DTD (<!DOCTYPE>, <!ENTITY>) is refused before parsing: no entity
+    from a file is ever expanded (a "billion laughs" file would take all memory).
     """
     try:
-        root = ET.fromstring(path.read_text().lower())
-    except (OSError, ET.ParseError) as e:
+        text = path.read_text().lower()
+        if "<!doctype" in text or "<!entity" in text:
+            raise UserError(f"{path}: has a DTD (<!DOCTYPE> or <!ENTITY>); a params.xml is plain XML")
+        root = ET.fromstring(text)
+    except (OSError, UnicodeDecodeError, ET.ParseError) as e:
         raise UserError(f"{path}: not a readable params.xml ({e})") from None
     cams = {c.get("name"): c for c in root.iter("camera")}
     cam = cams.get(CAMERA) or (next(iter(cams.values())) if cams else None)

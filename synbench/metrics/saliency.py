@@ -93,7 +93,7 @@ def load_saliency(run_dir: str | Path) -> SaliencyRun:
         raise UserError(f"{table}: column 'map_file' names {len(files)} files; expected one")
     npz = folder / str(files[0])
     try:
-        with np.load(npz) as z:
+        with np.load(npz, allow_pickle=False) as z:  # arrays only, never pickled objects
             maps, inputs = z["maps"], z["inputs"]
     except (OSError, KeyError, ValueError) as e:
         raise UserError(f"{npz}: not a readable saliency npz with 'maps' and 'inputs' ({e})") from None

@@ -21,6 +21,7 @@ from pathlib import Path
 
 import numpy as np
 
+from synbench.data.vista_trace import read_params
 from synbench.errors import UserError
 from synbench.sim.worlds import WorldSpec, episode_steps, spawn_offsets
 
@@ -144,6 +145,8 @@ def vista_worlds(cfg, input_size, noise_levels):
     for p in traces:
         if not (p / "camera_front.csv").exists() and not (p / "params.xml").exists():
             raise UserError(f"{p}: not a VISTA trace folder (no params.xml / camera_front.csv)")
+        if (p / "params.xml").is_file():
+            read_params(p / "params.xml")  # refuses a DTD before VISTA's own parser reads the file
     e, g = int(cfg.simulate.episodes), len(noise_levels)
     lat, yaw = spawn_offsets(int(cfg.seed), e, float(cfg.simulate.spawn_lateral_m), float(cfg.simulate.spawn_yaw_rad))
     world = VistaWorld(vista, traces, cfg.sim, e, g, int(cfg.seed), input_size, lat, yaw)
