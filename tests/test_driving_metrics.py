@@ -34,7 +34,7 @@ def test_crash_likelihood_and_wilson_interval_closed_forms():
     c = crash_likelihood(np.zeros(125, bool))
     # k = 0: the interval is [0, z^2 / (n + z^2)]
     assert (c["episodes"], c["crashes"], c["crash_rate"]) == (125, 0, 0.0)
-    assert c["wilson_lo"] == pytest.approx(0.0, abs=1e-15)   # stats.wilson_interval rounds to ~1e-18
+    assert c["wilson_lo"] == 0.0   # exactly: the error bars need lo <= rate
     assert c["wilson_hi"] == pytest.approx(Z * Z / (125 + Z * Z), rel=1e-12)
     c = crash_likelihood([True] * 10 + [False] * 10)
     half = Z * math.sqrt(0.25 / 20 + Z * Z / 1600) / (1 + Z * Z / 20)
