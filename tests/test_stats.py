@@ -134,6 +134,14 @@ def test_bootstrap_diff_approaches_normal_theory():
     assert r["hi"] == pytest.approx(d + half, abs=0.05 * half)
 
 
+def test_one_run_bootstrap_is_scipys_percentile_bootstrap():
+    x = np.random.default_rng(1).exponential(1.0, 50)
+    ref = sps.bootstrap((x,), np.mean, n_resamples=999, method="percentile", rng=np.random.default_rng(3))
+    want = (x.mean(), ref.confidence_interval.low, ref.confidence_interval.high)
+    assert bootstrap_mean_ci(x, n_boot=999, seed=3) == pytest.approx(want, rel=1e-12)
+    assert bootstrap_mean_ci([x], n_boot=999, seed=3) == pytest.approx(want, rel=1e-12)   # one seed
+
+
 def test_hierarchical_bootstrap_widens_with_seed_spread():
     # two runs whose means differ a lot: resampling runs must widen the interval of the pooled mean
     rng = np.random.default_rng(0)
