@@ -49,8 +49,8 @@ def test_the_crafted_checkpoint_is_malicious(tmp_path):
 
 
 def _report(root):
-    return craft(root / "runs" / "ltc-ncp19-s0" / "checkpoint.pt", root.parent / "ran"), \
-        ["report", "experiment=smoke", f"root={root}"]
+    ckpt = craft(root / "runs" / "ltc-ncp19-s0" / "checkpoint.pt", root.parent / "ran")
+    return ckpt, ["report", "experiment=smoke", f"root={root}"]
 
 
 def _reproduce(root):

@@ -24,7 +24,8 @@ def wilson_interval(k: int, n: int, z: float = Z95) -> tuple[float, float]:
     """
     if n <= 0:
         return 0.0, 1.0
-    ci = sps.binomtest(k, n).proportion_ci(confidence_level=math.erf(z / math.sqrt(2)), method="wilson")
+    conf = math.erf(z / math.sqrt(2))  # two-sided level of z: 0.95 for Z95
+    ci = sps.binomtest(k, n).proportion_ci(confidence_level=conf, method="wilson")
     return float(ci.low), float(ci.high)
 
 
