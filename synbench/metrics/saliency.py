@@ -109,7 +109,7 @@ def load_saliency(run_dir: str | Path) -> SaliencyRun:
         raise UserError(f"{table}: column 'map_file' names {len(files)} files; expected one")
     npz = folder / str(files[0])
     try:
-        with np.load(npz) as z:
+        with np.load(npz, allow_pickle=False) as z:  # arrays only, never pickled objects
             maps, inputs = z["maps"], z["inputs"]
             raw = z["raw"] if "raw" in z.files else None
     except (OSError, KeyError, ValueError) as e:
