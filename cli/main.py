@@ -21,7 +21,7 @@ app = typer.Typer(add_completion=False, no_args_is_help=True, pretty_exceptions_
 STAGES: dict[str, tuple[str, str]] = {
     "ingest": ("ingest", "Build a frames dataset: source=sim (roadsim) or a real recording (source=..., path=...)."),
     "augment": ("augment", "Photometric augmentation and Guided Policy Learning recovery snippets."),
-    "train": ("train", "Train a conv head + cell policy by imitation (SPEC §4)."),
+    "train": ("train", "Train a conv head + cell policy by imitation (docs/science.md §4)."),
     "evaluate": ("evaluate", "Open-loop MSE / weighted MSE of a checkpoint on held-out roads."),
     "simulate": ("simulate", "Closed-loop driving: crashes, smoothness, similarity, neural activity."),
     "saliency": ("saliency", "VisualBackprop maps, clean and noisy, with PNG grids."),

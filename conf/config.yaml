@@ -5,10 +5,10 @@ defaults:
   - data: default       # reader settings for ingest (crop, resize, vehicle constants)
   - roadsim: default    # the embedded driving world (roads, camera, car, expert)
   - augment: default    # photometric augmentation and Guided Policy Learning
-  - train: default      # training recipe (SPEC §4)
-  - simulate: default   # closed-loop evaluation (SPEC §5)
+  - train: default      # training recipe (docs/science.md §4)
+  - simulate: default   # closed-loop evaluation (docs/science.md §5)
   - sim: roadsim        # closed-loop backend: roadsim | replay | vista
-  - saliency: default   # VisualBackprop and SSIM (SPEC §5)
+  - saliency: default   # VisualBackprop and SSIM (docs/science.md §5)
   - report: default     # report stage
   - bench: default      # benchmarks
   - _self_
@@ -18,7 +18,7 @@ source: sim             # ingest reader: sim udacity video vista ncp_h5
 path: null              # ingest: the recording (file or folder) for real sources
 size: 19                # network size in neurons: 19 or 64 select the NCP presets; any int for fully/random
 season: summer          # summer | winter | all (all = both seasons, e.g. for training)
-noise: 0.0              # camera noise level: std of Gaussian noise on [0,1] pixels (SPEC §5)
+noise: 0.0              # camera noise level: std of Gaussian noise on [0,1] pixels (docs/science.md §5)
 seed: 0                 # one seed for every generator of a run
 device: auto            # auto (CUDA if present) | cpu | cuda
 threads: 2              # CPU threads for torch and OpenCV (0 = library default)

@@ -1,5 +1,5 @@
 """augment stage: data/<name>/ -> data/<name>-aug/ (same frames schema): the recorded episodes,
-photometric copies, and Guided Policy Learning recovery snippets (SPEC §4), plus a PNG of recorded
+photometric copies, and Guided Policy Learning recovery snippets (docs/science.md §4), plus a PNG of recorded
 vs recovery views under results/figures/.
 
 Added episodes keep their source episode's split and season; episodes.parquet gains ``kind``

@@ -5,7 +5,7 @@ Writes under paths.results/figures/:
   same poses (the paper's dataset figure), each titled with the road curvature under the car;
 - roadsim_birdseye.png: one training road from above with the expert's path (and a car holding the
   wheel straight, which leaves the road), and below it the expert's lateral offset against the crash
-  limits of SPEC §5 with the road curvature.
+  limits of docs/science.md §5 with the road curvature.
 """
 from __future__ import annotations
 

@@ -1,6 +1,6 @@
 """report stage: every run of the experiment -> results/report.md, report.html, figures/, tables/.
 
-Tables I-V beside the paper's numbers (SPEC §6), the SSIM table, the figures of the other stages,
+Tables I-V beside the paper's numbers (docs/science.md §6), the SSIM table, the figures of the other stages,
 and a claims section: for each of the paper's claims, whether this project's runs support it,
 contradict it or cannot tell, with the test used (synbench.report.claims). The runs are the
 preset's ``networks`` x ``seeds`` under paths.runs; a missing artifact leaves a gap ("—"), never a

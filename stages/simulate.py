@@ -1,4 +1,4 @@
-"""simulate stage: drive a checkpoint in closed loop over seasons x noise levels (SPEC §5).
+"""simulate stage: drive a checkpoint in closed loop over seasons x noise levels (docs/science.md §5).
 
 Reads runs/<run>/checkpoint.pt (or checkpoint=...), writes runs/<run>/simulate/ with steps.parquet,
 episodes.parquet, conditions.parquet, summary.json and the figures, all at once (atomic folder).

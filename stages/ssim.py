@@ -1,4 +1,4 @@
-"""ssim stage: SSIM between each clean saliency map and its noisy twin (same season and frame; SPEC §5).
+"""ssim stage: SSIM between each clean saliency map and its noisy twin (same season and frame; docs/science.md §5).
 
 Reads runs/<run>/saliency/ (from `synbench saliency`); writes runs/<run>/saliency/ssim.parquet
 (season, noise, frame, ssim) and ssim.png (bars per season and noise level). Returns the per

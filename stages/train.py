@@ -1,6 +1,6 @@
 """train stage: frames (+ augmented frames) -> runs/<run_name>/checkpoint.pt, last.pt, history.parquet, metrics.json.
 
-``synbench train model=ltc wiring=ncp size=19 season=all`` trains one policy (SPEC §4, synbench.training);
+``synbench train model=ltc wiring=ncp size=19 season=all`` trains one policy (docs/science.md §4, synbench.training);
 ``--resume`` continues an interrupted run; ``-m model=ltc,ctrnn wiring=ncp,fully`` sweeps (Hydra multirun):
 Hydra gives each job its own folder multirun/<overrides>/ (resolved config in .hydra/), and each job
 trains into runs/<run_name>; a sweep over more than model/wiring/size/seed (say train.lr=1e-3,1e-4)

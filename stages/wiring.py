@@ -18,7 +18,7 @@ from synbench.io import provenance, write_parquet
 from synbench.neurons import build_network
 from synbench.neurons.draw import draw_wiring
 
-SENSORY = 64     # perception head features (SPEC §3: 8 filters x Dense(8))
+SENSORY = 64     # perception head features (docs/science.md §3: 8 filters x Dense(8))
 #: Table I of the paper: (id, model, wiring, size, synapses, params)
 TABLE1 = [(1, "ltc", "ncp", 19, 444, 1833), (2, "ltc", "fully", 19, 1577, 6365), (3, "ctrnn", "ncp", 19, 444, 482),
           (4, "ctrnn", "ncp", 64, 1700, 1828), (5, "ctrnn", "fully", 64, 8192, 8320)]

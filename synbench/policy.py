@@ -1,4 +1,4 @@
-"""A driving policy: the SPEC §3 conv head feeding any cell on any wiring (SPEC §1-2).
+"""A driving policy: the docs/science.md §3 conv head feeding any cell on any wiring (docs/science.md §1-2).
 
 ``build_policy(cfg, input_size)`` makes one from a composed config; ``load_policy(path)`` rebuilds a
 trained one from its checkpoint. Two APIs over the same weights:
@@ -149,7 +149,7 @@ class Policy(nn.Module):
 
 # ---------------------------------------------------------------------- construction
 def head_from_cfg(cfg, input_size) -> ConvHead:
-    """ConvHead with cfg.train.head's layers and k (SPEC §3 defaults when the keys are absent)."""
+    """ConvHead with cfg.train.head's layers and k (docs/science.md §3 defaults when the keys are absent)."""
     hc = cfg.get("train", {}).get("head", {}) or {}
     kwargs: dict[str, Any] = {}
     if hc.get("layers") is not None:

@@ -1,4 +1,4 @@
-"""The training loop (SPEC §4): open-loop imitation on sequences, resumable to the bit.
+"""The training loop (docs/science.md §4): open-loop imitation on sequences, resumable to the bit.
 
 Recipe: sequences of T = 32 frames from a zero state, batch 32, AdamW (lr 1e-3, weight decay 1e-6)
 with the learning rate cosine-decayed to 0 over every optimiser step of the run, gradient-norm clip

@@ -1,4 +1,4 @@
-"""Driving metrics of SPEC §5 against signals with known answers."""
+"""Driving metrics of docs/science.md §5 against signals with known answers."""
 from __future__ import annotations
 
 import math

@@ -1,4 +1,4 @@
-"""ConvHead (SPEC §3) against an independent reference: numpy standardisation, explicit zero
+"""ConvHead (docs/science.md §3) against an independent reference: numpy standardisation, explicit zero
 padding by k//2 (the head's documented "same": TF's output sizes, symmetric pads) with F.conv2d in
 float64, and a per-filter Dense written as a loop."""
 from __future__ import annotations

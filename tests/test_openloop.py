@@ -1,4 +1,4 @@
-"""Open-loop metrics against their definitions (SPEC §5), computed independently with plain Python."""
+"""Open-loop metrics against their definitions (docs/science.md §5), computed independently with plain Python."""
 import math
 
 import numpy as np

@@ -1,5 +1,5 @@
 """SSIM of saliency maps: identity, closed forms, an independent implementation of Wang et al.'s
-formula with the SPEC §5 settings, twin matching, and noise monotonicity on a fixed conv head."""
+formula with the docs/science.md §5 settings, twin matching, and noise monotonicity on a fixed conv head."""
 from __future__ import annotations
 
 import numpy as np

@@ -1,4 +1,4 @@
-# `synbench augment`: photometric augmentation (SPEC §4, TensorFlow semantics) and Guided Policy Learning.
+# `synbench augment`: photometric augmentation (docs/science.md §4, TensorFlow semantics) and Guided Policy Learning.
 # Reads data/<name>/ (name = data.name or <source>-<season>), writes data/<name>-aug/ in the same schema.
 seq_len: 32                 # frames per sequence: every frame of a sequence gets the same random factors
 keep_original: true         # copy the recorded episodes unchanged into the output

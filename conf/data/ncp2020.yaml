@@ -1,4 +1,4 @@
-# The NCP-2020 h5 recordings: crop box x 520..1440, y 590..950, resized to 78 x 200 (REFERENCES.md).
+# The NCP-2020 h5 recordings: crop box x 520..1440, y 590..950, resized to 78 x 200 (docs/references.md).
 defaults:
   - default
   - _self_

@@ -1,4 +1,4 @@
-# Saliency (VisualBackprop) and SSIM settings (SPEC §5) at the default (README main job) scale.
+# Saliency (VisualBackprop) and SSIM settings (docs/science.md §5) at the default (README main job) scale.
 variant: ncp2020              # VisualBackprop variant: ncp2020 (NCP-2020 code) | original (Bojarski 2016)
 frames: 16                    # test frames sampled per season (the same frames for every run)
 seasons: [summer, winter]     # seasons sampled; the PNG grids put them in this order, top to bottom

@@ -1,4 +1,4 @@
-# simulate settings at the default (README main job) scale (closed loop, SPEC §5)
+# simulate settings at the default (README main job) scale (closed loop, docs/science.md §5)
 episodes: 50               # episodes per season x noise level (the paper: 125)
 seasons: [summer, winter]  # seasons driven (sim=roadsim); replay/vista use their recording's season
 noise_levels: [0.0, 0.1, 0.2]   # camera noise levels; 0.0 must be among them for similarity/position gap
@@ -9,7 +9,7 @@ spawn_s_m: null            # spawn arc length along each test road, m (null: roa
 spawn_lateral_m: 0.3       # spawn lateral offset drawn uniform in +-this, m (same per episode in every condition)
 spawn_yaw_rad: 0.03        # spawn yaw offset drawn uniform in +-this, rad
 constant_neuron: zero      # |corr| of a neuron with zero variance: zero (counts as 0) | skip (left out of the mean)
-lipschitz_warmup_steps: 0  # first steps left out of the Lipschitz constant (0: the whole episode, SPEC §5; the state starts at zero)
+lipschitz_warmup_steps: 0  # first steps left out of the Lipschitz constant (0: the whole episode, docs/science.md §5; the state starts at zero)
 write_steps: true          # write steps.parquet (every step, pose and every neuron's state)
 figures: true              # write the activity and crash-likelihood PNGs under runs/<run>/simulate/
 figure_season: summer      # season of the neural-activity figure

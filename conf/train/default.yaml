@@ -1,4 +1,4 @@
-# Training recipe (SPEC §4) at the default (README main job) scale: about 3 min per network on 2 CPU cores.
+# Training recipe (docs/science.md §4) at the default (README main job) scale: about 3 min per network on 2 CPU cores.
 # It departs from the paper's recipe (conf/train/paper.yaml) only where a 3-minute budget forces it:
 # 7 epochs, 16x16 windows (more optimiser steps for the same frames) and a 3e-3 peak learning rate.
 epochs: 7                  # passes over the training windows (paper: 100); the -aug data doubles each pass

@@ -1,5 +1,5 @@
 name: ncp              # registry name of the wiring (synbench.neurons.wirings)
-presets:               # NCP layer sizes and fan-outs keyed by network size (SPEC §2); add a key for another size
+presets:               # NCP layer sizes and fan-outs keyed by network size (docs/science.md §2); add a key for another size
   19:
     inter: 12              # inter neurons (layer 2)
     command: 6             # command neurons (layer 3, recurrent)

@@ -32,7 +32,7 @@ def input_size(cfg: DictConfig) -> tuple[tuple[int, int], str]:
     cam = cfg.get("roadsim", {}).get("camera", None)
     if cam is not None and cam.get("height") and cam.get("width"):
         return (int(cam.height), int(cam.width)), "roadsim.camera"
-    return FALLBACK_SIZE, "fallback (SPEC lineage crop)"
+    return FALLBACK_SIZE, "fallback (docs/science.md §3 lineage crop)"
 
 
 def _step_fn(model, params, forward, labels):

@@ -1,4 +1,4 @@
-"""Photometric augmentation with TensorFlow's semantics (SPEC §4), one set of factors per sequence.
+"""Photometric augmentation with TensorFlow's semantics (docs/science.md §4), one set of factors per sequence.
 
 On float images in [0, 1], shape (..., H, W, 3):
 - brightness (tf.image.adjust_brightness): x + delta, delta ~ U[-0.4, 0.4];

@@ -31,7 +31,7 @@ def curvature_from_steering(alpha: np.ndarray, wheelbase_m: float, steering_rati
 
 
 def steering_from_curvature(kappa: np.ndarray, wheelbase_m: float, steering_ratio: float) -> np.ndarray:
-    """Curvature (1/m) -> steering-wheel angle (rad), alpha = S_v*arctan(L_v*kappa) (SPEC §4)."""
+    """Curvature (1/m) -> steering-wheel angle (rad), alpha = S_v*arctan(L_v*kappa) (docs/science.md §4)."""
     return steering_ratio * np.arctan(wheelbase_m * np.asarray(kappa, dtype=np.float64))
 
 

@@ -1,6 +1,6 @@
 """VISTA 2 trace folders: write one from frames, parse its params.xml.
 
-Layout (what vista 2.0.6 reads, see REFERENCES.md):
+Layout (what vista 2.0.6 reads, see docs/references.md):
   camera_front.avi   the frames: MJPG (default; lossy, a few grey levels) or FFV1 (lossless); cv2 writes
                      and reads both back here, and VISTA's ffmpeg decodes both
   camera_front.csv   header ``frame_num,timestamp``, then one row per frame, frame numbers 0..N-1

@@ -1,4 +1,4 @@
-"""Neural activity versus road curvature (SPEC §5, paper §IV-A "Neural Activity").
+"""Neural activity versus road curvature (docs/science.md §5, paper §IV-A "Neural Activity").
 
 activity = mean over neurons of |Pearson(x_i(t), kappa_road(t))| at lag 0, over one episode, and the
 same mean restricted to each layer of the wiring (inter, command, motor for an NCP).

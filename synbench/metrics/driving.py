@@ -1,4 +1,4 @@
-"""Closed-loop driving metrics of SPEC §5: crash likelihood, Lipschitz constant, trajectory similarity.
+"""Closed-loop driving metrics of docs/science.md §5: crash likelihood, Lipschitz constant, trajectory similarity.
 
 All functions take plain numpy arrays of one episode (time along axis 0) and return floats, so the
 simulate stage, the report and the tests share one definition.

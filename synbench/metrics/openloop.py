@@ -1,4 +1,4 @@
-"""Open-loop metrics (SPEC §5): MSE and weighted MSE on scaled labels (curvature x 1000, 1/km).
+"""Open-loop metrics (docs/science.md §5): MSE and weighted MSE on scaled labels (curvature x 1000, 1/km).
 
 Weighted MSE = sum w (yhat - y)^2 / sum w with w = exp(alpha |z|), alpha = 0.1, where z is the target
 (``weight_by="target"``, the 2020 lineage) or the prediction (``"prediction"``, the paper's text);

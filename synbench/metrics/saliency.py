@@ -1,4 +1,4 @@
-"""SSIM between clean and noisy saliency maps of the same frame (SPEC §5), its summaries, and the
+"""SSIM between clean and noisy saliency maps of the same frame (docs/science.md §5), its summaries, and the
 reader of the saliency stage's artifacts (runs/<run>/saliency/saliency.parquet + maps.npz)."""
 from __future__ import annotations
 
@@ -15,7 +15,7 @@ from synbench.io import read_meta, read_parquet
 #: columns of saliency.parquet that every reader relies on (the stage adds provenance columns)
 INDEX_COLUMNS = ("season", "noise", "frame", "map_file", "map_index")
 
-#: the SPEC §5 settings (Wang et al. 2004: Gaussian window sigma 1.5, population covariances)
+#: the docs/science.md §5 settings (Wang et al. 2004: Gaussian window sigma 1.5, population covariances)
 SSIM_SETTINGS = {"data_range": 1.0, "gaussian_weights": True, "sigma": 1.5, "use_sample_covariance": False}
 #: side of the Gaussian window skimage uses for sigma 1.5 (truncate 3.5): maps must be at least this big
 MIN_SIDE = 2 * int(3.5 * SSIM_SETTINGS["sigma"] + 0.5) + 1

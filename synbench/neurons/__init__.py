@@ -1,4 +1,4 @@
-"""Neurons wing: synapse models (cells), ODE solvers, wirings and the sequence runner (SPEC §1-§2).
+"""Neurons wing: synapse models (cells), ODE solvers, wirings and the sequence runner (docs/science.md §1-§2).
 
     from synbench.neurons import build_network, build_wiring, CELLS, WIRINGS, SOLVERS
     net = build_network(cfg.model, cfg.wiring, size=19, sensory_size=64, output_size=1, seed=0)

@@ -1,4 +1,4 @@
-"""Baselines beside the synapse models (SPEC §1): ``cfc`` (closed form, Hasani 2022) and a dense ``lstm``.
+"""Baselines beside the synapse models (docs/science.md §1): ``cfc`` (closed form, Hasani 2022) and a dense ``lstm``.
 
 Both are discrete-time cells: :meth:`update` replaces the ODE solver. Shapes as in synbench.neurons.cells.
 """

@@ -1,4 +1,4 @@
-"""Synapse models (SPEC §1), each on a wiring's mask, with the solver kept outside the cell.
+"""Synapse models (docs/science.md §1), each on a wiring's mask, with the solver kept outside the cell.
 
 Shapes: m neurons, n sensory features, B batch, T steps. Sources are y = [x, u].
 A continuous-time cell writes its ODE in conductance form,
@@ -102,7 +102,7 @@ def _sig_act(v: torch.Tensor, mu: torch.Tensor, sigma: torch.Tensor) -> torch.Te
 class LTC(Cell):
     """Liquid time-constant cell (paper eq. 5): C x_i' = g_l(e_l - x_i) + sum_j w_ji S(sigma_ji(y_j - mu_ji)) (E_ji - x_i).
 
-    Parameter names and init ranges are ncps's (REFERENCES.md); E starts at the wiring polarity (+-1).
+    Parameter names and init ranges are ncps's (docs/references.md); E starts at the wiring polarity (+-1).
     """
 
     per_synapse, per_neuron = 4, 3

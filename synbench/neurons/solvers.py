@@ -1,4 +1,4 @@
-"""ODE solvers, separate from the cells (SPEC §1): one frame = ``unfolds`` sub-steps of dt = elapsed / unfolds.
+"""ODE solvers, separate from the cells (docs/science.md §1): one frame = ``unfolds`` sub-steps of dt = elapsed / unfolds.
 
 Each solver takes a cell's conductance form cap x' = num(x) - den(x) x (see synbench.neurons.cells) and
 advances x (B, m) by one frame. Registry names: fused, euler, rk4, saturated_euler.

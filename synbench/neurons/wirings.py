@@ -1,4 +1,4 @@
-"""Wirings: which synapses exist and their polarity (SPEC §2).
+"""Wirings: which synapses exist and their polarity (docs/science.md §2).
 
 A :class:`Wiring` holds one signed adjacency matrix over sources ``y = [x, u]`` (the ``neurons`` state
 entries first, then the ``sensory`` features) and target neurons:
@@ -131,7 +131,7 @@ def _connect_fanin(rng: np.random.RandomState, n_src: int, n_dst: int, fanin: in
 
 # ------------------------------------------------------------------------------------- ncp
 NCP_KEYS = ("inter", "command", "motor", "sensory_fanout", "inter_fanout", "recurrent_command", "motor_fanin")
-#: SPEC §2 presets, used when the wiring config has no ``presets`` (e.g. a plain {"name": "ncp"} dict);
+#: docs/science.md §2 presets, used when the wiring config has no ``presets`` (e.g. a plain {"name": "ncp"} dict);
 #: conf/wiring/ncp.yaml carries the same values
 DEFAULT_PRESETS = {
     19: dict(inter=12, command=6, motor=1, sensory_fanout=6, inter_fanout=4, recurrent_command=6, motor_fanin=6),

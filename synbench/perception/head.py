@@ -1,4 +1,4 @@
-"""The 2020 NCP-lineage convolutional head (SPEC §3).
+"""The 2020 NCP-lineage convolutional head (docs/science.md §3).
 
 Input: float frames (B, 3, H, W) in [0, 1] (noise, if any, is added before this). Per-image
 standardisation, five same-padded ReLU convolutions (24,5,2) (36,5,2) (48,3,2) (64,3,1) (8,3,1),

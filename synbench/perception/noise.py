@@ -1,4 +1,4 @@
-"""Camera noise of the robustness tests (SPEC §5), seeded per episode so that clean and noisy runs
+"""Camera noise of the robustness tests (docs/science.md §5), seeded per episode so that clean and noisy runs
 (simulate) and clean and noisy saliency maps (saliency) see the very same noise."""
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""VisualBackprop saliency masks of the conv head (SPEC §5), batched, through forward hooks.
+"""VisualBackprop saliency masks of the conv head (docs/science.md §5), batched, through forward hooks.
 
 Two variants, chosen by name from :data:`VARIANTS`:
 

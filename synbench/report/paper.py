@@ -1,4 +1,4 @@
-"""The paper's published numbers (SPEC §6; Farsang et al., Tables I-V), for the side-by-side columns.
+"""The paper's published numbers (docs/science.md §6; Farsang et al., Tables I-V), for the side-by-side columns.
 
 These are shown beside synbench's measurements and never flow into a measured column. Keys are
 network ids ``<model>-<wiring><size>`` (the run name without the seed). Seasons: "summer",

@@ -1,7 +1,7 @@
 """Batched closed loop: N cars, car n on roads[n], stepped together (one render, one vehicle update).
 
 The reference path of every car is the centre of its lane (road.lane_center_m from the centreline);
-lateral_offset and heading_error are measured from it, and the crash rule of SPEC §5 applies to
+lateral_offset and heading_error are measured from it, and the crash rule of docs/science.md §5 applies to
 them. Crashes are sticky and freeze the car where it left the road (its t and distance stop too).
 """
 from __future__ import annotations

@@ -30,13 +30,13 @@ def arc_step(x: np.ndarray, y: np.ndarray, yaw: np.ndarray, kappa: np.ndarray, d
 
 
 def steering_angle(kappa: np.ndarray, wheelbase_v: float, steering_ratio: float) -> np.ndarray:
-    """Steering-wheel angle alpha = S_v * arctan(L_v * kappa), rad (SPEC §4; VISTA L_v 2.78 m, S_v 14.7)."""
+    """Steering-wheel angle alpha = S_v * arctan(L_v * kappa), rad (docs/science.md §4; VISTA L_v 2.78 m, S_v 14.7)."""
     return steering_ratio * np.arctan(wheelbase_v * np.asarray(kappa, np.float64))
 
 
 def crashed(lateral_offset: np.ndarray, heading_error: np.ndarray, road_width: float,
             max_heading: float) -> np.ndarray:
-    """SPEC §5 crash rule: |lateral offset| > road_width / 2 or |heading error| > max_heading (pi/10)."""
+    """docs/science.md §5 crash rule: |lateral offset| > road_width / 2 or |heading error| > max_heading (pi/10)."""
     return (np.abs(lateral_offset) > road_width / 2) | (np.abs(heading_error) > max_heading)
 
 

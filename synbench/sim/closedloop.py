@@ -112,7 +112,7 @@ def episode_rows(ro: Rollout, season: str, noise_levels, episodes: int, seed: in
     run, itself included: 1 and 0); without a noise-0 group they are NaN. The "driven curvature"
     of the similarity is the curvature the policy commanded at each step (kappa_pred, 1/m), as
     frames.parquet's curvature is the expert's command; Lipschitz is taken over the same series,
-    after its first ``lipschitz_warmup`` steps (0 = SPEC §5's whole episode; the network starts from a
+    after its first ``lipschitz_warmup`` steps (0 = docs/science.md §5's whole episode; the network starts from a
     zero state, and its first outputs can jump while the state settles).
     """
     levels = [float(v) for v in noise_levels]

@@ -1,6 +1,6 @@
 """``sim=vista``: drive MIT VISTA 2 (PyPI ``vista`` 2.0.6) World / Car / Camera on trace folders.
 
-VISTA is an optional extra with constraints of its own (see REFERENCES.md): ffmpeg on the PATH,
+VISTA is an optional extra with constraints of its own (see docs/references.md): ffmpeg on the PATH,
 ``PYOPENGL_PLATFORM=egl`` for head-less rendering (Mesa llvmpipe works without a GPU), and
 numpy < 1.24 or the shims ``np.int = int`` / ``np.fromstring -> np.frombuffer``; its package declares
 no dependencies (it needs scipy, h5py, ffio, pyrender, shapely, opencv, torch). When ``import vista``
