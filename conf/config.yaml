@@ -5,10 +5,10 @@ defaults:
   - data: default       # reader settings for ingest (crop, resize, vehicle constants)
   - roadsim: default    # the embedded driving world (roads, camera, car, expert)
   - augment: default    # photometric augmentation and Guided Policy Learning
-  - train: default      # training recipe (SPEC §4)
-  - simulate: default   # closed-loop evaluation (SPEC §5)
+  - train: default      # training recipe (docs/science.md §4)
+  - simulate: default   # closed-loop evaluation (docs/science.md §5)
   - sim: roadsim        # closed-loop backend: roadsim | replay | vista
-  - saliency: default   # VisualBackprop and SSIM (SPEC §5)
+  - saliency: default   # VisualBackprop and SSIM (docs/science.md §5)
   - report: default     # report stage
   - bench: default      # benchmarks
   - _self_

@@ -1,4 +1,4 @@
-"""ssim stage: SSIM between each clean saliency map and its noisy twin (same season and frame; SPEC §5).
+"""ssim stage: SSIM between each clean saliency map and its noisy twin (same season and frame; docs/science.md §5).
 
 Reads runs/<run>/saliency/ (from `synbench saliency`); writes runs/<run>/saliency/ssim.parquet
 (season, noise, frame, ssim of the maps as saliency.abs made them; ssim_noabs and ssim_abs under both

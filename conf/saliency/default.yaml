@@ -1,4 +1,4 @@
-# Saliency (VisualBackprop) and SSIM settings (SPEC §5) at the default (README main job) scale.
+# Saliency (VisualBackprop) and SSIM settings (docs/science.md §5) at the default (README main job) scale.
 variant: ncp2020              # VisualBackprop variant: ncp2020 (NCP-2020 code) | original (Bojarski 2016)
 abs: false                    # |mask| before min-max: false (lineage code; the report's maps) | true (paper text); ssim scores both
 frames: 16                    # test frames sampled per season (the same frames for every run)

@@ -1,4 +1,4 @@
-# simulate settings at the default (README main job) scale (closed loop, SPEC §5)
+# simulate settings at the default (README main job) scale (closed loop, docs/science.md §5)
 episodes: 20               # episodes per season x noise level and seed: 5 seeds pool 100 (the paper: 125 per cell)
 seasons: [summer, winter]  # seasons driven (sim=roadsim); replay/vista use their recording's season
 noise_levels: [0.0, 0.1, 0.2]   # camera noise levels; 0.0 must be among them for similarity/position gap

@@ -119,7 +119,7 @@ def episode_rows(ro: Rollout, season: str, noise_levels, episodes: int, seed: in
     run, itself included: 1 and 0); without a noise-0 group they are NaN. The "driven curvature"
     of the similarity is the curvature the policy commanded at each step (kappa_pred, 1/m), as
     frames.parquet's curvature is the expert's command; Lipschitz is taken over the same series, twice:
-    ``lipschitz`` over the whole episode (the paper's definition, SPEC §5) and ``lipschitz_warm`` after
+    ``lipschitz`` over the whole episode (the paper's definition, docs/science.md §5) and ``lipschitz_warm`` after
     its first ``lipschitz_warmup`` steps (the network starts from a zero state, and its first outputs
     can jump while the state settles; NaN when fewer than 2 steps remain).
     """
