@@ -201,13 +201,17 @@ def _save_last(out: Path, base: dict, policy, opt, sched, run: _Run) -> None:
                             "epoch_losses": run.epoch_losses, "epoch_seconds": run.epoch_seconds})
 
 
-def _photometric(frames: torch.Tensor, pcfg, seed: int, epoch: int, batch: int) -> torch.Tensor:
-    """Fresh photometric factors per sequence (synbench.data.augment's TF semantics) on float frames
-    (B, T, 3, H, W) in [0, 1]; the draws depend only on (seed, epoch, batch), so a resume replays them."""
-    from synbench.data.augment import photometric_torch
+def _frames(frames: np.ndarray, pcfg, seed: int, epoch: int, batch: int, device) -> torch.Tensor:
+    """uint8 (B, T, H, W, 3) -> float (B, T, 3, H, W) in [0, 1], with fresh photometric factors per
+    sequence when ``pcfg`` (synbench.data.augment's TF semantics); the draws depend only on (seed,
+    epoch, batch), so a resume replays them."""
+    if pcfg is None:
+        return to_float_frames(frames, device)
+    from synbench.data.augment import photometric_batch
 
     rng = np.random.default_rng(np.random.SeedSequence([int(seed), int(epoch), int(batch), 0xA06]))
-    return photometric_torch(frames, rng, pcfg)
+    x = torch.from_numpy(photometric_batch(frames, rng, pcfg))
+    return x.to(device, non_blocking=True).permute(0, 1, 4, 2, 3)
 
 
 def train(cfg: DictConfig, out: Path) -> dict:
@@ -278,9 +282,7 @@ def train(cfg: DictConfig, out: Path) -> dict:
             for b in range(run.step_in_epoch, steps[epoch]):
                 w = windows[b * B:(b + 1) * B]
                 frames, labels = data.gather(w[:, 0], w[:, 1], T)
-                x = to_float_frames(frames, device)
-                if photometric is not None:
-                    x = _photometric(x, photometric, int(cfg.seed), epoch, b)
+                x = _frames(frames, photometric, int(cfg.seed), epoch, b, device)
                 pred, _ = policy.forward_sequence(x)
                 loss = mse(pred.float(), torch.from_numpy(labels).to(device)) / spread2
                 _check_finite(loss, "training loss", epoch, b, out)

@@ -70,3 +70,22 @@ def test_same_factors_within_sequence_and_seeded():
     out2, _ = augment_episode(images, 32, PCFG, seed=3, episode=0)
     out3, _ = augment_episode(images, 32, PCFG, seed=4, episode=0)
     assert np.array_equal(out, out2) and not np.array_equal(out, out3)
+
+
+def test_training_batch_augmentation_equals_the_reference_ops():
+    """photometric_batch (the training loop's fused kernel) = Factors.apply per sequence, the same
+    factors for every frame of a sequence, drawn in order from the generator."""
+    from omegaconf import OmegaConf
+
+    from synbench.data.augment import draw_factors, photometric_batch
+
+    p = OmegaConf.create({"brightness": 0.4, "contrast": [0.6, 1.4], "saturation": [0.6, 1.4]})
+    x = np.random.default_rng(1).integers(0, 256, (4, 3, 9, 11, 3), dtype=np.uint8)
+    x[0, 0, :2] = 0          # black and grey pixels: the S = 0 branches
+    x[1, 1, :2] = 128
+    got = photometric_batch(x, np.random.default_rng(5), p)
+    rng = np.random.default_rng(5)
+    for b in range(4):
+        f = draw_factors(rng, p)
+        np.testing.assert_allclose(got[b], f.apply(x[b].astype(np.float32) / 255.0), atol=2e-6)
+    assert got.dtype == np.float32 and got.min() >= 0 and got.max() <= 1

@@ -30,10 +30,6 @@ OUTSIDE = [
     (re.compile(r"(?<![\w.])/work/"), "an absolute path on one machine"),
 ]
 
-#: pages another branch adds to docs/ (linked from docs/README.md before they land); a name here
-#: is excused only while the file is absent. Empty this set once that branch is merged.
-PENDING = {"docs/decisions-fidelity.md", "docs/trust.md"}
-
 LINK = re.compile(r"\[[^\]]*\]\(([^)\s]+)(?:\s+\"[^\"]*\")?\)")
 DOCS_NAME = re.compile(r"(?<![\w/.-])docs/[\w./-]*\.md\b")
 
@@ -67,7 +63,7 @@ def outside_pointers(files) -> list[str]:
 
 
 def _missing(target: str) -> bool:
-    return not (REPO / target).exists() and target not in PENDING
+    return not (REPO / target).exists()
 
 
 def broken_links(files) -> list[str]:

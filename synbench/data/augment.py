@@ -18,6 +18,7 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
+from numba import njit, prange
 
 
 def adjust_brightness(x: np.ndarray, delta: float) -> np.ndarray:
@@ -82,18 +83,40 @@ def augment_episode(images: np.ndarray, seq_len: int, pcfg: Any, seed: int, epis
     return out, factors
 
 
-def photometric_torch(frames, rng: np.random.Generator, pcfg: Any):
-    """The same three adjustments on a training batch: float frames (B, T, 3, H, W) in [0, 1], one
-    draw of factors per sequence (``draw_factors`` order: brightness, contrast, saturation per row)."""
-    import torch
+@njit(parallel=True, cache=True)
+def _photometric_kernel(src, fac, out):
+    """src uint8 (N, H, W, 3), fac float32 (N, 3) (brightness, contrast, saturation per image),
+    out float32 (N, H, W, 3): ``Factors.apply`` of src / 255 in two passes over each image."""
+    n, h, w, _ = src.shape
+    for i in prange(n):
+        b, c, f = fac[i, 0], fac[i, 1], fac[i, 2]
+        sums = np.zeros(3, np.float64)
+        for y in range(h):
+            for x in range(w):
+                for k in range(3):
+                    v = min(max(np.float32(src[i, y, x, k]) / np.float32(255.0) + b, 0.0), 1.0)
+                    out[i, y, x, k] = v
+                    sums[k] += v
+        mean = (sums / (h * w)).astype(np.float32)
+        for y in range(h):
+            for x in range(w):
+                hi, lo = np.float32(0.0), np.float32(1.0)
+                for k in range(3):
+                    v = min(max((out[i, y, x, k] - mean[k]) * c + mean[k], 0.0), 1.0)
+                    out[i, y, x, k] = v
+                    hi, lo = max(hi, v), min(lo, v)
+                sat = (hi - lo) / hi if hi > 0 else np.float32(0.0)
+                ratio = min(max(sat * f, 0.0), 1.0) / sat if sat > 0 else np.float32(1.0)
+                for k in range(3):
+                    out[i, y, x, k] = min(max(hi - (hi - out[i, y, x, k]) * ratio, 0.0), 1.0)
 
+
+def photometric_batch(frames: np.ndarray, rng: np.random.Generator, pcfg: Any) -> np.ndarray:
+    """uint8 frames (B, T, H, W, 3) -> float32 (B, T, H, W, 3) in [0, 1], with one draw of
+    ``draw_factors`` per sequence (row b), the same for its T frames; equals ``Factors.apply``."""
     f = [draw_factors(rng, pcfg) for _ in range(frames.shape[0])]
-    col = lambda v: torch.tensor(v, dtype=frames.dtype, device=frames.device).view(-1, 1, 1, 1, 1)  # noqa: E731
-    x = (frames + col([a.brightness for a in f])).clamp_(0.0, 1.0)
-    mean = x.mean(dim=(-2, -1), keepdim=True)                       # per image, per channel
-    x = ((x - mean) * col([a.contrast for a in f]) + mean).clamp_(0.0, 1.0)
-    v = x.amax(dim=2, keepdim=True)
-    s = torch.where(v > 0, (v - x.amin(dim=2, keepdim=True)) / v.clamp_min(1e-12), torch.zeros_like(v))
-    s_new = (s * col([a.saturation for a in f])).clamp_(0.0, 1.0)
-    ratio = torch.where(s > 0, s_new / s.clamp_min(1e-12), torch.ones_like(s))
-    return (v - (v - x) * ratio).clamp_(0.0, 1.0)
+    fac = np.repeat(np.array([[a.brightness, a.contrast, a.saturation] for a in f], np.float32), frames.shape[1], 0)
+    flat = np.ascontiguousarray(frames).reshape(-1, *frames.shape[2:])
+    out = np.empty(flat.shape, np.float32)
+    _photometric_kernel(flat, fac, out)
+    return out.reshape(frames.shape)
