@@ -178,3 +178,21 @@ def test_fast_kernel_float32_matches_torch_path():
     y2, x2, _ = net(u)
     assert x1.dtype == torch.float32
     torch.testing.assert_close(x1, x2, rtol=1e-4, atol=1e-5)
+
+
+def test_ctrnn_fully_connected_does_not_start_saturated():
+    """Electrical weights start zero-mean whatever the wiring's polarity (2/3 excitatory in fully):
+    with positive features (the head's are mostly >= 0) the tanh arguments stay centred, so the
+    network has gradient from the first step (a biased sign saturated every neuron of fully-64)."""
+    from synbench.config import compose
+    from synbench.neurons import build_network
+
+    c = compose(["model=ctrnn", "wiring=fully", "size=64"])
+    net = build_network(c.model, c.wiring, 64, seed=0)
+    cell = net.cell
+    u = torch.randn(32, 8, 64, generator=torch.Generator().manual_seed(0)).abs()
+    with torch.no_grad():
+        _, x, _ = net(u)
+        pre = x[:, -1] @ (cell.W * cell.mask) + u[:, -1] @ (cell.sensory_W * cell.sensory_mask) + cell.b
+    assert (pre.abs() > 2.5).float().mean() < 0.05          # tanh' > 0.03 for 95 % of the neurons
+    assert abs(float(pre.mean())) < 0.5

@@ -206,10 +206,14 @@ class EEC(Cell):
         return x @ self._eff["g"] + pre_t[0], pre_t[1], 1.0
 
 
-def _signed_init(cell: Cell, name: str, polarity: torch.Tensor, fan_in: torch.Tensor) -> None:
-    """Weight = polarity * U[0, sqrt(3 / fan_in)] (unit variance of the summed input; sign from the wiring)."""
-    mag = torch.rand(polarity.shape, generator=cell._gen, dtype=torch.float64)
-    cell._const(name, polarity.double() * mag * torch.sqrt(3.0 / fan_in.clamp(min=1).double()))
+def _symmetric_init(cell: Cell, name: str, shape: tuple[int, ...], fan_in: torch.Tensor) -> None:
+    """Weight ~ U[-a, a], a = sqrt(3 / fan_in): zero mean and unit variance of the summed input.
+
+    Electrical weights have no reversal potential, so the wiring's polarity (ncps draws it for
+    chemical synapses: 2/3 excitatory in fully/random) does not set their sign; a biased sign would
+    start every tanh of a fully-connected CT-RNN saturated (docs/decisions-fidelity.md)."""
+    u = torch.rand(shape, generator=cell._gen, dtype=torch.float64) * 2.0 - 1.0
+    cell._const(name, u * torch.sqrt(3.0 / fan_in.clamp(min=1).double()))
 
 
 @CELLS.register("ctrnn")
@@ -222,8 +226,8 @@ class CTRNN(Cell):
     def __init__(self, wiring: Wiring, cfg: Any, generator: torch.Generator):
         super().__init__(wiring, cfg, generator)
         fan_in = self.mask.sum(0) + self.sensory_mask.sum(0)
-        _signed_init(self, "W", self.polarity, fan_in)
-        _signed_init(self, "sensory_W", self.sensory_polarity, fan_in)
+        _symmetric_init(self, "W", tuple(self.polarity.shape), fan_in)
+        _symmetric_init(self, "sensory_W", tuple(self.sensory_polarity.shape), fan_in)
         self._const("b", torch.zeros(self.neurons))
         # tau stays softplus in both constraint modes: tau = 0 would divide by zero
         self._const("tau", torch.full((self.neurons,), math.log(math.e - 1.0)))   # softplus^-1(1): tau = 1
@@ -271,8 +275,8 @@ class SCTRNN(Saturated):
         self._uniform("vleak", (m,), -1.0, 1.0)
         self._conductance("g", (m, m), 0.001, 1.0, fan_in)
         self._conductance("sensory_g", (n, m), 0.001, 1.0, fan_in)
-        _signed_init(self, "h", self.polarity, fan_in)
-        _signed_init(self, "sensory_h", self.sensory_polarity, fan_in)
+        _symmetric_init(self, "h", tuple(self.polarity.shape), fan_in)
+        _symmetric_init(self, "sensory_h", tuple(self.sensory_polarity.shape), fan_in)
 
     def pre(self, u):
         gl = self.pos(self.gleak)
