@@ -148,7 +148,7 @@ augment:
   seq_len: 32
   keep_original: true
   photometric:
-    enabled: true
+    enabled: false
     copies: 0
     brightness: 0.4
     contrast:
@@ -161,8 +161,8 @@ augment:
     enabled: true
     ratio: 1.0
     snippet_len: 32
-    lateral_max_m: 1.0
-    yaw_max_rad: 0.12
+    lateral_max_m: 1.8
+    yaw_max_rad: 0.25
     omega: 0.8
     zeta: 0.9
     views: auto
@@ -176,7 +176,21 @@ train:
   lr: 0.003
   weight_decay: 1.0e-06
   grad_clip: 10.0
-  output_init_from_labels: true
+  output_scaling: range
+  output_fill: 0.5
+  label_quantiles:
+  - 0.005
+  - 0.995
+  checkpoint_every: 0
+  photometric:
+    enabled: true
+    brightness: 0.4
+    contrast:
+    - 0.6
+    - 1.4
+    saturation:
+    - 0.6
+    - 1.4
   label_scale: 1000.0
   wmse_alpha: 0.1
   wmse_weight_by: target
@@ -203,7 +217,7 @@ train:
       - 3
       - 1
 simulate:
-  episodes: 50
+  episodes: 20
   seasons:
   - summer
   - winter
@@ -219,6 +233,10 @@ simulate:
   spawn_yaw_rad: 0.03
   constant_neuron: zero
   lipschitz_warmup_steps: 10
+  references:
+  - expert
+  - feedforward
+  - zero
   write_steps: true
   figures: true
   figure_season: summer
@@ -286,6 +304,10 @@ cli:
 experiment_name: default
 seeds:
 - 0
+- 1
+- 2
+- 3
+- 4
 networks:
 - model: ltc
   wiring: ncp
@@ -311,6 +333,7 @@ reproduce:
   - train
   - evaluate
   - simulate
+  - references
   - saliency
   - ssim
   - report

@@ -41,7 +41,7 @@ def test_bench_simulate_rates_and_target_on_a_known_drive(root, monkeypatch, ste
         clock.t += 10.0
         return None, pd.DataFrame({"crashed": [True] + [False] * 7}), None, {"episodes": 8, "car_steps": car_steps}
     monkeypatch.setattr(bench_simulate, "time", clock)
-    monkeypatch.setattr("synbench.stages.simulate.simulate_policy", fake_drive)
+    monkeypatch.setattr("synbench.sim.closedloop.simulate_policy", fake_drive)
     cfg = compose(["experiment=smoke", "device=cpu", f"root={root}", "simulate.episodes=2", f"simulate.steps={steps}",
                    "simulate.noise_levels=[0.0,0.1]",
                    "networks=[{model:ltc,wiring:ncp,size:19},{model:ctrnn,wiring:fully,size:8}]"])
