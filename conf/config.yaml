@@ -21,7 +21,7 @@ season: summer          # summer | winter | all (all = both seasons, e.g. for tr
 seed: 0                 # one seed for every generator of a run
 device: auto            # auto (CUDA if present) | cpu | cuda
 threads: 2              # CPU threads for torch and OpenCV (0 = library default)
-precision: auto         # auto (bf16 autocast where the hardware has it) | fp32 | bf16
+precision: ${oc.env:SYNBENCH_PRECISION,auto}   # auto (bf16 autocast where the hardware has it) | fp32 | bf16 (env SYNBENCH_PRECISION sets the default, e.g. for a bf16-forced test run)
 memory_format: auto     # auto (channels_last where it helps) | channels_last | contiguous
 root: .                 # every artifact of a run goes under this folder
 overwrite: false        # replace finished outputs instead of refusing
