@@ -125,14 +125,19 @@ OUTPUT_SCALINGS = ("range", "std", "none")
 
 
 def init_output_map(policy: Policy, labels: np.ndarray, mode: str = "range", fill: float = 0.5,
-                    quantiles=(0.005, 0.995)) -> dict:
+                    quantiles=(0.005, 0.995), motor_start: float | None = None) -> dict:
     """Set the label normalisation and the output map y = w x_motor + b before training; returns them.
 
     ``range`` (default): the network predicts z = (label - c) / h, with c and h the centre and half
-    width of the labels' [q_lo, q_hi] quantile range, and the output map sends the middle ``fill``
-    of the motor neuron's invariant interval [lo, hi] (synbench.neurons.bounds) to z in [-1, 1]:
-    w = 2 / (fill (hi - lo)), b = -w (lo + hi) / 2. The reachable output is then c +- h / fill, so
-    the labels' tails are inside it from the first step, for any cell and any curvature range.
+    width of the labels' [q_lo, q_hi] quantile range. The output map puts the motor neuron's state at
+    init, ``motor_start`` (its mean over a training batch; the middle of its invariant interval
+    [lo, hi] of synbench.neurons.bounds when None), at z = 0, and scales so that the nearer end of
+    [lo, hi] is 1 / fill away: w = 1 / (fill d), d = min(x0 - lo, hi - x0), b = -w x0. So the first
+    prediction is the labels' centre and the reachable output contains c +- h / fill, the labels'
+    tails with margin, from the first step, for any cell and any curvature range. (A fully-connected
+    LTC's motor state starts pinned near +0.25..+0.5 by its 83 synapses: centring on the interval's
+    middle instead started it at the 80-100 % label quantile, which cost it epochs.) The distance d
+    is floored at (hi - lo) / 16, so w is at most 8 times the centred map's 2 / (fill (hi - lo)).
     ``std``: no normalisation, w = std, b = mean of the labels (reachable: mean +- std x motor scale,
     which does not cover curvature tails). ``none``: ncps' w = 1, b = 0 on the raw scaled labels.
     """
@@ -150,14 +155,26 @@ def init_output_map(policy: Policy, labels: np.ndarray, mode: str = "range", fil
         q_lo, q_hi = (np.quantile(labels, [float(q) for q in quantiles]) if labels.size else (-1.0, 1.0))
         c, h = 0.5 * (q_lo + q_hi), max(0.5 * (q_hi - q_lo), 1e-6)
         lo, hi = motor_bound(policy.net)
-        w = 2.0 / (float(fill) * max(hi - lo, 1e-6))
-        b = -w * 0.5 * (lo + hi)
+        width = max(hi - lo, 1e-6)
+        x0 = 0.5 * (lo + hi) if motor_start is None else min(max(float(motor_start), lo), hi)
+        d = max(min(x0 - lo, hi - x0), width / 16.0)
+        w = 1.0 / (float(fill) * d)
+        b = -w * x0
     with torch.no_grad():
         policy.label_center.fill_(c)
         policy.label_spread.fill_(h)
         policy.net.output_w.fill_(w)
         policy.net.output_b.fill_(b)
     return {"label_center": c, "label_spread": h, "output_w": w, "output_b": b}
+
+
+@torch.no_grad()
+def _motor_start(policy: Policy, data: SequenceData, eps: np.ndarray, T: int, B: int, seed: int, device) -> float:
+    """Mean state of the first motor neuron over the first training batch, at init (no RNG is drawn)."""
+    w = data.train_windows(eps, T, seed, 0)[:B]
+    frames, _ = data.gather(w[:, 0], w[:, 1], T)
+    _, xs = policy.forward_sequence(to_float_frames(frames, device))
+    return float(xs[..., 0].float().mean())
 
 
 def _save(path: Path, obj: dict) -> None:
@@ -241,7 +258,7 @@ def train(cfg: DictConfig, out: Path) -> dict:
     seed_everything(int(cfg.seed))
     policy = build_policy(cfg, data.input_size, device)
     scaling = init_output_map(policy, data.labels_of(train_eps), str(tc.output_scaling), float(tc.output_fill),
-                              tuple(tc.label_quantiles))
+                              tuple(tc.label_quantiles), _motor_start(policy, data, train_eps, T, B, int(cfg.seed), device))
     params = [p for p in policy.parameters() if p.requires_grad]
     opt = torch.optim.AdamW(params, lr=float(tc.lr), weight_decay=float(tc.weight_decay))
     # closed-form cosine (not the recursive CosineAnnealingLR) so lr(step) is exact after a resume

@@ -64,6 +64,20 @@ def test_state_bounds_are_invariants(model):
     assert np.all(x >= lo - 1e-6) and np.all(x <= hi + 1e-6), f"{model}: states leave their bound"
 
 
+@pytest.mark.parametrize("start", [0.25, 0.5, -0.9])
+def test_an_off_centre_start_state_predicts_the_centre_and_still_reaches_the_tails(start):
+    """A motor state pinned off-centre at init (fully-connected LTC: +0.25..+0.5) maps to the labels'
+    centre, and both quantile tails stay reachable (margin 1 / fill on the nearer side)."""
+    labels = roadsim_labels()
+    policy = build_policy(compose(["model=ltc", "wiring=fully", "seed=3"]), SIZE)
+    init_output_map(policy, labels, "range", fill=0.5, motor_start=start)
+    w, b = float(policy.net.output_w.detach()[0]), float(policy.net.output_b.detach()[0])
+    assert w * start + b == pytest.approx(0.0, abs=1e-6)                  # first output: the centre c
+    q_lo, q_hi = np.quantile(labels, [0.005, 0.995])
+    r_lo, r_hi = reachable(policy)
+    assert r_lo <= q_lo and q_hi <= r_hi
+
+
 def test_the_old_std_init_cannot_reach_the_tails():
     """The defect this fixes: w = std, b = mean leaves the roadsim curvature tails out of reach for LTC NCP-19."""
     labels = roadsim_labels()

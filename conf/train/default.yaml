@@ -10,7 +10,7 @@ lr: 3.0e-3                 # AdamW peak learning rate, cosine-decayed to 0 over 
 weight_decay: 1.0e-6       # AdamW decoupled weight decay
 grad_clip: 10.0            # global gradient-norm clip
 output_scaling: range      # range: labels normalised by their quantile range, output map from the motor's state bound | std | none (ncps w=1, b=0)
-output_fill: 0.5           # range: share of the motor neuron's state interval that the label quantile range fills at init
+output_fill: 0.5           # range: the label quantiles sit this share of the way from the motor's start state to the nearer end of its interval
 label_quantiles: [0.005, 0.995]   # range: label quantiles that must be reachable from the first step
 checkpoint_every: 0        # also write last.pt every this many optimiser steps inside an epoch (0: at epoch ends only)
 photometric:               # fresh photometric factors for every training sequence, every epoch (TF semantics)
