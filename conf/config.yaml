@@ -2,6 +2,7 @@
 defaults:
   - model: ltc          # neuron/synapse model: ltc ctrnn sltc sctrnn eec mixed cfc lstm
   - wiring: ncp         # ncp | fully | random
+  - platform: car       # platform scale: car | small_robot (lane width, camera pose, GPL offsets and controller)
   - data: default       # reader settings for ingest (crop, resize, vehicle constants)
   - roadsim: default    # the embedded driving world (roads, camera, car, expert)
   - augment: default    # photometric augmentation and Guided Policy Learning

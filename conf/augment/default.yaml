@@ -12,9 +12,9 @@ gpl:
   enabled: true             # add Guided Policy Learning recovery snippets
   ratio: 1.0                # recovery frames added per recorded frame (1.0 doubles the recording)
   snippet_len: 32           # frames per recovery snippet
-  lateral_max_m: 1.8        # start offset from the recorded path ~ U[-max, max], m (+ = left); 90 % of roadsim's crash boundary (crash.road_width_m / 2)
-  yaw_max_rad: 0.25         # start heading offset ~ U[-max, max], rad (+ = left); 80 % of roadsim's crash heading (crash.max_heading_rad)
-  omega: 0.8                # recovery controller: closed-loop natural frequency of the lateral error, rad/s
+  lateral_max_m: ${platform.gpl_lateral_max_m}   # start offset from the recorded path ~ U[-max, max], m (+ = left); car: 90 % of roadsim's crash boundary (crash.road_width_m / 2)
+  yaw_max_rad: ${platform.gpl_yaw_max_rad}   # start heading offset ~ U[-max, max], rad (+ = left); 80 % of roadsim's crash heading (crash.max_heading_rad)
+  omega: ${platform.gpl_omega}   # recovery controller: closed-loop natural frequency of the lateral error, rad/s
   zeta: 0.9                 # recovery controller: damping ratio
   views: auto               # auto (exact roadsim renders for sim recordings, else homography) | render | synthesize
 figure: true                # write results/figures/gpl_<name>.png: recorded vs recovery views

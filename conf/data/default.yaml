@@ -8,7 +8,7 @@ val_fraction: 0.2       # fraction of episodes (whole segments) held out as spli
 max_gap_s: 0.5          # a timestamp gap longer than this (s) starts a new episode
 max_frames: null        # read at most this many frames (null = all), for quick looks at long recordings
 vehicle:
-  wheelbase_m: 2.78     # L_v in alpha = S_v*arctan(L_v*kappa) (VISTA default), m
+  wheelbase_m: ${platform.wheelbase_m}   # L_v in alpha = S_v*arctan(L_v*kappa), m (from the platform preset)
   steering_ratio: 14.7  # S_v: steering-wheel angle / road-wheel angle (VISTA default)
 camera:                 # intrinsics of the RAW frames (before crop/resize); used for view synthesis
   fx: null              # focal length x, px (null: from hfov_deg)
@@ -16,8 +16,8 @@ camera:                 # intrinsics of the RAW frames (before crop/resize); use
   cx: null              # principal point x, px, pixel-centre convention (null: image centre)
   cy: null              # principal point y, px (null: image centre)
   hfov_deg: 60.0        # horizontal field of view used when fx is null, degrees
-  height_m: 1.4         # camera height above the road, m
-  pitch_rad: 0.0524     # camera pitch, rad, + = looking down (3 degrees)
+  height_m: ${platform.camera_height_m}   # camera height above the road, m (from the platform preset)
+  pitch_rad: ${platform.camera_pitch_rad}   # camera pitch, rad, + = looking down (from the platform preset)
 udacity:
   camera: center        # driving_log.csv / interpolated.csv camera: center | left | right
   log_steering_to_wheel_rad: 6.414   # driving_log steering in [-1, 1] x this = steering-wheel angle, rad (25 deg road wheel x 14.7)
@@ -42,4 +42,4 @@ ncp_h5:
   time_key: timestamp        # h5 dataset of timestamps, s
   label_key: inverse_r       # h5 dataset of curvature, 1/m
   speed_key: null            # h5 dataset of speed, m/s (null: use speed_mps)
-  speed_mps: 10.0            # speed when the h5 has none, m/s
+  speed_mps: ${platform.speed_mps}   # speed when the h5 has none, m/s (from the platform preset)
