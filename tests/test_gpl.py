@@ -53,7 +53,8 @@ def test_plan_is_seeded_and_sized():
 
 def ingest(root, source, path, *extra):
     from synbench.stages import ingest as ingest_stage
-    cfg = compose([f"root={root}", f"source={source}", f"path={path}", "data.name=rec", *extra])
+    # val_fraction=0: these recordings are seconds long, too short for a validation block
+    cfg = compose([f"root={root}", f"source={source}", f"path={path}", "data.name=rec", "data.val_fraction=0", *extra])
     ingest_stage.run(cfg)
     return cfg
 

@@ -142,3 +142,74 @@ def test_episodes_split_at_gaps(tmp_path):
     assert list(rec.columns["episode"]) == [0] * 4 + [1] * 4
     assert list(rec.columns["frame"]) == [0, 1, 2, 3, 0, 1, 2, 3]
     assert rec.columns["t"][4] == 0.0
+
+
+# ------------------------------------------------------------------ blocks, guard, reports (issue 19)
+def long_video(tmp_path, n, speed=None):
+    """fx.video at 10 fps with n frames; speed: {row index: value} edits of the speed column."""
+    path = fx.video(tmp_path, n=n)
+    if speed:
+        csv = path.with_suffix(".csv")
+        lines = csv.read_text().splitlines()
+        for i, v in speed.items():
+            t, _, k = lines[1 + i].split(",")
+            lines[1 + i] = f"{t},{v},{k}"
+        csv.write_text("\n".join(lines) + "\n")
+    return path
+
+
+def test_one_drive_is_cut_into_blocks_whole_blocks_to_val_with_guard(tmp_path):
+    rec = read("video", long_video(tmp_path, 300), "data.block_s=10", "data.guard_s=1")   # 30 s: 3 blocks
+    eps = rec.episodes
+    split = eps.set_index("episode")["split"].loc[rec.columns["episode"]].to_numpy()
+    t = eps.set_index("episode")["drive_t_s"].loc[rec.columns["episode"]].to_numpy() + rec.columns["t"]
+    np.testing.assert_allclose(t, np.arange(300) / 10, atol=1e-9)          # episodes in time order, none dropped
+    val = np.flatnonzero(split == "val")
+    assert len(val) == 100 and val[0] % 100 == 0 and np.all(np.diff(val) == 1)    # one whole block
+    guard = np.flatnonzero(split == "guard")
+    assert len(guard) in (10, 20) and np.abs(t[split == "train"][:, None] - t[val][None, :]).min() > 1.0
+    assert set(eps["split"]) == {"train", "val", "guard"} and rec.meta["split"]["blocks"] == 3
+
+
+def test_drives_shorter_than_a_block_split_as_whole_episodes(tmp_path):
+    """A drive shorter than data.block_s is one block: the split of whole drives, as before blocks."""
+    fx.ncp_h5(tmp_path / "a.h5", n=4)
+    fx.ncp_h5(tmp_path / "b.h5", n=3)
+    a = read("ncp_h5", tmp_path, "data.val_fraction=0.5")
+    b = read("ncp_h5", tmp_path, "data.val_fraction=0.5", "data.block_s=null")
+    assert a.episodes[["episode", "split", "n_frames"]].equals(b.episodes[["episode", "split", "n_frames"]])
+
+
+@pytest.mark.parametrize("bad, needle", [("data.block_s=0", "data.block_s=0.0 must be > 0"),
+                                         ("data.guard_s=20", "data.guard_s=20.0 must be >= 0 and < data.block_s / 2")])
+def test_bad_block_keys_are_named(tmp_path, bad, needle):
+    with pytest.raises(UserError, match=needle.replace(".", r"\.").replace("(", r"\(")):
+        read("video", fx.video(tmp_path, n=8), bad)
+
+
+def test_nonpositive_speeds_are_kept_and_reported_with_rows(tmp_path):
+    rec = read("video", long_video(tmp_path, 8, {2: 0.0, 5: -1.5}))
+    np.testing.assert_allclose(rec.columns["speed"][[2, 5]], [0.0, -1.5])          # kept as recorded
+    assert rec.meta["report"]["nonpositive_speed"] == {"count": 2, "first_rows": [4, 7]}   # file rows (header = 1)
+
+
+def gray_at(folder, i):
+    from PIL import Image
+    p = sorted((folder / "IMG").glob("center_*.jpg"))[i]
+    Image.fromarray(fx.frame(i)[:, :, 0]).save(p)      # mode L
+
+
+def test_grayscale_frame_in_colour_recording_is_refused_naming_the_row(tmp_path):
+    fx.driving_log(tmp_path, n=6)
+    gray_at(tmp_path, 3)
+    with pytest.raises(UserError, match=r"driving_log\.csv: row 5: frame is grayscale.*data\.allow_gray=true"):
+        read("udacity", tmp_path)
+
+
+def test_grayscale_frame_converted_and_counted_with_allow_gray(tmp_path):
+    fx.driving_log(tmp_path, n=6)
+    gray_at(tmp_path, 3)
+    rec = read("udacity", tmp_path, "data.allow_gray=true")
+    g = rec.images[3].astype(int)
+    assert (g[..., 0] == g[..., 1]).all() and (g[..., 1] == g[..., 2]).all()
+    assert rec.meta["report"]["gray_converted"]["count"] == 1 and "row 5" in rec.meta["report"]["gray_converted"]["first"][0]

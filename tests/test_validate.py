@@ -230,7 +230,7 @@ def test_cli_ingest_writes_frames(tmp_path):
     rec = tmp_path / "rec"
     fx.driving_log(rec, n=5)
     r = run_cli("ingest", "source=udacity", f"path={rec}", f"root={tmp_path}", "data.name=ud", "data.size=[20,30]",
-                "--json")
+                "data.val_fraction=0", "--json")
     assert r.returncode == 0, r.stderr
     from synbench.io import read_frames
     images, df, meta = read_frames(tmp_path / "data" / "ud" / "frames.parquet")
@@ -338,3 +338,28 @@ def test_missing_path_and_bad_crop(tmp_path):
     refuse("video", tmp_path / "nope.avi", "no such file")
     path = fx.video(tmp_path, n=3)
     refuse("video", path, "data.crop", "does not fit", extra=["data.crop=[0,0,100,10]"])
+
+
+# ------------------------------------------------------------ a recording too short to hold out
+def test_ingest_refuses_a_drive_too_short_for_train_and_val_blocks(tmp_path):
+    rec = tmp_path / "rec"
+    fx.driving_log(rec, n=40)          # 4 s, one drive: one block of data.block_s=30 s
+    r = run_cli("ingest", "source=udacity", f"path={rec}", f"root={tmp_path}", "data.size=[20,30]")
+    lines = [l for l in r.stderr.splitlines() if l.strip()]
+    assert r.returncode == 2 and len(lines) == 1, r.stderr
+    assert "driving_log.csv" in lines[0] and "must be at least 60 s long" in lines[0]
+    assert not any(tmp_path.rglob("*.parquet"))
+
+
+def test_ingest_summary_reports_guard_curvature_and_speeds(tmp_path):
+    from synbench.stages import ingest
+    path = fx.video(tmp_path / "raw", n=300)
+    csv = path.with_suffix(".csv")
+    lines = csv.read_text().splitlines()
+    lines[8] = lines[8].replace(",10.0,", ",0.0,")
+    csv.write_text("\n".join(lines) + "\n")
+    s = ingest.run(compose([f"root={tmp_path}", "source=video", f"path={path}", "data.name=v", "data.size=[20,30]",
+                            "data.block_s=10", "data.guard_s=1"]))
+    assert s["frames"] == 300 and s["frames_by_split"]["val"] == 100 and s["frames_by_split"]["guard"] >= 10
+    assert s["nonpositive_speed"] == {"count": 1, "first_rows": [9]}
+    assert s["curvature_p0.5_per_km"] == pytest.approx(np.percentile(0.001 * np.arange(300), 0.5) * 1000)

@@ -4,9 +4,12 @@ season: other           # season label written for real recordings: summer | win
 crop: null              # [x0, y0, x1, y1] box in raw pixels (x1, y1 exclusive) cut before resizing; null = whole frame
 size: ["${roadsim.camera.height}", "${roadsim.camera.width}"]   # [H, W] after crop+resize: the head's input, by default roadsim's camera (so sim-trained policies fit); null = keep the crop size
 interpolation: area     # resize filter: area | linear | cubic | nearest
-val_fraction: 0.2       # fraction of episodes (whole segments) held out as split=val
+val_fraction: 0.2       # fraction of the blocks held out as split=val (0: hold none out, the recording is not refused)
+block_s: 30.0           # real recordings: each drive (a gap-free segment) is cut into blocks of this length, s, and whole blocks go to val; null = whole drives
+guard_s: 2.0            # training frames closer than this (s) to a val frame get split 'guard' (kept, used by neither); < block_s / 2
 max_gap_s: 0.5          # a timestamp gap longer than this (s) starts a new episode
 max_frames: null        # read at most this many frames (null = all), for quick looks at long recordings
+allow_gray: false       # a grayscale image in a recording is an error; true: convert it to RGB (channels repeated) and count it in the ingest summary
 vehicle:
   wheelbase_m: ${platform.wheelbase_m}   # L_v in alpha = S_v*arctan(L_v*kappa), m (from the platform preset)
   steering_ratio: 14.7  # S_v: steering-wheel angle / road-wheel angle (VISTA default)

@@ -36,8 +36,12 @@ def steering_from_curvature(kappa: np.ndarray, wheelbase_m: float, steering_rati
 
 
 # ------------------------------------------------------------------------------------ images
+GRAY_MODES = ("1", "L", "LA", "I", "I;16", "F")     # PIL modes of single-channel images
+
+
 def read_image(path: Path, where: str) -> np.ndarray:
-    """Decode an image file fully -> uint8 RGB (H, W, 3). ``where`` names the CSV row that listed it.
+    """Decode an image file fully -> uint8 RGB (H, W, 3), or uint8 (H, W) for a grayscale file (FrameSink
+    decides whether that is allowed). ``where`` names the CSV row that listed it.
 
     PIL is used (not cv2.imread) because it raises on a truncated file instead of returning a
     half-grey picture.
@@ -49,7 +53,7 @@ def read_image(path: Path, where: str) -> np.ndarray:
     try:
         with Image.open(path) as im:
             im.load()
-            return np.asarray(im.convert("RGB"), dtype=np.uint8)
+            return np.asarray(im.convert("L" if im.mode in GRAY_MODES else "RGB"), dtype=np.uint8)
     except Exception as e:  # noqa: BLE001 - PIL raises many types for broken files
         raise UserError(f"{where}: image {path} is unreadable or truncated ({type(e).__name__}: {e})") from None
 
@@ -182,15 +186,24 @@ def check_unique(values: Sequence[Any], path: Path, name: str, rows: np.ndarray)
 class FrameSink:
     """Collects raw frames, checks they share one size, crops and resizes them as data.* says.
 
-    The first frame fixes the raw size, the crop box, the output size and the intrinsics.
+    The first frame fixes the raw size, the crop box, the output size and the intrinsics. A grayscale
+    (H, W) frame is an error unless data.allow_gray: then its channels are repeated and it is
+    counted in ``gray`` (the ``where`` of each).
     """
 
     def __init__(self, cfg: Any, n: int, origin: str):
         self.cfg, self.n, self.origin = cfg, n, origin
         self.images: np.ndarray | None = None
         self.raw_hw: tuple[int, int] | None = None
+        self.gray: list[str] = []
 
     def add(self, i: int, raw: np.ndarray, where: str) -> None:
+        if raw.ndim == 2:
+            if not self.cfg.data.allow_gray:
+                raise UserError(f"{where}: frame is grayscale in a colour recording (set data.allow_gray=true "
+                                "to convert it to RGB; the ingest summary counts it)")
+            self.gray.append(where)
+            raw = np.repeat(raw[:, :, None], 3, axis=2)
         if raw.ndim != 3 or raw.shape[2] != 3:
             raise UserError(f"{where}: frame has shape {raw.shape}, expected (H, W, 3) colour")
         if self.raw_hw is None:
@@ -206,6 +219,10 @@ class FrameSink:
         raw = raw_intrinsics or camera_intrinsics(self.cfg.data, self.raw_hw)
         return intrinsics_after(raw, self.box, self.size)
 
+    def report(self) -> dict:
+        """What the sink altered, for the ingest summary: {gray_converted: {count, first}} or {}."""
+        return {"gray_converted": {"count": len(self.gray), "first": self.gray[:3]}} if self.gray else {}
+
 
 def limit(n: int, cfg: Any) -> int:
     """data.max_frames caps how many frames a reader takes."""
@@ -215,12 +232,12 @@ def limit(n: int, cfg: Any) -> int:
 
 # ------------------------------------------------------------------------------------ assembly
 def segments(t: np.ndarray, max_gap_s: float) -> np.ndarray:
-    """Episode id per frame: a new episode starts after a timestamp gap > max_gap_s (s)."""
+    """Drive id per frame: a new drive starts after a timestamp gap > max_gap_s (s)."""
     return np.concatenate([[0], np.cumsum(np.diff(t) > max_gap_s)]).astype(np.int32)
 
 
 def assign_splits(n_episodes: int, val_fraction: float, seed: int) -> list[str]:
-    """Seeded train/val split of whole episodes (val never empty when there are >= 2 episodes)."""
+    """Seeded train/val split of whole episodes (or blocks): val never empty when there are >= 2."""
     rng = np.random.default_rng([int(seed), 4])
     n_val = int(round(val_fraction * n_episodes))
     if n_episodes >= 2 and val_fraction > 0:
@@ -229,35 +246,120 @@ def assign_splits(n_episodes: int, val_fraction: float, seed: int) -> list[str]:
     return ["val" if e in val else "train" for e in range(n_episodes)]
 
 
-def make_recording(images: np.ndarray, t: np.ndarray, curvature: np.ndarray, speed: np.ndarray,
-                   cfg: Any, origin: str, intrinsics: dict, extra_meta: dict | None = None) -> Recording:
-    """Assemble a Recording: split into episodes at gaps, per-episode t from 0, unknown pose NaN.
+def drive_seconds(t: np.ndarray) -> float:
+    """Length of one drive, s: first to last frame plus one (median) frame period. t (N,) s."""
+    return float(t[-1] - t[0] + (np.median(np.diff(t)) if len(t) > 1 else 0.0))
 
-    images uint8 (N, H, W, 3); t (N,) s absolute; curvature (N,) 1/m; speed (N,) m/s.
+
+def drive_blocks(t: np.ndarray, drive: np.ndarray, block_s: float | None) -> np.ndarray:
+    """Block id per frame (numbered over the whole recording): each drive cut into blocks of
+    block_s seconds from its first frame, the shorter tail joined to the last block (a drive shorter
+    than block_s is one block). block_s None: one block per drive. t (N,) s; drive (N,) ids."""
+    block = np.zeros(len(t), np.int64)
+    first = 0
+    for dv in range(int(drive.max()) + 1 if len(t) else 0):
+        idx = np.flatnonzero(drive == dv)
+        rel = t[idx] - t[idx[0]]
+        if block_s is None or len(idx) < 2:
+            nb, b = 1, np.zeros(len(idx), np.int64)
+        else:
+            nb = max(1, int(np.floor(drive_seconds(rel) / block_s + 1e-9)))
+            b = np.minimum(np.floor(rel / block_s + 1e-9).astype(np.int64), nb - 1)
+        block[idx] = first + b
+        first += nb
+    return block
+
+
+def frame_splits(t: np.ndarray, drive: np.ndarray, block: np.ndarray, block_split: list[str],
+                 guard_s: float) -> np.ndarray:
+    """Split per frame: its block's, except that a training frame within guard_s (s) of a val frame
+    of the same drive is 'guard' (belongs to neither split)."""
+    split = np.asarray(block_split, dtype=object)[block]
+    for dv in np.unique(drive):
+        idx = np.flatnonzero(drive == dv)
+        tv = t[idx][split[idx] == "val"]
+        if not tv.size or guard_s <= 0:
+            continue
+        tr = idx[split[idx] == "train"]
+        j = np.searchsorted(tv, t[tr])
+        near = np.minimum(np.abs(t[tr] - tv[np.clip(j - 1, 0, len(tv) - 1)]), np.abs(tv[np.clip(j, 0, len(tv) - 1)] - t[tr]))
+        split[tr[near <= guard_s]] = "guard"
+    return split
+
+
+def block_config(d: Any) -> tuple[float | None, float]:
+    """(data.block_s, data.guard_s) checked: block_s null or > 0, 0 <= guard_s < block_s / 2 (s)."""
+    block_s = None if d.get("block_s") is None else float(d.block_s)
+    guard_s = float(d.get("guard_s") or 0.0)
+    if block_s is not None and not block_s > 0:
+        raise UserError(f"config key data.block_s={block_s} must be > 0 s (or null: whole drives)")
+    if guard_s < 0 or (block_s is not None and guard_s >= block_s / 2):
+        raise UserError(f"config key data.guard_s={guard_s} must be >= 0 and < data.block_s / 2 = {block_s / 2 if block_s else 0} s")
+    return block_s, guard_s
+
+
+def speed_report(speed: np.ndarray, rows: np.ndarray) -> dict:
+    """{nonpositive_speed: {count, first_rows}} when some frames have speed <= 0 (kept as recorded), else {}."""
+    bad = np.flatnonzero(np.asarray(speed) <= 0)
+    return {"nonpositive_speed": {"count": int(bad.size), "first_rows": [int(r) for r in rows[bad[:5]]]}} \
+        if bad.size else {}
+
+
+def curvature_range(kappa: np.ndarray) -> tuple[float, float]:
+    """(p0.5, p99.5) of curvature labels (1/m), in 1/km."""
+    lo, hi = np.percentile(np.asarray(kappa, np.float64), [0.5, 99.5]) * 1000.0
+    return float(lo), float(hi)
+
+
+def make_recording(images: np.ndarray, t: np.ndarray, curvature: np.ndarray, speed: np.ndarray,
+                   cfg: Any, origin: str, intrinsics: dict, extra_meta: dict | None = None,
+                   rows: np.ndarray | None = None) -> Recording:
+    """Assemble a Recording: drives split at gaps, drives cut into blocks (data.block_s), whole
+    blocks to val, guard frames around them; one episode per run of frames of one drive and split,
+    per-episode t from 0, pose dead-reckoned. meta['split'] says how; meta['report'] lists what
+    ingest must tell the user (frames kept as recorded but suspicious, or converted).
+
+    images uint8 (N, H, W, 3); t (N,) s absolute; curvature (N,) 1/m; speed (N,) m/s; rows (N,)
+    the source's row of each frame for messages (default: the frame index).
     """
     n = len(t)
     d = cfg.data
-    ep = segments(np.asarray(t, np.float64), float(d.max_gap_s))
+    t = np.asarray(t, np.float64)
+    rows = np.arange(n) if rows is None else np.asarray(rows)
+    block_s, guard_s = block_config(d)
+    drive = segments(t, float(d.max_gap_s))
+    block = drive_blocks(t, drive, block_s)
+    n_blocks = int(block.max()) + 1 if n else 0
+    split = frame_splits(t, drive, block, assign_splits(n_blocks, float(d.val_fraction), int(cfg.seed)), guard_s)
+    change = np.r_[True, (drive[1:] != drive[:-1]) | (split[1:] != split[:-1])] if n else np.zeros(0, bool)
+    ep = (np.cumsum(change) - 1).astype(np.int32)
+    kappa = np.asarray(curvature, np.float64)
+    speed = np.asarray(speed, np.float64)
     frame = np.zeros(n, np.int32)
     t_rel = np.zeros(n, np.float64)
-    rows = []
-    splits = assign_splits(int(ep.max()) + 1 if n else 0, float(d.val_fraction), int(cfg.seed))
+    ep_rows = []
     for e in range(int(ep.max()) + 1 if n else 0):
         idx = np.flatnonzero(ep == e)
         frame[idx] = np.arange(len(idx))
         t_rel[idx] = t[idx] - t[idx[0]]
         ds = np.diff(t[idx]) * 0.5 * (speed[idx][1:] + speed[idx][:-1])   # trapezoid, m
-        rows.append({"episode": e, "split": splits[e], "n_frames": len(idx), "season": str(d.season),
-                     "source": str(cfg.source), "road_id": -1, "length_m": float(ds.sum())})
-    kappa = np.asarray(curvature, np.float64)
-    speed = np.asarray(speed, np.float64)
+        d0 = np.flatnonzero(drive == drive[idx[0]])[0]
+        ep_rows.append({"episode": e, "split": split[idx[0]], "n_frames": len(idx), "season": str(d.season),
+                        "source": str(cfg.source), "road_id": -1, "length_m": float(ds.sum()),
+                        "drive": int(drive[idx[0]]), "drive_t_s": float(t[idx[0]] - t[d0])})
     x, y, yaw = dead_reckon(ep, t_rel, speed, kappa)
     zero = np.zeros(n)      # the recorded path is the reference path: the recording is on it
     columns = {"episode": ep, "frame": frame, "t": t_rel, "curvature": kappa, "speed": speed, "x": x, "y": y,
                "yaw": yaw, "lateral_offset": zero, "heading_error": zero, "season": str(d.season)}
-    episodes = pd.DataFrame(rows, columns=["episode", "split", "n_frames", "season", "source", "road_id", "length_m"])
+    episodes = pd.DataFrame(ep_rows, columns=["episode", "split", "n_frames", "season", "source", "road_id",
+                                              "length_m", "drive", "drive_t_s"])
+    extra = dict(extra_meta or {})
+    report = {**extra.pop("report", {}), **speed_report(speed, rows)}
+    seconds = sum(drive_seconds(t[drive == dv]) for dv in range(int(drive.max()) + 1)) if n else 0.0
     meta = {"camera": intrinsics, "pose": "dead-reckoned from speed and curvature, each episode from (0, 0, 0)",
-            **(extra_meta or {})}
+            "split": {"block_s": block_s, "guard_s": guard_s, "val_fraction": float(d.val_fraction),
+                      "drives": int(drive.max()) + 1 if n else 0, "blocks": n_blocks, "seconds": seconds},
+            "report": report, **extra}
     return Recording(images=images, columns=columns, episodes=episodes, meta=meta, origin=origin)
 
 

@@ -14,7 +14,7 @@ from synbench.io import FRAME_COLUMNS
 
 LABELS = ("t", "curvature", "speed")            # must be finite on every frame
 EPISODE_COLUMNS = ("episode", "split", "n_frames", "season", "source")
-SPLITS = ("train", "val", "test")
+SPLITS = ("train", "val", "test", "guard")   # guard: frames kept between train and val blocks, used by neither
 SEASONS = ("summer", "winter", "other")
 
 

@@ -90,7 +90,7 @@ def _assemble(cfg: Any, csv: Path, names: list[str], rows, t, wheel_angle, speed
     for i, name in enumerate(names):
         sink.add(i, read_image(_resolve(csv.parent, name), f"{csv}: row {rows[i]}"), f"{csv}: row {rows[i]}")
     return make_recording(sink.images, t, kappa, speed, cfg, str(csv), sink.intrinsics(),
-                          {"layout": layout, "udacity_camera": camera})
+                          {"layout": layout, "udacity_camera": camera, "report": sink.report()}, rows)
 
 
 def _resolve(folder: Path, name: str) -> Path:

@@ -55,7 +55,7 @@ def read(cfg: Any) -> Recording:
         kappa = y / speed
     images = _frames(cfg, video, len(df))
     return make_recording(images.images, t, kappa, speed, cfg, str(video), images.intrinsics(),
-                          {"layout": "video+csv", "label": label})
+                          {"layout": "video+csv", "label": label}, rows)
 
 
 def _label(df, csv: Path, want: str) -> str:

@@ -57,7 +57,7 @@ def read(cfg: Any) -> Recording:
     intr = sink.intrinsics({k: intr_raw[k] for k in ("fx", "fy", "cx", "cy", "height_m", "pitch_rad")}
                            if intr_raw else None)
     return make_recording(sink.images, t[sel], kappa[sel], speed[sel], cfg, str(folder), intr,
-                          {"layout": "vista trace"})
+                          {"layout": "vista trace"}, rows[sel])
 
 
 def _series(path: Path, min_cols: int, col: int) -> tuple[np.ndarray, np.ndarray]:
