@@ -25,7 +25,7 @@ udacity:
   camera: center        # driving_log.csv / interpolated.csv camera: center | left | right
   log_steering_to_wheel_rad: 6.414   # driving_log steering in [-1, 1] x this = steering-wheel angle, rad (25 deg road wheel x 14.7)
   log_steering_sign: -1.0            # driving_log steering is + to the right; synbench curvature is + to the left
-  log_fps: 10.0                      # driving_log.csv has no timestamps: frame rate assumed, Hz
+  log_fps: 15.0                      # frame rate assumed when the image names carry no capture time, Hz (the simulator samples every 1/15 s)
   speed_to_mps: 0.44704              # driving_log speed unit (mph) -> m/s
   angle_sign: 1.0                    # interpolated.csv angle (steering wheel, rad) sign: + = left
 video:
