@@ -16,6 +16,7 @@ from omegaconf import DictConfig
 from synbench import console
 from synbench.data import gpl
 from synbench.data.augment import augment_episode
+from synbench.data.readers_common import curvature_range
 from synbench.data.recording import Recording
 from synbench.data.validate import validate_recording
 from synbench.errors import UserError
@@ -62,7 +63,7 @@ def run(cfg: DictConfig) -> dict:
         raise UserError("augment: nothing to write (augment.keep_original=false, no copies and no GPL snippets)")
     rec = _assemble(parts, meta, str(src))
     validate_recording(rec)
-    figure = _figure(cfg, name, images, snippets) if (a.figure and snippets) else None
+    figure = _figure(cfg, name, images, snippets, df["curvature"].to_numpy()) if (a.figure and snippets) else None
     with atomic_path(out) as tmp:
         tmp.mkdir()
         fmeta = {**provenance(cfg), **{k: v for k, v in meta.items() if k not in ("config", "config_hash")},
@@ -130,16 +131,19 @@ def _assemble(parts, meta, origin) -> Recording:
     return Recording(images, columns, pd.DataFrame(ep_rows), meta, origin=origin)
 
 
-def _figure(cfg, name: str, images, snippets) -> Path:
-    """results/figures/gpl_<name>.png: per snippet, the recorded frame and the recovery views over time."""
+def _figure(cfg, name: str, images, snippets, curvature) -> Path:
+    """results/figures/gpl_<name>.png: per snippet, the recorded frame and the recovery views over time;
+    below, every snippet's recovery command (1/km) against the recording's curvature range (p0.5..p99.5)."""
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
     chosen = snippets[: int(cfg.augment.figure_snippets)]
     cols = 5
-    fig, axes = plt.subplots(len(chosen), cols, figsize=(2.6 * cols, 1.25 * len(chosen) + 0.6), squeeze=False)
-    for row, (sn, views) in zip(axes, chosen):
+    fig = plt.figure(figsize=(2.6 * cols, 1.25 * len(chosen) + 2.4))
+    grid = fig.add_gridspec(len(chosen) + 1, cols, height_ratios=[1.0] * len(chosen) + [1.6])
+    for i, (sn, views) in enumerate(chosen):
+        row = [fig.add_subplot(grid[i, j]) for j in range(cols)]
         steps = np.linspace(0, len(views) - 1, cols - 1).round().astype(int)
         row[0].imshow(images[sn.start_row])
         row[0].set_title("recorded", fontsize=7)
@@ -149,6 +153,16 @@ def _figure(cfg, name: str, images, snippets) -> Path:
                          f"κ={sn.kappa[k] * 1000:+.1f}/km", fontsize=6)
         for ax in row:
             ax.axis("off")
+    ax = fig.add_subplot(grid[len(chosen), :])
+    lo, hi = curvature_range(curvature)
+    ax.axhspan(lo, hi, color="0.85", label=f"recording p0.5..p99.5 ({lo:+.0f}..{hi:+.0f} /km)")
+    for sn, _ in snippets:
+        ax.plot(sn.t, sn.kappa * 1000, lw=0.6, color="C0", alpha=0.5)
+    ax.plot([], [], color="C0", label=f"recovery commands ({len(snippets)} snippets)")
+    ax.set_xlabel("time in snippet, s", fontsize=7)
+    ax.set_ylabel("curvature, 1/km", fontsize=7)
+    ax.tick_params(labelsize=6)
+    ax.legend(fontsize=6, loc="best")
     fig.suptitle(f"GPL recovery snippets of {name}: recorded view, then the recovery controller's views", fontsize=8)
     fig.tight_layout()
     path = Path(cfg.paths.results) / "figures" / f"gpl_{name}.png"
