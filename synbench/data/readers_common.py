@@ -263,8 +263,8 @@ def drive_blocks(t: np.ndarray, drive: np.ndarray, block_s: float | None) -> np.
         if block_s is None or len(idx) < 2:
             nb, b = 1, np.zeros(len(idx), np.int64)
         else:
-            nb = max(1, int(np.floor(drive_seconds(rel) / block_s + 1e-9)))
-            b = np.minimum(np.floor(rel / block_s + 1e-9).astype(np.int64), nb - 1)
+            nb = max(1, int(np.floor(drive_seconds(rel) / block_s + 1e-6)))
+            b = np.minimum(np.floor(rel / block_s + 1e-6).astype(np.int64), nb - 1)
         block[idx] = first + b
         first += nb
     return block
