@@ -27,6 +27,16 @@ wiring:
       inter_fanout: 9
       recurrent_command: 21
       motor_fanin: 21
+platform:
+  name: car
+  lane_width_m: 4.0
+  camera_height_m: 1.4
+  camera_pitch_rad: 0.0524
+  wheelbase_m: 2.78
+  speed_mps: 10.0
+  gpl_lateral_max_m: 1.8
+  gpl_yaw_max_rad: 0.25
+  gpl_omega: 0.8
 data:
   name: null
   season: other
@@ -36,8 +46,11 @@ data:
   - 128
   interpolation: area
   val_fraction: 0.2
+  block_s: 30.0
+  guard_s: 2.0
   max_gap_s: 0.5
   max_frames: null
+  allow_gray: false
   vehicle:
     wheelbase_m: 2.78
     steering_ratio: 14.7
@@ -53,7 +66,7 @@ data:
     camera: center
     log_steering_to_wheel_rad: 6.414
     log_steering_sign: -1.0
-    log_fps: 10.0
+    log_fps: 15.0
     speed_to_mps: 0.44704
     angle_sign: 1.0
   video:
