@@ -1,6 +1,6 @@
 name: vista          # closed-loop backend: MIT VISTA 2 (optional extra `vista`; skips if not importable)
 traces: []           # VISTA trace folders (e.g. written by `synbench export-trace`)
-road_width: ${platform.lane_width_m}   # crash if |lateral offset| > road_width / 2, m (VISTA trace_config road_width)
+road_width: ${platform.lane_width_m}   # crash if |lateral offset| > road_width / 2, m (VISTA trace_config road_width; platform.lane_width_m)
 max_heading_rad: 0.3141592653589793  # crash if |heading error| > this, rad (pi/10)
 wheel_base: 2.78     # m, VISTA car config
 steering_ratio: 14.7 # VISTA car config
