@@ -1,8 +1,9 @@
 """ingest stage: a source (roadsim or a real recording) -> data/<name>/frames.parquet + episodes.parquet.
 
 The summary names what the recording holds that a user must know: the split (blocks, guard
-frames), the curvature range (p0.5 / p99.5, 1/km), grayscale frames converted (data.allow_gray)
-and frames with speed <= 0 (kept as recorded).
+frames), the curvature range (p0.5 / p99.5, 1/km), grayscale frames converted (data.allow_gray),
+frames a reader dropped by its documented rule (VISTA's speed and curvature limits) and frames
+with speed <= 0 (kept as recorded).
 """
 from __future__ import annotations
 
@@ -49,6 +50,10 @@ def run(cfg: DictConfig) -> dict:
         g = report["gray_converted"]
         console.out.print(f"  [yellow]{g['count']} grayscale frames converted to RGB[/] (data.allow_gray), first: "
                           + "; ".join(g["first"]))
+    if "dropped" in report:
+        r = report["dropped"]
+        console.out.print(f"  [yellow]{r['count']} frames dropped[/]: {r['why']}; first rows: "
+                          + ", ".join(map(str, r["first_rows"])))
     if "nonpositive_speed" in report:
         s = report["nonpositive_speed"]
         console.out.print(f"  [yellow]{s['count']} frames with speed <= 0[/] (kept as recorded), first rows: "

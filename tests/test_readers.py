@@ -113,6 +113,14 @@ def test_vista_drops_slow_frames_like_vista(tmp_path):
     assert "empty recording" in str(e.value)
 
 
+def test_vista_dropped_frames_are_counted_for_the_summary(tmp_path):
+    fx.vista_trace(tmp_path, n=8, kappa=0.3)       # curvature 0.3 (1 + 0.1 i) >= 1/3 from frame 2 on
+    rec = read("vista", tmp_path)
+    assert rec.images.shape[0] == 2
+    d = rec.meta["report"]["dropped"]
+    assert d["count"] == 6 and d["first_rows"] == [4, 5, 6, 7, 8] and "max_curvature" in d["why"]
+
+
 def test_ncp_h5_reader_and_lineage_crop(tmp_path):
     path = fx.ncp_h5(tmp_path / "a.h5", n=6)
     rec = read("ncp_h5", path)

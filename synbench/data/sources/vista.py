@@ -56,8 +56,12 @@ def read(cfg: Any) -> Recording:
                         f"{sink.raw_hw[1]}x{sink.raw_hw[0]}")
     intr = sink.intrinsics({k: intr_raw[k] for k in ("fx", "fy", "cx", "cy", "height_m", "pitch_rad")}
                            if intr_raw else None)
+    dropped = np.flatnonzero(~keep[:limit(len(t), cfg)])
+    report = {"dropped": {"count": int(dropped.size), "first_rows": [int(r) for r in rows[dropped[:5]]],
+                          "why": f"speed <= data.vista.min_speed_mps={v.min_speed_mps} m/s or |curvature| >= "
+                                 f"data.vista.max_curvature={v.max_curvature} 1/m (as VISTA)"}} if dropped.size else {}
     return make_recording(sink.images, t[sel], kappa[sel], speed[sel], cfg, str(folder), intr,
-                          {"layout": "vista trace"}, rows[sel])
+                          {"layout": "vista trace", "report": report}, rows[sel])
 
 
 def _series(path: Path, min_cols: int, col: int) -> tuple[np.ndarray, np.ndarray]:
