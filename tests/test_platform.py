@@ -24,7 +24,8 @@ def test_presets_feed_every_scale_key(preset, col):
         assert get(cfg, row[0]) == pytest.approx(row[col]), row[0]
     width = {"car": 4.0, "small_robot": 0.2}[preset]
     assert compose([f"platform={preset}", "sim=replay"]).sim.road_width == width
-    assert compose([f"platform={preset}", "sim=vista"]).sim.road_width == width
+    vista = compose([f"platform={preset}", "sim=vista"]).sim
+    assert vista.road_width == width and vista.wheel_base == get(cfg, "data.vehicle.wheelbase_m")
 
 
 def test_car_is_the_default_and_one_key_can_be_overridden():

@@ -7,7 +7,7 @@ interpolation: area     # resize filter: area | linear | cubic | nearest
 val_fraction: 0.2       # fraction of the blocks held out as split=val (0: hold none out, the recording is not refused)
 block_s: 30.0           # real recordings: each drive (a gap-free segment) is cut into blocks of this length, s, and whole blocks go to val; null = whole drives
 guard_s: 2.0            # training frames closer than this (s) to a val frame get split 'guard' (kept, used by neither); < block_s / 2
-max_gap_s: 0.5          # a timestamp gap longer than this (s) starts a new episode
+max_gap_s: 0.5          # a timestamp gap longer than this (s) starts a new drive (drives never share an episode)
 max_frames: null        # read at most this many frames (null = all), for quick looks at long recordings
 allow_gray: false       # a grayscale image in a recording is an error; true: convert it to RGB (channels repeated) and count it in the ingest summary
 vehicle:

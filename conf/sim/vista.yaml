@@ -2,7 +2,7 @@ name: vista          # closed-loop backend: MIT VISTA 2 (optional extra `vista`;
 traces: []           # VISTA trace folders (e.g. written by `synbench export-trace`)
 road_width: ${platform.lane_width_m}   # crash if |lateral offset| > road_width / 2, m (VISTA trace_config road_width; platform.lane_width_m)
 max_heading_rad: 0.3141592653589793  # crash if |heading error| > this, rad (pi/10)
-wheel_base: 2.78     # m, VISTA car config
+wheel_base: ${platform.wheelbase_m}   # m, VISTA car config (platform.wheelbase_m)
 steering_ratio: 14.7 # VISTA car config
 car_length: 5.0      # m
 car_width: 2.0       # m
