@@ -166,7 +166,8 @@ def segments_of(df, n_frames: int, season: str):
 
 def _only_split(df, frames_path, split: str):
     """Rows of the episodes that episodes.parquet (beside frames.parquet) puts in ``split``;
-    ``held_out``: the test episodes if the recording has any, else the val ones (never training episodes)."""
+    ``held_out``: the test episodes if the recording has any, else the val ones (never training or guard
+    episodes: a real recording's val blocks, data.block_s)."""
     from pathlib import Path
 
     from synbench.io import read_parquet
