@@ -1,7 +1,7 @@
 # Platform scale: a passenger car (the defaults every car recording and roadsim's car use).
 # The keys below feed data.camera, data.vehicle, data.ncp_h5, augment.gpl and sim (replay, vista);
 # choose a preset with platform=car | small_robot, or override one key (platform.lane_width_m=3.5).
-name: car
+name: car                  # this preset's name (platform=car)
 lane_width_m: 4.0          # drivable width around the recorded path, m: replay/VISTA crash at |offset| > half of it (VISTA road_width)
 camera_height_m: 1.4       # camera height above the road, m (data.camera.height_m)
 camera_pitch_rad: 0.0524   # camera pitch, rad, + = looking down (3 degrees) (data.camera.pitch_rad)

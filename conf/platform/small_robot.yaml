@@ -1,7 +1,7 @@
 # Platform scale: a small lane-following robot (Duckiebot-sized: lane ~0.2 m, camera ~0.1 m up, ~0.5 m/s).
 # Every length is the car's x 0.05 (lane 4.0 -> 0.2 m) and the speed is the car's x 0.05 (10 -> 0.5 m/s),
 # so times, angles and omega stay the car's and curvatures are the car's x 20 (docs/decisions.md D28).
-name: small_robot
+name: small_robot          # this preset's name (platform=small_robot)
 lane_width_m: 0.2          # drivable width around the recorded path, m: replay/VISTA crash at |offset| > half of it
 camera_height_m: 0.1       # camera height above the floor, m
 camera_pitch_rad: 0.2618   # camera pitch, rad, + = looking down (15 degrees: a low camera must look down to see the lane)
