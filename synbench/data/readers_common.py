@@ -257,7 +257,7 @@ def drive_blocks(t: np.ndarray, drive: np.ndarray, block_s: float | None) -> np.
     than block_s is one block). block_s None: one block per drive. t (N,) s; drive (N,) ids."""
     block = np.zeros(len(t), np.int64)
     first = 0
-    for dv in range(int(drive.max()) + 1 if len(t) else 0):
+    for dv in range(int(drive.max()) + 1):
         idx = np.flatnonzero(drive == dv)
         rel = t[idx] - t[idx[0]]
         if block_s is None or len(idx) < 2:
@@ -323,22 +323,24 @@ def make_recording(images: np.ndarray, t: np.ndarray, curvature: np.ndarray, spe
     the source's row of each frame for messages (default: the frame index).
     """
     n = len(t)
+    if n == 0:
+        raise UserError(f"{origin}: empty recording (no frames)")
     d = cfg.data
     t = np.asarray(t, np.float64)
     rows = np.arange(n) if rows is None else np.asarray(rows)
     block_s, guard_s = block_config(d)
     drive = segments(t, float(d.max_gap_s))
     block = drive_blocks(t, drive, block_s)
-    n_blocks = int(block.max()) + 1 if n else 0
+    n_blocks = int(block.max()) + 1
     split = frame_splits(t, drive, block, assign_splits(n_blocks, float(d.val_fraction), int(cfg.seed)), guard_s)
-    change = np.r_[True, (drive[1:] != drive[:-1]) | (split[1:] != split[:-1])] if n else np.zeros(0, bool)
+    change = np.r_[True, (drive[1:] != drive[:-1]) | (split[1:] != split[:-1])]
     ep = (np.cumsum(change) - 1).astype(np.int32)
     kappa = np.asarray(curvature, np.float64)
     speed = np.asarray(speed, np.float64)
     frame = np.zeros(n, np.int32)
     t_rel = np.zeros(n, np.float64)
     ep_rows = []
-    for e in range(int(ep.max()) + 1 if n else 0):
+    for e in range(int(ep.max()) + 1):
         idx = np.flatnonzero(ep == e)
         frame[idx] = np.arange(len(idx))
         t_rel[idx] = t[idx] - t[idx[0]]
@@ -355,10 +357,10 @@ def make_recording(images: np.ndarray, t: np.ndarray, curvature: np.ndarray, spe
                                               "length_m", "drive", "drive_t_s"])
     extra = dict(extra_meta or {})
     report = {**extra.pop("report", {}), **speed_report(speed, rows)}
-    seconds = sum(drive_seconds(t[drive == dv]) for dv in range(int(drive.max()) + 1)) if n else 0.0
+    seconds = sum(drive_seconds(t[drive == dv]) for dv in range(int(drive.max()) + 1))
     meta = {"camera": intrinsics, "pose": "dead-reckoned from speed and curvature, each episode from (0, 0, 0)",
             "split": {"block_s": block_s, "guard_s": guard_s, "val_fraction": float(d.val_fraction),
-                      "drives": int(drive.max()) + 1 if n else 0, "blocks": n_blocks, "seconds": seconds},
+                      "drives": int(drive.max()) + 1, "blocks": n_blocks, "seconds": seconds},
             "report": report, **extra}
     return Recording(images=images, columns=columns, episodes=episodes, meta=meta, origin=origin)
 
