@@ -138,3 +138,33 @@ def _road_pose(road, s):
             xy, psi = out[0], out[1]
             return float(xy[0]), float(xy[1]), float(psi)
     raise AttributeError("roadsim Road exposes neither pose(s) nor at(s)")
+
+
+def roadsim_driving_log(folder: Path, frames: int = 400, *overrides: str) -> Path:
+    """One continuous roadsim drive (the expert on one smoke-scale road, 32x80 px, 0.1 s apart)
+    written as the Udacity simulator writes it: IMG/center_<stamp>.jpg and a headerless
+    driving_log.csv whose steering is the road-wheel angle / 25 deg (+ = right) and speed in mph.
+    Returns the folder; the exact recording (curvature 1/m, speed m/s) is in ``folder/truth.npz``."""
+    import math
+    from datetime import datetime, timedelta
+
+    from synbench.config import compose
+    from synbench.data.sources import get_reader
+
+    cfg = compose(["experiment=smoke", "roadsim.dataset.train_episodes=1", "roadsim.dataset.val_episodes=0",
+                   f"roadsim.dataset.frames={frames}", "roadsim.road.length_m=1200", *overrides])
+    rec = get_reader("sim")(cfg)
+    kappa, speed, t = (np.asarray(rec.columns[k], np.float64) for k in ("curvature", "speed", "t"))
+    L, S = float(cfg.data.vehicle.wheelbase_m), float(cfg.data.vehicle.steering_ratio)
+    steering = -S * np.arctan(L * kappa) / (math.radians(25) * S)       # road-wheel angle / 25 deg, + = right
+    t0 = datetime(2016, 12, 1, 13, 30, 48)
+    lines = []
+    for i in range(frames):
+        stamp = (t0 + timedelta(milliseconds=round(1000 * t[i]))).strftime("%Y_%m_%d_%H_%M_%S_%f")[:-3]
+        rel = f"IMG/center_{stamp}.jpg"
+        save_jpeg(folder / rel, rec.images[i])
+        name = f"C:\\Users\\me\\lap\\{rel.replace('/', chr(92))}"
+        lines.append(f"{name},{name},{name},{steering[i]:.8f},0.3,0,{speed[i] / 0.44704:.6f}")
+    (folder / "driving_log.csv").write_text("\n".join(lines) + "\n")
+    np.savez(folder / "truth.npz", curvature=kappa, speed=speed, t=t)
+    return folder
