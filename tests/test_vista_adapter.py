@@ -75,8 +75,8 @@ FAKE_VISTA = types.SimpleNamespace(World=FakeWorld)
 
 
 def sim_cfg(**kw):
-    base = OmegaConf.load(__import__("synbench.config", fromlist=["CONF_DIR"]).CONF_DIR / "sim" / "vista.yaml")
-    return OmegaConf.merge(base, kw)
+    """conf/sim/vista.yaml as composed (its road_width and wheel_base come from the platform preset)."""
+    return OmegaConf.merge(OmegaConf.to_container(compose(["sim=vista"]).sim, resolve=True), kw)
 
 
 class ConstPolicy:
