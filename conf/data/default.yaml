@@ -4,11 +4,14 @@ season: other           # season label written for real recordings: summer | win
 crop: null              # [x0, y0, x1, y1] box in raw pixels (x1, y1 exclusive) cut before resizing; null = whole frame
 size: ["${roadsim.camera.height}", "${roadsim.camera.width}"]   # [H, W] after crop+resize: the head's input, by default roadsim's camera (so sim-trained policies fit); null = keep the crop size
 interpolation: area     # resize filter: area | linear | cubic | nearest
-val_fraction: 0.2       # fraction of episodes (whole segments) held out as split=val
-max_gap_s: 0.5          # a timestamp gap longer than this (s) starts a new episode
+val_fraction: 0.2       # fraction of the blocks held out as split=val (0: hold none out, the recording is not refused)
+block_s: 30.0           # real recordings: each drive (a gap-free segment) is cut into blocks of this length, s, and whole blocks go to val; null = whole drives
+guard_s: 2.0            # training frames closer than this (s) to a val frame get split 'guard' (kept, used by neither); < block_s / 2
+max_gap_s: 0.5          # a timestamp gap longer than this (s) starts a new drive (drives never share an episode)
 max_frames: null        # read at most this many frames (null = all), for quick looks at long recordings
+allow_gray: false       # a grayscale image in a recording is an error; true: convert it to RGB (channels repeated) and count it in the ingest summary
 vehicle:
-  wheelbase_m: 2.78     # L_v in alpha = S_v*arctan(L_v*kappa) (VISTA default), m
+  wheelbase_m: ${platform.wheelbase_m}   # L_v in alpha = S_v*arctan(L_v*kappa), m (from the platform preset)
   steering_ratio: 14.7  # S_v: steering-wheel angle / road-wheel angle (VISTA default)
 camera:                 # intrinsics of the RAW frames (before crop/resize); used for view synthesis
   fx: null              # focal length x, px (null: from hfov_deg)
@@ -16,13 +19,13 @@ camera:                 # intrinsics of the RAW frames (before crop/resize); use
   cx: null              # principal point x, px, pixel-centre convention (null: image centre)
   cy: null              # principal point y, px (null: image centre)
   hfov_deg: 60.0        # horizontal field of view used when fx is null, degrees
-  height_m: 1.4         # camera height above the road, m
-  pitch_rad: 0.0524     # camera pitch, rad, + = looking down (3 degrees)
+  height_m: ${platform.camera_height_m}   # camera height above the road, m (from the platform preset)
+  pitch_rad: ${platform.camera_pitch_rad}   # camera pitch, rad, + = looking down (from the platform preset)
 udacity:
   camera: center        # driving_log.csv / interpolated.csv camera: center | left | right
   log_steering_to_wheel_rad: 6.414   # driving_log steering in [-1, 1] x this = steering-wheel angle, rad (25 deg road wheel x 14.7)
   log_steering_sign: -1.0            # driving_log steering is + to the right; synbench curvature is + to the left
-  log_fps: 10.0                      # driving_log.csv has no timestamps: frame rate assumed, Hz
+  log_fps: 15.0                      # frame rate assumed when the image names carry no capture time, Hz (the simulator samples every 1/15 s)
   speed_to_mps: 0.44704              # driving_log speed unit (mph) -> m/s
   angle_sign: 1.0                    # interpolated.csv angle (steering wheel, rad) sign: + = left
 video:
@@ -42,4 +45,4 @@ ncp_h5:
   time_key: timestamp        # h5 dataset of timestamps, s
   label_key: inverse_r       # h5 dataset of curvature, 1/m
   speed_key: null            # h5 dataset of speed, m/s (null: use speed_mps)
-  speed_mps: 10.0            # speed when the h5 has none, m/s
+  speed_mps: ${platform.speed_mps}   # speed when the h5 has none, m/s (from the platform preset)
