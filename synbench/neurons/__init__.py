@@ -4,7 +4,11 @@
     net = build_network(cfg.model, cfg.wiring, size=19, sensory_size=64, output_size=1, seed=0)
     y, x, state = net(u)          # u (B, T, 64) -> y (B, T, 1), x (B, T, 19), state (B, 19)
     net.counts()                  # Table I: neurons, synapses, params (+ input/output map params)
+
+CELLS is complete once this package is imported: the cell modules, cells (the synapse models) and
+baselines (cfc, lstm, built on cells.Cell), register their classes when imported here.
 """
+from synbench.neurons import baselines  # noqa: F401  (registers cfc, lstm)
 from synbench.neurons.cells import CELLS
 from synbench.neurons.network import Network, build_network
 from synbench.neurons.solvers import SOLVERS

@@ -324,6 +324,3 @@ class SLTC(Saturated):
         s = _sig_act(x, self.mu, self.sigma)
         return (s * self._eff["w"]).sum(1) + pre_t[0], (s * self._eff["h"]).sum(1) + pre_t[1], self.vleak
 
-
-# the baselines (cfc, lstm) register themselves in CELLS on import
-from synbench.neurons import baselines  # noqa: E402,F401
