@@ -5,8 +5,9 @@ import pytest
 from omegaconf import OmegaConf
 
 from synbench.config import compose
-from synbench.data.gpl import drive_snippet, plan_snippets, recovery_command
+from synbench.data.gpl import drive_snippet, plan_snippets
 from synbench.io import read_frames, read_parquet
+from synbench.roadsim.expert import expert_command
 from tests import fixtures_recordings as fx
 
 GCFG = OmegaConf.create({"snippet_len": 32, "ratio": 1.0, "lateral_max_m": 1.0, "yaw_max_rad": 0.12,
@@ -40,7 +41,7 @@ def test_labels_are_the_controller_command():
     expect = 0.004 - (0.8 / v) ** 2 * sn.d - (2 * 0.9 * 0.8 / v) * sn.e
     np.testing.assert_allclose(sn.kappa, expect, rtol=1e-12)
     assert sn.d[0] == pytest.approx(0.6) and sn.e[0] == pytest.approx(-0.05)
-    assert recovery_command(0.0, 10.0, 1.0, 0.0, 1.0, 0.5) == pytest.approx(-0.01)
+    assert expert_command(0.0, 1.0, 0.0, 10.0, 1.0, 0.5) == pytest.approx(-0.01)
 
 
 def test_plan_is_seeded_and_sized():

@@ -10,8 +10,9 @@ import pytest
 from synbench.config import compose
 from synbench.errors import UserError
 from synbench.io import write_frames
+from synbench.roadsim.vehicle import arc_step, wrap_angle
 from synbench.sim.closedloop import drive, episode_rows
-from synbench.sim.replay import ReplayWorld, arc_step, load_recording, segments_of, wrap
+from synbench.sim.replay import ReplayWorld, load_recording, segments_of
 
 H, W, V, DT = 12, 20, 8.0, 0.1
 INTR = {"fx": 15.0, "fy": 15.0, "cx": 9.5, "cy": 5.5, "height_m": 1.2, "pitch_rad": 0.05}
@@ -54,7 +55,7 @@ def test_arc_step_is_exact_and_wrap():
     x, y, th = arc_step(np.zeros(2), np.zeros(2), np.zeros(2), np.array([0.1, 0.0]), 5.0)
     assert (x[0], y[0], th[0]) == pytest.approx((10 * math.sin(0.5), 10 * (1 - math.cos(0.5)), 0.5))
     assert (x[1], y[1], th[1]) == pytest.approx((5.0, 0.0, 0.0))
-    assert wrap(3 * math.pi / 2) == pytest.approx(-math.pi / 2)
+    assert wrap_angle(3 * math.pi / 2) == pytest.approx(-math.pi / 2)
 
 
 def test_constant_curvature_crashes_by_the_heading_rule_at_the_analytic_step():

@@ -113,6 +113,15 @@ def test_arc_step_follows_the_exact_circle():
     assert x[0] == pytest.approx(np.sin(k * 30) / k) and y[0] == pytest.approx((1 - np.cos(k * 30)) / k)
 
 
+def test_arc_step_gives_scalars_the_floats_of_arrays():
+    """data.gpl drives one car with Python floats, roadsim and sim.replay batches of arrays: one function, same floats."""
+    x, y, yaw, kappa = np.random.default_rng(0).uniform(-1, 1, (4, 200)) * [[500], [500], [10], [0.05]]
+    dist = np.full(200, 1.3)
+    batch = arc_step(x, y, yaw, kappa, dist)
+    one = np.array([arc_step(*map(float, row)) for row in zip(x, y, yaw, kappa, dist)]).T
+    np.testing.assert_array_equal(one, np.array(batch))
+
+
 def test_steering_lag_is_exact_first_order_and_alpha_formula():
     d = np.zeros(1)
     target = np.arctan(2.78 * 0.01)

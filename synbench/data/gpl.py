@@ -2,8 +2,8 @@
 
 A snippet starts at a recorded frame j0 with the car displaced by (lateral d0, yaw e0) from the
 recorded pose (the reference path is the recorded trajectory, as in VISTA). A privileged
-recovery controller — curvature feed-forward plus lateral/heading feedback, the form of roadsim's
-expert —
+recovery controller — roadsim's expert law (synbench.roadsim.expert.expert_command) without its
+noise, wander and preview: curvature feed-forward plus lateral/heading feedback —
 
     kappa = kappa_ref - (omega / v)^2 d - (2 zeta omega / v) e
 
@@ -20,27 +20,13 @@ from typing import Any, Callable
 
 import numpy as np
 
+from synbench.roadsim.expert import expert_command
+from synbench.roadsim.vehicle import arc_step, wrap_angle
+
 #: views(ref_rows (L,), lateral (L,), yaw (L,), x (L,), y (L,), heading (L,), episode row) -> uint8 (L, H, W, 3)
 ViewFn = Callable[..., np.ndarray]
-
-
-def wrap(a):
-    """Angle(s) to (-pi, pi]."""
-    return np.pi - np.mod(np.pi - np.asarray(a, dtype=np.float64), 2 * np.pi)
-
-
-def arc_step(x, y, yaw, kappa, d):
-    """Pose after driving arc length d (m) at constant curvature kappa (1/m)."""
-    if abs(kappa * d) < 1e-9:
-        return x + d * np.cos(yaw + kappa * d / 2), y + d * np.sin(yaw + kappa * d / 2), yaw + kappa * d
-    th = yaw + kappa * d
-    return x + (np.sin(th) - np.sin(yaw)) / kappa, y - (np.cos(th) - np.cos(yaw)) / kappa, th
-
-
-def recovery_command(kappa_ref: float, speed: float, d: float, e: float, omega: float, zeta: float) -> float:
-    """The recovery controller's curvature command, 1/m (d m + = left, e rad + = left)."""
-    v = max(float(speed), 0.5)          # gains grow as 1/v: keep them finite when nearly stopped
-    return float(kappa_ref - (omega / v) ** 2 * d - (2 * zeta * omega / v) * e)
+#: the recovery controller's speed floor, m/s: its gains grow as 1/v, kept finite when nearly stopped
+MIN_SPEED = 0.5
 
 
 @dataclass
@@ -78,9 +64,9 @@ def drive_snippet(ref: dict, rows: np.ndarray, start: int, lateral0: float, yaw0
         r = rows[k]
         dx, dy = X - ref["x"][r], Y - ref["y"][r]
         d = -np.sin(ref["yaw"][r]) * dx + np.cos(ref["yaw"][r]) * dy
-        e = float(wrap(H - ref["yaw"][r]))
+        e = float(wrap_angle(H - ref["yaw"][r]))
         v = float(ref["speed"][r])
-        kappa = recovery_command(float(ref["curvature"][r]), v, d, e, omega, zeta)
+        kappa = float(expert_command(float(ref["curvature"][r]), d, e, max(v, MIN_SPEED), omega, zeta))
         for n, val in zip(out, (r, d, e, X, Y, H, kappa, v, t)):
             out[n].append(val)
         if k + 1 >= len(rows):

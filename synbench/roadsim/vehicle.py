@@ -1,6 +1,7 @@
 """Kinematic bicycle driven by a curvature command, with first-order steering lag, and the crash rule.
 
-All functions work on (N,) arrays, one entry per car.
+All functions work on (N,) arrays, one entry per car; arc_step and wrap_angle also on scalars (same floats).
+These are the only copies: sim.replay and data.gpl drive their cars with arc_step and wrap_angle too.
 """
 from __future__ import annotations
 
@@ -17,9 +18,11 @@ def steer_step(delta: np.ndarray, kappa_cmd: np.ndarray, dt: float, wheelbase: f
 
 
 def arc_step(x: np.ndarray, y: np.ndarray, yaw: np.ndarray, kappa: np.ndarray, dist: np.ndarray):
-    """Move along a circular arc of curvature kappa (1/m) for ``dist`` m: exact, any kappa (incl. 0).
+    """Pose (x m, y m, yaw rad) after ``dist`` m along a circular arc of curvature kappa (1/m): exact, any
+    kappa (incl. 0). Arrays (N,) or scalars, broadcast; a scalar gives the same float as a 1-element array.
 
-    Uses sin(k l)/k and (1 - cos(k l))/k written with the half-angle so kappa -> 0 is smooth.
+    Uses sin(k l)/k and (1 - cos(k l))/k written with the half-angle so kappa -> 0 is smooth (the
+    difference form (sin(yaw + k l) - sin(yaw)) / k loses digits as k -> 0: up to 5e-10 m at 500 m).
     """
     dpsi = kappa * dist
     half = dpsi / 2
@@ -41,5 +44,7 @@ def crashed(lateral_offset: np.ndarray, heading_error: np.ndarray, road_width: f
 
 
 def wrap_angle(a: np.ndarray) -> np.ndarray:
-    """Angle wrapped into [-pi, pi)."""
+    """Angle(s) (rad) wrapped into [-pi, pi): +pi maps to -pi. For |a| < 4 - pi = 0.858 rad (every
+    heading error before a crash) it gives the same float as the (-pi, pi] form pi - ((pi - a) mod 2 pi);
+    beyond, the two may differ in the last bit of |a| + pi, and at exactly +-pi by 2 pi."""
     return (np.asarray(a) + np.pi) % (2 * np.pi) - np.pi

@@ -16,26 +16,11 @@ import numpy as np
 
 from synbench.errors import UserError
 from synbench.io import read_frames
+from synbench.roadsim.vehicle import arc_step, wrap_angle
 from synbench.sim.worlds import WorldSpec, episode_steps, spawn_offsets
 
 POSE = ("x", "y", "yaw", "speed", "curvature", "t")
 INTRINSICS = ("fx", "fy", "cx", "cy", "height_m", "pitch_rad")
-
-
-def wrap(a):
-    """Angle(s) to (-pi, pi]."""
-    return np.pi - np.mod(np.pi - np.asarray(a, dtype=np.float64), 2 * np.pi)
-
-
-def arc_step(x, y, yaw, kappa, d):
-    """Exact pose after driving arc length d (m) at constant curvature kappa (1/m); arrays (N,)."""
-    th = yaw + kappa * d
-    small = np.abs(kappa) < 1e-9
-    k = np.where(small, 1.0, kappa)
-    # the straight-line limit of the arc formula, used where kappa ~ 0 to avoid 0/0
-    nx = np.where(small, x + d * np.cos(yaw + kappa * d / 2), x + (np.sin(th) - np.sin(yaw)) / k)
-    ny = np.where(small, y + d * np.sin(yaw + kappa * d / 2), y - (np.cos(th) - np.cos(yaw)) / k)
-    return nx, ny, th
 
 
 class ReplayWorld:
@@ -73,7 +58,7 @@ class ReplayWorld:
         k = self.k
         dx, dy = self.x - r["x"][k], self.y - r["y"][k]
         self.lat = -np.sin(r["yaw"][k]) * dx + np.cos(r["yaw"][k]) * dy       # + = left of the path
-        self.head = wrap(self.yaw - r["yaw"][k])
+        self.head = wrap_angle(self.yaw - r["yaw"][k])
         self.crashed |= (np.abs(self.lat) > self.half_width) | (np.abs(self.head) > self.max_heading)
 
     def observe(self) -> np.ndarray:
