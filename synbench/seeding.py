@@ -1,4 +1,4 @@
-"""The one place that seeds every random generator and sets CPU threads."""
+"""The one place that seeds every random generator and sets CPU threads, and the per-episode spawn offsets."""
 from __future__ import annotations
 
 import os
@@ -14,6 +14,24 @@ def seed_everything(seed: int) -> np.random.Generator:
     np.random.seed(seed % 2**32)
     torch.manual_seed(seed)
     return np.random.default_rng(seed)
+
+
+#: salts of the two spawn-offset streams: closed-loop episodes (sim.worlds, replay, vista) and the
+#: recorded episodes of source=sim (data.sources.sim), so the two never share spawns
+SPAWN_CLOSED_LOOP, SPAWN_RECORDING = 0x5BA4, 0x59A
+
+
+def spawn_offsets(seed: int, episodes, lateral_m: float, yaw_rad: float,
+                  salt: int = SPAWN_CLOSED_LOOP) -> tuple[np.ndarray, np.ndarray]:
+    """Per-episode spawn offsets (lateral m (E,), yaw rad (E,)), uniform in +-(lateral_m, yaw_rad).
+
+    episodes: a count E (episodes 0..E-1) or (E,) episode ids. Episode e draws from
+    SeedSequence([seed, e, salt]) only, so its spawn is the same in every noise group, batch and season.
+    """
+    ids = range(episodes) if isinstance(episodes, (int, np.integer)) else episodes
+    u = np.array([np.random.default_rng(np.random.SeedSequence([int(seed), int(e), int(salt)])).uniform(-1, 1, 2)
+                  for e in ids]).reshape(-1, 2)
+    return u[:, 0] * lateral_m, u[:, 1] * yaw_rad
 
 
 def set_threads(threads: int) -> None:

@@ -16,7 +16,8 @@ import torch
 from synbench.config import compose
 from synbench.errors import UserError
 from synbench.sim.closedloop import drive, episode_rows
-from synbench.sim.worlds import WORLDS, WorldSpec
+from synbench.sim.spec import WorldSpec
+from synbench.sim.worlds import WORLDS
 
 V, DT = 10.0, 0.1
 

@@ -17,7 +17,8 @@ import numpy as np
 from synbench.errors import UserError
 from synbench.io import read_frames
 from synbench.roadsim.vehicle import arc_step, wrap_angle
-from synbench.sim.worlds import WorldSpec, episode_steps, spawn_offsets
+from synbench.seeding import spawn_offsets
+from synbench.sim.spec import WorldSpec, episode_steps
 
 POSE = ("x", "y", "yaw", "speed", "curvature", "t")
 INTRINSICS = ("fx", "fy", "cx", "cy", "height_m", "pitch_rad")

@@ -23,7 +23,8 @@ import numpy as np
 
 from synbench.data.vista_trace import read_params
 from synbench.errors import UserError
-from synbench.sim.worlds import WorldSpec, episode_steps, spawn_offsets
+from synbench.seeding import spawn_offsets
+from synbench.sim.spec import WorldSpec, episode_steps
 
 
 def numpy_shims() -> None:

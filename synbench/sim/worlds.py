@@ -1,47 +1,22 @@
 """Closed-loop backends (``sim=roadsim|replay|vista``): each yields one batched world per season.
 
-A backend is ``fn(cfg, input_size, noise_levels) -> iterator of WorldSpec``; the world inside holds
-len(noise_levels) x episodes cars (see synbench.sim.closedloop) whose spawns repeat per noise group.
+A backend is ``fn(cfg, input_size, noise_levels) -> iterator of WorldSpec`` (synbench.sim.spec); the
+world inside holds len(noise_levels) x episodes cars (see synbench.sim.closedloop) whose spawns
+(synbench.seeding.spawn_offsets) repeat per noise group. This module is the name -> backend table:
+it imports the backends, none of which imports it.
 """
 from __future__ import annotations
-
-from dataclasses import dataclass, field
-from typing import Any
 
 import numpy as np
 
 from synbench.errors import UserError
 from synbench.registry import Registry
+from synbench.seeding import spawn_offsets
+from synbench.sim.replay import replay_contract, replay_worlds
+from synbench.sim.spec import WorldSpec, episode_steps
+from synbench.sim.vista_adapter import vista_worlds
 
 WORLDS: Registry = Registry("sim")
-
-
-@dataclass
-class WorldSpec:
-    """A world of len(noise_levels) * episodes cars for one season; steps of dt s, at most ``steps``."""
-    season: str
-    world: Any
-    episodes: int
-    steps: int
-    dt: float
-    meta: dict = field(default_factory=dict)
-
-
-def episode_steps(sim_cfg, dt: float) -> int:
-    """simulate.steps if set, else round(simulate.seconds / dt) (at least 1)."""
-    if sim_cfg.get("steps"):
-        return int(sim_cfg.steps)
-    return max(1, int(round(float(sim_cfg.seconds) / dt)))
-
-
-def spawn_offsets(seed: int, episodes: int, lateral_m: float, yaw_rad: float) -> tuple[np.ndarray, np.ndarray]:
-    """Per-episode spawn offsets (lateral m, yaw rad), uniform in +-limit, from (seed, episode) only,
-    so an episode's spawn is the same in every noise group, batch size and season."""
-    lat, yaw = np.zeros(episodes), np.zeros(episodes)
-    for e in range(episodes):
-        r = np.random.default_rng(np.random.SeedSequence([int(seed), int(e), 0x5BA4]))
-        lat[e], yaw[e] = r.uniform(-1, 1, 2) * (lateral_m, yaw_rad)
-    return lat, yaw
 
 
 def world_contract(cfg) -> dict:
@@ -51,7 +26,6 @@ def world_contract(cfg) -> dict:
         from synbench.contract import contract_of_roadsim
         return contract_of_roadsim(cfg)
     if name == "replay":
-        from synbench.sim.replay import replay_contract
         return replay_contract(cfg)
     if name == "vista" and cfg.sim.get("camera_size"):   # the adapter resizes VISTA's frames to the policy's size
         return {"image_size": [int(v) for v in cfg.sim.camera_size], "adapts": ["image_size"]}
@@ -82,13 +56,5 @@ def roadsim_worlds(cfg, input_size, noise_levels):
         yield WorldSpec(str(season), fleet, e, episode_steps(sc, dt), dt, {"roads": "test"})
 
 
-@WORLDS.register("replay")
-def replay_worlds(cfg, input_size, noise_levels):
-    from synbench.sim.replay import replay_worlds as _replay
-    yield from _replay(cfg, input_size, noise_levels)
-
-
-@WORLDS.register("vista")
-def vista_worlds(cfg, input_size, noise_levels):
-    from synbench.sim.vista_adapter import vista_worlds as _vista
-    yield from _vista(cfg, input_size, noise_levels)
+WORLDS.register("replay")(replay_worlds)
+WORLDS.register("vista")(vista_worlds)

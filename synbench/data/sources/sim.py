@@ -17,6 +17,7 @@ from omegaconf import OmegaConf
 from synbench.data.recording import Recording
 from synbench.errors import UserError
 from synbench.roadsim import SEASONS, Camera, Fleet, make_roads
+from synbench.seeding import SPAWN_RECORDING, spawn_offsets
 
 SEASON_CODE = {"summer": 1, "winter": 2}
 
@@ -55,7 +56,8 @@ def read(cfg) -> Recording:
             roads = make_roads(rc, split, n, rseed)
             local = local0 + np.arange(n)                     # names the episodes' random streams
             fleet = Fleet(roads, cam, rc, season, rseed, episodes=local)
-            lat, yaw = spawn_jitter(rseed, local, float(dset.lateral_jitter_m), float(dset.yaw_jitter_rad))
+            lat, yaw = spawn_offsets(rseed, local, float(dset.lateral_jitter_m), float(dset.yaw_jitter_rad),
+                                     SPAWN_RECORDING)
             fleet.reset(lateral=lat, yaw=yaw)
             rows = (ep0 + np.arange(n))[:, None] * frames + np.arange(frames)[None, :]   # (n, frames)
             for f in range(frames):
@@ -84,10 +86,3 @@ def read(cfg) -> Recording:
             "roads": "make_roads(roadsim, split, 1, road_seed, start=road_id) rebuilds an episode's road",
             "roadsim": OmegaConf.to_container(rc, resolve=True) if not isinstance(rc, dict) else dict(rc)}
     return Recording(images, cols, pd.DataFrame(episodes), meta, origin=f"roadsim(seed={int(cfg.seed)})")
-
-
-def spawn_jitter(seed: int, episodes: np.ndarray, lateral_m: float, yaw_rad: float) -> tuple[np.ndarray, np.ndarray]:
-    """Per-episode spawn offsets, uniform in +-(lateral_m, yaw_rad), from (seed, episode) only."""
-    u = np.array([np.random.default_rng(np.random.SeedSequence([int(seed), int(e), 0x59A])).uniform(-1, 1, 2)
-                  for e in episodes]).reshape(-1, 2)
-    return u[:, 0] * lateral_m, u[:, 1] * yaw_rad
