@@ -22,7 +22,8 @@ from synbench.metrics.stats import CRASH_TESTS
 from synbench.report import figures as figs
 from synbench.report import tables as T
 from synbench.report.claims import describe_test, evaluate_claims
-from synbench.report.collect import built_counts, label, load_experiment, load_references, networks_of
+from synbench.networks import label, network_id, networks_of
+from synbench.report.collect import built_counts, load_experiment, load_references
 from synbench.report.html import to_html, to_markdown
 
 ARTIFACTS = ("counts", "history", "evaluate", "episodes", "ssim")
@@ -65,9 +66,9 @@ def run(cfg: DictConfig) -> dict:
     data = load_experiment(cfg)
     seasons, levels = T.conditions_of(data)
     seasons = seasons or ["summer", "winter"]
-    built = {f"{n['model']}-{n['wiring']}{n['size']}": None for n in networks_of(cfg)}
+    built = {network_id(**n): None for n in networks_of(cfg)}
     for n in networks_of(cfg):
-        net = f"{n['model']}-{n['wiring']}{n['size']}"
+        net = network_id(**n)
         if not any(r.counts for r in data[net]):
             built[net] = built_counts(n["model"], n["wiring"], n["size"])
 

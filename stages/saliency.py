@@ -26,6 +26,7 @@ from synbench.contract import check_world, contract_of_data, contract_of_roadsim
 from synbench.errors import UserError
 from synbench.io import atomic_path, provenance, read_frames, read_parquet, refuse_overwrite, write_parquet
 from synbench.metrics.saliency import SaliencyRun
+from synbench.networks import label, network_id
 from synbench.paths import checkpoint_path, dataset_dir, run_dir
 from synbench.perception.head import frames_to_tensor
 from synbench.perception.noise import add_noise, episode_generator, noise_std
@@ -36,15 +37,6 @@ from synbench.seeding import resolve_device, seed_everything
 
 #: name -> fn(cfg, season, n, input_size) -> (frames uint8 (n, H, W, 3), info DataFrame with origin, curvature)
 FRAME_SOURCES: Registry = Registry("saliency.source")
-MODEL_LABELS = {"ltc": "LTC", "ctrnn": "CT-RNN", "sltc": "sLTC", "sctrnn": "sCT-RNN", "lstm": "LSTM",
-                "cfc": "CfC", "eec": "EEC", "mixed": "mixed"}
-WIRING_LABELS = {"ncp": "NCP", "fully": "fully", "random": "random"}
-
-
-def run_label(cfg: DictConfig) -> str:
-    """The paper's name for the network, e.g. "LTC NCP-19", "CT-RNN fully-64"."""
-    m, w = str(cfg.model.name), str(cfg.wiring.name)
-    return f"{MODEL_LABELS.get(m, m)} {WIRING_LABELS.get(w, w)}-{int(cfg.size)}"
 
 
 @FRAME_SOURCES.register("roadsim")
@@ -184,7 +176,8 @@ def run(cfg: DictConfig) -> dict:
         inputs.append(x.reshape(-1, *x.shape[2:]))
     wall = time.perf_counter() - t0
     index = pd.DataFrame(rows)
-    meta = {**provenance(cfg), "kind": "saliency", "label": run_label(cfg), "run": str(cfg.run_name),
+    net = network_id(str(cfg.model.name), str(cfg.wiring.name), int(cfg.size))
+    meta = {**provenance(cfg), "kind": "saliency", "label": label(net), "run": str(cfg.run_name),
             "variant": str(sc.variant), "abs": absolute, "checkpoint": str(checkpoint_path(cfg))}
     result = SaliencyRun(meta["label"], index, np.concatenate(maps), np.concatenate(inputs), meta,
                          raw=np.concatenate(raws))

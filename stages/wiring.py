@@ -17,11 +17,9 @@ from synbench.config import CONF_DIR
 from synbench.io import provenance, write_parquet
 from synbench.neurons import build_network
 from synbench.neurons.draw import draw_wiring
+from synbench.report import paper
 
 SENSORY = 64     # perception head features (docs/science.md §3: 8 filters x Dense(8))
-#: Table I of the paper: (id, model, wiring, size, synapses, params)
-TABLE1 = [(1, "ltc", "ncp", 19, 444, 1833), (2, "ltc", "fully", 19, 1577, 6365), (3, "ctrnn", "ncp", 19, 444, 482),
-          (4, "ctrnn", "ncp", 64, 1700, 1828), (5, "ctrnn", "fully", 64, 8192, 8320)]
 
 
 def _group(group: str, name: str) -> DictConfig:
@@ -31,7 +29,8 @@ def _group(group: str, name: str) -> DictConfig:
 def table1(seed: int = 0) -> list[dict]:
     """Rows of Table I computed from freshly built networks (counts from their wirings)."""
     rows = []
-    for rid, model, wiring, size, p_syn, p_par in TABLE1:
+    for rid, (nid, (model, wiring, size)) in enumerate(paper.NETWORKS.items(), 1):   # the paper's row order
+        p_syn, p_par = paper.TABLE1[nid]["synapses"], paper.TABLE1[nid]["params"]
         net = build_network(_group("model", model), _group("wiring", wiring), size, SENSORY, 1, seed)
         c = net.counts()
         rows.append({"id": rid, "model": model, "wiring": wiring, **c,

@@ -12,6 +12,7 @@ from conftest import last_json, run_cli
 from synbench.config import compose
 from synbench.io import read_parquet, write_parquet
 from synbench.metrics.stats import wilson_interval
+from synbench.networks import label, network_id
 from synbench.report import paper
 
 NETS = list(paper.NETWORKS)
@@ -22,6 +23,14 @@ CRASHES = {"ltc-ncp19": (0, 0, 0), "ltc-fully19": (0, 0, 1), "ctrnn-ncp19": (0, 
 #: designed per-episode Lipschitz level (LTC NCP-19 is *rougher* than LTC fully-19: a contradiction)
 LIP = {"ltc-ncp19": 0.030, "ltc-fully19": 0.010, "ctrnn-ncp19": 0.031, "ctrnn-ncp64": 0.02, "ctrnn-fully64": 0.02}
 MSE = {"ltc-ncp19": (0.5, 0.7)}  # per seed; others 0.3, 0.31
+
+
+def test_one_spelling_of_network_names():
+    """The paper's five networks get its spelling, every other network the same spelling rules."""
+    assert [label(n) for n in NETS] == ["LTC NCP-19", "LTC fully-19", "CT-RNN NCP-19", "CT-RNN NCP-64", "CT-RNN fully-64"]
+    assert [network_id(*paper.NETWORKS[n]) for n in NETS] == NETS
+    assert label("sltc-ncp19") == "sLTC NCP-19" and label("sctrnn-random32") == "sCT-RNN random-32"
+    assert label("reference-expert") == "expert (reference)"
 
 
 def _episodes(net: str, seed: int) -> pd.DataFrame:

@@ -23,7 +23,8 @@ import numpy as np
 import pandas as pd
 
 from synbench.metrics.stats import CRASH_TESTS, bootstrap_diff, welch_interval
-from synbench.report.collect import RunData, label
+from synbench.networks import label
+from synbench.report.collect import RunData
 from synbench.report.tables import crash_counts, run_values, seed_values
 
 #: metric -> (data source, what it is)

@@ -14,55 +14,7 @@ from omegaconf import DictConfig
 
 from synbench.errors import UserError
 from synbench.io import load_checkpoint, read_parquet
-from synbench.report.paper import NETWORKS
-
-
-def network_id(model: str, wiring: str, size: int) -> str:
-    """``ltc-ncp19``: the run name without the seed (config.yaml's run_name pattern)."""
-    return f"{model}-{wiring}{int(size)}"
-
-
-def run_name(model: str, wiring: str, size: int, seed: int) -> str:
-    """The default run folder name, as conf/config.yaml builds it: ``<model>-<wiring><size>-s<seed>``."""
-    return f"{network_id(model, wiring, size)}-s{int(seed)}"
-
-
-#: the reference drivers' display names (synbench.sim.reference), as rows of Tables III and IV
-REFERENCE_LABELS = {"expert": "expert (reference)", "feedforward": "feed-forward only (reference)",
-                    "zero": "zero command (reference)"}
-
-
-def label(net: str) -> str:
-    """Human label: the paper's for its five networks (``LTC NCP-19``), a reference driver's, else ``sltc ncp-19``."""
-    if net in NETWORKS:
-        return NETWORKS[net][0]
-    if net.startswith("reference-"):
-        kind = net[len("reference-"):]
-        return REFERENCE_LABELS.get(kind, f"{kind} (reference)")
-    model, rest = net.split("-", 1)
-    wiring = rest.rstrip("0123456789")
-    return f"{model} {wiring}-{rest[len(wiring):]}"
-
-
-def networks_of(cfg: DictConfig) -> list[dict]:
-    """cfg.networks (the experiment preset) as [{"model", "wiring", "size"}, ...] with checked keys."""
-    nets = cfg.get("networks")
-    if not nets:
-        raise UserError("config key networks is empty or missing (set it in conf/experiment/<preset>.yaml)")
-    out = []
-    for i, n in enumerate(nets):
-        missing = [k for k in ("model", "wiring", "size") if k not in n]
-        if missing:
-            raise UserError(f"config key networks[{i}]: missing {', '.join(missing)}")
-        out.append({"model": str(n["model"]), "wiring": str(n["wiring"]), "size": int(n["size"])})
-    return out
-
-
-def seeds_of(cfg: DictConfig) -> list[int]:
-    seeds = cfg.get("seeds")
-    if not seeds:
-        raise UserError("config key seeds is empty or missing (set it in conf/experiment/<preset>.yaml)")
-    return [int(s) for s in seeds]
+from synbench.networks import network_id, networks_of, run_name, seeds_of
 
 
 @dataclass

@@ -11,7 +11,8 @@ import pandas as pd
 from synbench import console
 from synbench.errors import UserError
 from synbench.io import atomic_path
-from synbench.report.collect import RunData, label
+from synbench.networks import label
+from synbench.report.collect import RunData
 
 
 def _plt():

@@ -6,13 +6,13 @@ network ids ``<model>-<wiring><size>`` (the run name without the seed). Seasons:
 """
 from __future__ import annotations
 
-#: the paper's five networks in its table order: id -> (label, model, wiring, size)
-NETWORKS: dict[str, tuple[str, str, str, int]] = {
-    "ltc-ncp19": ("LTC NCP-19", "ltc", "ncp", 19),
-    "ltc-fully19": ("LTC fully-19", "ltc", "fully", 19),
-    "ctrnn-ncp19": ("CT-RNN NCP-19", "ctrnn", "ncp", 19),
-    "ctrnn-ncp64": ("CT-RNN NCP-64", "ctrnn", "ncp", 64),
-    "ctrnn-fully64": ("CT-RNN fully-64", "ctrnn", "fully", 64),
+#: the paper's five networks in its table order: id -> (model, wiring, size); display names: synbench.networks.label
+NETWORKS: dict[str, tuple[str, str, int]] = {
+    "ltc-ncp19": ("ltc", "ncp", 19),
+    "ltc-fully19": ("ltc", "fully", 19),
+    "ctrnn-ncp19": ("ctrnn", "ncp", 19),
+    "ctrnn-ncp64": ("ctrnn", "ncp", 64),
+    "ctrnn-fully64": ("ctrnn", "fully", 64),
 }
 
 #: Table I: neurons, synapses, trainable parameters of the cell (input/output maps excluded)

@@ -16,8 +16,9 @@ import pandas as pd
 
 from synbench.metrics.openloop import prediction_slope
 from synbench.metrics.stats import bootstrap_mean_ci, mean_std, t_interval, wilson_interval
+from synbench.networks import label
 from synbench.report import paper
-from synbench.report.collect import RunData, label
+from synbench.report.collect import RunData
 
 DASH = "—"
 SEASON_ABBR = {"summer": "S", "winter": "W"}
