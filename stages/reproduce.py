@@ -3,7 +3,7 @@
 ``synbench reproduce [experiment=smoke|default|paper] [KEY=VALUE ...]`` runs ingest (summer and
 winter), augment, render, wiring, then train / evaluate / simulate / saliency / ssim for each of the
 preset's ``networks`` x ``seeds`` (trained on season=all), then report. Outputs that are already
-complete and valid are skipped (synbench.report.pipeline); an interrupted training run is resumed.
+complete and valid are skipped (synbench.jobs); an interrupted training run is resumed.
 Extra overrides (e.g. ``threads=2 train.epochs=3``) reach every job. One progress display on
 stderr for the whole run, a summary table at the end.
 
@@ -26,7 +26,7 @@ from rich.table import Table
 from synbench import console
 from synbench.config import compose, group_options
 from synbench.errors import UserError
-from synbench.report.pipeline import Job, passthrough_overrides, plan, status
+from synbench.jobs import Job, passthrough_overrides, plan, status
 
 MODULES = {"ingest": "ingest", "augment": "augment", "render": "render", "wiring": "wiring", "train": "train",
            "evaluate": "evaluate", "simulate": "simulate", "references": "references", "saliency": "saliency", "ssim": "ssim", "report": "report"}

@@ -13,7 +13,7 @@ import pytest
 import yaml
 
 from synbench.config import compose
-from synbench.report.pipeline import plan
+from synbench.jobs import plan
 
 REPO = Path(__file__).resolve().parents[1]
 

@@ -15,8 +15,7 @@ from omegaconf import OmegaConf
 from synbench.config import compose
 from synbench.errors import UserError
 from synbench.io import write_json, write_parquet
-from synbench.report import pipeline
-from synbench.report.pipeline import format_value, passthrough_overrides, plan, status
+from synbench.jobs import JOB_KEYS, STAGE_ORDER, format_value, passthrough_overrides, plan, status
 from synbench.stages import reproduce
 
 TWO_NETS = "networks=[{model:ltc,wiring:ncp,size:19},{model:ctrnn,wiring:fully,size:64}]"
@@ -29,8 +28,8 @@ def _cfg(root: Path, *extra: str):
 def test_plan_has_every_stage_in_order(root):
     jobs = plan(_cfg(root))
     stages = [j.stage for j in jobs]
-    assert stages == sorted(stages, key=pipeline.STAGE_ORDER.index)
-    count = {s: stages.count(s) for s in pipeline.STAGE_ORDER}
+    assert stages == sorted(stages, key=STAGE_ORDER.index)
+    count = {s: stages.count(s) for s in STAGE_ORDER}
     assert count == {"ingest": 2, "augment": 2, "render": 1, "wiring": 2, "train": 4, "evaluate": 4,
                      "simulate": 4, "references": 1, "saliency": 4, "ssim": 4, "report": 1}
     train = [j for j in jobs if j.stage == "train"]
@@ -61,7 +60,7 @@ def test_passthrough_recomposes_the_users_config(root):
     assert not any(o.startswith(("model", "seed=")) for o in ov)   # jobs set those themselves
     again = OmegaConf.to_container(compose(["experiment=smoke", *ov]), resolve=True)
     want = OmegaConf.to_container(cfg, resolve=True)
-    for k in pipeline.JOB_KEYS:
+    for k in JOB_KEYS:
         again.pop(k, None), want.pop(k, None)
     assert again == want
 

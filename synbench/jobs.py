@@ -18,7 +18,7 @@ from omegaconf import DictConfig, OmegaConf
 
 from synbench.errors import UserError
 from synbench.io import load_checkpoint, read_meta
-from synbench.report.collect import network_id, networks_of, run_name, seeds_of
+from synbench.networks import network_id, networks_of, run_name, seeds_of
 
 STAGE_ORDER = ("ingest", "augment", "render", "wiring", "train", "evaluate", "simulate", "references", "saliency",
                "ssim", "report")
