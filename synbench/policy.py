@@ -13,7 +13,6 @@ are cast to float32 before the cell, so the ODE state is always integrated in fp
 """
 from __future__ import annotations
 
-import contextlib
 from pathlib import Path
 from typing import Any, Mapping
 
@@ -22,52 +21,18 @@ import torch
 from torch import nn
 
 from synbench.errors import UserError
+from synbench.neurons import build_network
 from synbench.perception.head import ConvHead, frames_to_tensor
 from synbench.perception.noise import add_noise
+from synbench.perception.precision import Perf, resolve_perf
 
 DEFAULT_LABEL_SCALE = 1000.0
-
-
-def build_network(model_cfg, wiring_cfg, size, sensory_size=64, output_size=1, seed=0):
-    """synbench.neurons.build_network, looked up at call time (tests may substitute a stand-in)."""
-    from synbench.neurons import build_network as _build
-    return _build(model_cfg, wiring_cfg, size, sensory_size=sensory_size, output_size=output_size, seed=seed)
-
-
-class _Fp32Perf:
-    """The plain fp32 / contiguous path: what resolve_perf gives for precision=fp32."""
-    dtype = None
-    channels_last = False
-
-    def prepare(self, module):
-        return module
-
-    def prepare_input(self, x):
-        return x
-
-    def autocast(self):
-        return contextlib.nullcontext()
-
-    def describe(self):
-        return "fp32, contiguous"
-
-
-def resolve_perf(precision: str, memory_format: str, device: torch.device):
-    """synbench.perception.precision.resolve_perf; fp32 when that module is absent."""
-    try:
-        from synbench.perception.precision import resolve_perf as _resolve
-    except ImportError:
-        if str(precision) == "bf16" or str(memory_format) == "channels_last":
-            raise UserError(f"precision={precision} memory_format={memory_format} needs "
-                            "synbench.perception.precision, which this install lacks") from None
-        return _Fp32Perf()
-    return _resolve(str(precision), str(memory_format), device)
 
 
 class Policy(nn.Module):
     """ConvHead -> (float32) -> cell network -> scaled curvature. See the module docstring."""
 
-    def __init__(self, head: ConvHead, net: nn.Module, label_scale: float = DEFAULT_LABEL_SCALE, perf=None):
+    def __init__(self, head: ConvHead, net: nn.Module, perf: Perf, label_scale: float = DEFAULT_LABEL_SCALE):
         super().__init__()
         self.head = head
         self.net = net
@@ -76,7 +41,7 @@ class Policy(nn.Module):
         # (set from the training labels by synbench.training.init_output_map, stored in the checkpoint)
         self.register_buffer("label_center", torch.zeros(()))
         self.register_buffer("label_spread", torch.ones(()))
-        self.perf = perf or _Fp32Perf()
+        self.perf = perf
         self._state: torch.Tensor | None = None
 
     # ------------------------------------------------------------------ description
@@ -177,7 +142,7 @@ def build_policy(cfg, input_size, device: torch.device | str = "cpu") -> Policy:
                         seed=int(cfg.seed))
     label_scale = float(cfg.get("train", {}).get("label_scale", DEFAULT_LABEL_SCALE))
     perf = resolve_perf(cfg.get("precision", "fp32"), cfg.get("memory_format", "contiguous"), device)
-    policy = Policy(head, net, label_scale, perf).to(device)
+    policy = Policy(head, net, perf, label_scale).to(device)
     policy.head = perf.prepare(policy.head)
     return policy
 

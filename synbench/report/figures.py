@@ -12,6 +12,7 @@ from synbench import console
 from synbench.errors import UserError
 from synbench.io import atomic_path
 from synbench.networks import label
+from synbench.perception.saliency_plot import saliency_grid, ssim_bars
 from synbench.report.collect import RunData
 
 
@@ -124,7 +125,7 @@ def copy_figure(src: Path, dst: Path) -> Path | None:
 
 def stage_figures(data: dict[str, list[RunData]], fig_dir: Path) -> list[tuple[Path, str]]:
     """Figures of the other stages, as (path under fig_dir, caption): simulate's activity figure per
-    network (first seed), saliency grid and SSIM bars across networks (saliency wing's functions)."""
+    network (first seed), saliency grid and SSIM bars across networks (synbench.perception.saliency_plot)."""
     out: list[tuple[Path, str]] = []
     for net, runs in data.items():
         for r in runs[:1]:
@@ -133,20 +134,13 @@ def stage_figures(data: dict[str, list[RunData]], fig_dir: Path) -> list[tuple[P
                 out.append((p, f"{label(net)}: one neuron's activity along a clean trajectory (simulate)"))
     run_dirs = [rs[0].dir for rs in data.values() if rs and (rs[0].dir / "saliency" / "saliency.parquet").is_file()]
     if run_dirs:
-        try:
-            from synbench.perception import saliency_plot
-        except ImportError:
-            saliency_plot = None
-        if saliency_plot is not None:
-            for fn, name, cap in (("saliency_grid", "saliency.png", "VisualBackprop saliency, summer above winter"),
-                                  ("ssim_bars", "ssim.png", "SSIM of clean vs noisy saliency")):
-                f = getattr(saliency_plot, fn, None)
-                if f is not None:
-                    try:
-                        f(run_dirs, fig_dir / name)
-                    except UserError as e:  # a broken saliency artifact costs the figure, not the report
-                        console.err.print(f"[yellow]warning[/] {name}: {e}")
-                        continue
-                    if (fig_dir / name).exists():
-                        out.append((fig_dir / name, cap))
+        for f, name, cap in ((saliency_grid, "saliency.png", "VisualBackprop saliency, summer above winter"),
+                             (ssim_bars, "ssim.png", "SSIM of clean vs noisy saliency")):
+            try:
+                f(run_dirs, fig_dir / name)
+            except UserError as e:  # a broken saliency artifact costs the figure, not the report
+                console.err.print(f"[yellow]warning[/] {name}: {e}")
+                continue
+            if (fig_dir / name).exists():
+                out.append((fig_dir / name, cap))
     return out
