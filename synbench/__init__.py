@@ -1,6 +1,6 @@
 """synbench: chemical (LTC) versus electrical (CT-RNN) synapses, NCP versus all-to-all wiring,
 measured on camera-based lane keeping."""
-__version__ = "0.1.0"
+from synbench.version import __version__  # noqa: F401
 
 
 def load_policy(path, device="cpu"):

@@ -78,11 +78,11 @@ def provenance(cfg: Any | None = None) -> dict:
     """Package versions, git revision and (if given) the resolved config and its hash."""
     import torch
 
-    import synbench
+    from synbench.version import __version__
 
     out: dict[str, Any] = {
         "schema_version": SCHEMA_VERSION,
-        "synbench": synbench.__version__,
+        "synbench": __version__,
         "torch": torch.__version__,
         "numpy": np.__version__,
         "pandas": pd.__version__,
