@@ -50,6 +50,17 @@ def _noise_eq(col: pd.Series, level: float) -> pd.Series:
     return np.isclose(col.astype(float), float(level), atol=1e-9)
 
 
+def _rows(df: pd.DataFrame, season: str | None, noise) -> np.ndarray:
+    """(len(df),) bool: the rows of ``season`` at ``noise`` (a level or a tuple of levels); None keeps all."""
+    m = np.ones(len(df), dtype=bool)
+    if season is not None:
+        m &= (df["season"].astype(str) == season).to_numpy()
+    if noise is not None:
+        levels = noise if isinstance(noise, (tuple, list)) else (noise,)
+        m &= np.logical_or.reduce([_noise_eq(df["noise"], lv) for lv in levels])
+    return m
+
+
 def run_values(runs: list[RunData], metric: str, season: str | None, noise: float | None,
                source: str = "episodes") -> list[np.ndarray]:
     """Per-run arrays of ``metric`` (episodes.parquet or ssim.parquet rows), filtered by season/noise.
@@ -61,13 +72,7 @@ def run_values(runs: list[RunData], metric: str, season: str | None, noise: floa
         df = getattr(r, source)
         if df is None or metric not in df.columns:
             continue
-        m = np.ones(len(df), dtype=bool)
-        if season is not None:
-            m &= (df["season"].astype(str) == season).to_numpy()
-        if noise is not None:
-            levels = noise if isinstance(noise, (tuple, list)) else (noise,)
-            m &= np.logical_or.reduce([_noise_eq(df["noise"], lv) for lv in levels])
-        v = df.loc[m, metric].to_numpy(dtype=float)
+        v = df.loc[_rows(df, season, noise), metric].to_numpy(dtype=float)
         if v.size:
             out.append(v)
     return out
@@ -94,12 +99,7 @@ def crash_counts(runs: list[RunData], season: str | None, noise) -> tuple[int, i
                 n += int(v[0].size)
         elif r.conditions is not None:
             c = r.conditions
-            m = np.ones(len(c), dtype=bool)
-            if season is not None:
-                m &= (c["season"].astype(str) == season).to_numpy()
-            if noise is not None:
-                levels = noise if isinstance(noise, (tuple, list)) else (noise,)
-                m &= np.logical_or.reduce([_noise_eq(c["noise"], lv) for lv in levels])
+            m = _rows(c, season, noise)
             k += int(c.loc[m, "crashes"].sum())
             n += int(c.loc[m, "episodes"].sum())
     return k, n
