@@ -90,6 +90,10 @@ class Cell(nn.Module):
     def count_synapses(self, wiring: Wiring) -> int:
         return wiring.synapses
 
+    def fan_in(self) -> torch.Tensor:
+        """(m,) float: sources (neurons and sensory features) that reach each neuron."""
+        return self.mask.sum(0) + self.sensory_mask.sum(0)
+
     # ------------------------------------------------------------------------------ interface
     def pre(self, u: torch.Tensor) -> tuple[torch.Tensor, ...]:
         """u (B, T, n) mapped input -> per-neuron input terms, each (B, T, m) (or (B, T, k*m)).
@@ -225,7 +229,7 @@ class CTRNN(Cell):
 
     def __init__(self, wiring: Wiring, cfg: Any, generator: torch.Generator):
         super().__init__(wiring, cfg, generator)
-        fan_in = self.mask.sum(0) + self.sensory_mask.sum(0)
+        fan_in = self.fan_in()
         _symmetric_init(self, "W", tuple(self.polarity.shape), fan_in)
         _symmetric_init(self, "sensory_W", tuple(self.sensory_polarity.shape), fan_in)
         self._const("b", torch.zeros(self.neurons))
@@ -248,6 +252,8 @@ class Saturated(Cell):
     does not start saturated (with 32-83 inputs of order 1 it is 1 to float64 precision: no gradient).
     """
 
+    default_solver = "euler"
+
     def saturated(self, x, pre_t):
         raise NotImplementedError
 
@@ -265,12 +271,10 @@ class SCTRNN(Saturated):
 
     per_synapse, per_neuron = 2, 2
     positive_names = ("g", "sensory_g", "gleak")
-    default_solver = "euler"
 
     def __init__(self, wiring: Wiring, cfg: Any, generator: torch.Generator):
         super().__init__(wiring, cfg, generator)
-        m, n = self.neurons, self.sensory
-        fan_in = self.mask.sum(0) + self.sensory_mask.sum(0)
+        m, n, fan_in = self.neurons, self.sensory, self.fan_in()
         self._conductance("gleak", (m,), 0.001, 1.0)
         self._uniform("vleak", (m,), -1.0, 1.0)
         self._conductance("g", (m, m), 0.001, 1.0, fan_in)
@@ -299,12 +303,10 @@ class SLTC(Saturated):
 
     per_synapse, per_neuron = 4, 2
     positive_names = ("w", "sensory_w", "gleak")
-    default_solver = "euler"
 
     def __init__(self, wiring: Wiring, cfg: Any, generator: torch.Generator):
         super().__init__(wiring, cfg, generator)
-        m, n = self.neurons, self.sensory
-        fan_in = self.mask.sum(0) + self.sensory_mask.sum(0)
+        m, n, fan_in = self.neurons, self.sensory, self.fan_in()
         for p, rows in (("", m), ("sensory_", n)):
             self._conductance(p + "w", (rows, m), 0.001, 1.0, fan_in)
             self._uniform(p + "sigma", (rows, m), 3.0, 8.0)
