@@ -73,6 +73,20 @@ def render(pack: RoadPack, cam: Camera, look: Look, geom: np.ndarray, x, y, yaw,
     return out.reshape(n, cam.height, cam.width, 3)
 
 
+# ------------------------------------------------------------------------------------ shading (both backends)
+def _ground(pal, c, kn, nv, nr, dark, cov, snow, on, h):
+    """Channel c (float, 0-255 before rounding) of ground pixels: the verge colour (texture nv,
+    darkening dark) and the pavement (grain nr, paint coverage cov, snow) blended by ``on``, then the
+    haze h. Scalars in the numba kernel, arrays in the numpy backend: the same float64 operations."""
+    g = pal[0, c] + (nv - 0.5) * kn[0]
+    g = g * (1.0 - dark) + pal[1, c] * dark
+    rd = pal[2, c] + (nr - 0.5) * kn[1]
+    rd = rd * (1.0 - cov) + pal[3, c] * cov
+    rd = rd * (1.0 - snow) + g * snow
+    v = rd * on + g * (1.0 - on)
+    return v * (1.0 - h) + pal[4, c] * h
+
+
 # ------------------------------------------------------------------------------------ numpy
 def _clip01(v):
     return np.minimum(np.maximum(v, 0.0), 1.0)
@@ -136,13 +150,7 @@ def _render_numpy(out, rays, look, pack, geom, px, py, yaw, s_hint, rows):
     pal = look.palette
     g_idx = np.flatnonzero(rays.ground_index >= 0)
     for c in range(3):
-        g = pal[0, c] + (nv - 0.5) * kn[0]
-        g = g * (1.0 - dark) + pal[1, c] * dark
-        rd = pal[2, c] + (nr - 0.5) * kn[1]
-        rd = rd * (1.0 - cov) + pal[3, c] * cov
-        rd = rd * (1.0 - snow) + g * snow
-        v = rd * on + g * (1.0 - on)
-        v = v * (1.0 - h) + pal[4, c] * h
+        v = _ground(pal, c, kn, nv, nr, dark, cov, snow, on, h)
         out[:, g_idx, c] = np.floor(np.minimum(np.maximum(v, 0.0), 255.0) + 0.5).astype(np.uint8)
 
 
@@ -234,14 +242,9 @@ def _kernel_py(out, width, gidx, gxa, gya, inv_dist, fpl, fpd, elev, azim, sky, 
             track = min(max(1.0 - abs(u - TRACK_OFF) * INV_TRACK, 0.0), 1.0)
             snow = max(snow_sh, kn[5] * (1.0 - track) * min(max((nf - 0.3) * 2.5, 0.0), 1.0))
             for c in range(3):
-                g = pal[0, c] + (nv - 0.5) * kn[0]
-                g = g * (1.0 - dark) + pal[1, c] * dark
-                rd = pal[2, c] + (nr - 0.5) * kn[1]
-                rd = rd * (1.0 - cov) + pal[3, c] * cov
-                rd = rd * (1.0 - snow) + g * snow
-                v = rd * on + g * (1.0 - on)
-                v = v * (1.0 - h) + pal[4, c] * h
+                v = _ground_jit(pal, c, kn, nv, nr, dark, cov, snow, on, h)
                 out[n, p, c] = np.uint8(np.floor(min(max(v, 0.0), 255.0) + 0.5))
 
 
+_ground_jit = numba.njit(inline="always", cache=True)(_ground) if numba is not None else _ground
 _kernel = numba.njit(parallel=True, cache=True)(_kernel_py) if numba is not None else None
