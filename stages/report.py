@@ -19,10 +19,10 @@ from synbench import console
 from synbench.errors import UserError
 from synbench.io import atomic_path, git_revision, refuse_overwrite, write_parquet
 from synbench.metrics.stats import CRASH_TESTS
+from synbench.networks import label, network_id, networks_of
 from synbench.report import figures as figs
 from synbench.report import tables as T
 from synbench.report.claims import describe_test, evaluate_claims
-from synbench.networks import label, network_id, networks_of
 from synbench.report.collect import built_counts, load_experiment, load_references
 from synbench.report.html import to_html, to_markdown
 

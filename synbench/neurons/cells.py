@@ -325,4 +325,3 @@ class SLTC(Saturated):
     def saturated(self, x, pre_t):
         s = _sig_act(x, self.mu, self.sigma)
         return (s * self._eff["w"]).sum(1) + pre_t[0], (s * self._eff["h"]).sum(1) + pre_t[1], self.vleak
-

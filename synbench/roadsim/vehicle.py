@@ -1,7 +1,7 @@
 """Kinematic bicycle driven by a curvature command, with first-order steering lag, and the crash rule.
 
-All functions work on (N,) arrays, one entry per car; arc_step and wrap_angle also on scalars (same floats).
-These are the only copies: sim.replay and data.gpl drive their cars with arc_step and wrap_angle too.
+All functions work on (N,) arrays, one entry per car; arc_step and wrap_angle also on scalars, with
+the same floats (sim.replay drives its cars and data.gpl its recovery snippets with them).
 """
 from __future__ import annotations
 
