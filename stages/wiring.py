@@ -16,6 +16,7 @@ from synbench import console
 from synbench.config import CONF_DIR
 from synbench.io import provenance, write_parquet
 from synbench.neurons import build_network
+from synbench.networks import network_id
 from synbench.neurons.draw import draw_wiring
 from synbench.report import paper
 
@@ -61,7 +62,7 @@ def run(cfg: DictConfig) -> dict:
     model, wiring, size = str(cfg.model.name), str(cfg.wiring.name), int(cfg.size)
     net = build_network(cfg.model, cfg.wiring, size, SENSORY, 1, int(cfg.seed))
     counts = net.counts()
-    stem = Path(cfg.paths.results) / "figures" / f"wiring-{model}-{wiring}{size}"
+    stem = Path(cfg.paths.results) / "figures" / f"wiring-{network_id(model, wiring, size)}"
     # deterministic in (model, wiring, size, seed) and cheap: rewritten atomically rather than refused
     png = draw_wiring(net.wiring, stem.with_suffix(".png"),
                       title=f"{model} on {wiring}-{size}: {counts['synapses']} synapses, {counts['params']} params "

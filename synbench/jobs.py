@@ -121,7 +121,7 @@ def plan(cfg: DictConfig) -> list[Job]:
         elif stage == "wiring":
             for n in nets:
                 net = network_id(**n)
-                jobs.append(Job(stage, f"wiring {net}", _net(n, seeds[0]), (res / "figures" / f"wiring-{n['model']}-{n['wiring']}{n['size']}.png",)))
+                jobs.append(Job(stage, f"wiring {net}", _net(n, seeds[0]), (res / "figures" / f"wiring-{net}.png",)))
         elif stage == "references":
             outs = [runs / "references" / f"{k}-s{s}" / "simulate" for k in cfg.simulate.references for s in seeds]
             jobs.append(Job(stage, "references", (), tuple(o / f for o in outs for f in ("episodes.parquet", "summary.json")),

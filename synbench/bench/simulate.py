@@ -19,6 +19,7 @@ from omegaconf import DictConfig, OmegaConf
 from synbench import console
 from synbench.config import CONF_DIR
 from synbench.errors import UserError
+from synbench.networks import network_id
 from synbench.seeding import resolve_device, seed_everything
 
 TARGET_S = 600.0   # the target for the paper grid on the 2-core machine
@@ -57,7 +58,7 @@ def run(cfg: DictConfig) -> dict:
         with torch.inference_mode():
             _, eps, conds, timing = simulate_policy(ncfg, policy, device)
         wall = time.perf_counter() - t0
-        name = f"{net['model']}-{net['wiring']}{net['size']}"
+        name = network_id(net["model"], net["wiring"], net["size"])
         rows.append({"network": name, "wall_s": wall, "episodes": timing["episodes"],
                      "car_steps": timing["car_steps"], "crash_rate": float(eps["crashed"].mean())})
         total += wall

@@ -17,6 +17,7 @@ from omegaconf import DictConfig, OmegaConf
 from synbench import console
 from synbench.bench.timing import interleaved_medians
 from synbench.io import read_meta
+from synbench.networks import network_id
 from synbench.policy import build_policy
 from synbench.seeding import resolve_device
 
@@ -63,7 +64,7 @@ def run(cfg: DictConfig) -> dict:
         c = OmegaConf.create({**base, "model": {**_group("model", n["model"]), **(base["model"] if n["model"] == cfg.model.name else {})},
                               "wiring": _group("wiring", n["wiring"]), "size": int(n["size"])})
         pol = build_policy(c, (h, w), device)
-        name = f"{n['model']}-{n['wiring']}{n['size']}"
+        name = network_id(n["model"], n["wiring"], n["size"])
         fns[name] = _step_fn(pol, list(pol.parameters()), lambda p=pol: p.forward_sequence(frames)[0], labels)
         info[name] = pol.net.counts()
         head_policy = head_policy or pol
