@@ -236,7 +236,6 @@ def train(cfg: DictConfig, out: Path) -> dict:
     cap = int(tc.max_steps_per_epoch) if tc.get("max_steps_per_epoch") else None
     steps = [min(math.ceil(n / B), cap or math.inf) for n in counts]
     total = sum(steps)
-    every = int(tc.get("checkpoint_every") or 0)
 
     seed_everything(int(cfg.seed))
     policy = build_policy(cfg, data.input_size, device)
@@ -249,19 +248,8 @@ def train(cfg: DictConfig, out: Path) -> dict:
     run = _Run()
     if mode == "resume":
         _restore(out, cfg, policy, opt, sched, run, device)
-
-    # plain JSON types only, so checkpoints load with torch.load(weights_only=True)
-    # (the config keeps its own key types: wiring presets are keyed by int size)
-    base = _plain({"input_size": list(data.input_size),
-                   "counts": dict(policy.net.counts()), "wiring": wiring_lists(policy.net),
-                   "layers": {k: [int(i) for i in v] for k, v in policy.net.layers.items()},
-                   "label_scale": policy.label_scale, "output_scaling": scaling, "versions": provenance(),
-                   "n_train_frames": data.n_frames(train_eps), "n_val_frames": data.n_frames(val_eps)})
-    base["world"] = contract_of_data(data.parts[0].path)   # dt, camera, image size, crop/resize (synbench.contract)
-    base["config"] = OmegaConf.to_container(cfg, resolve=True)
+    base = _checkpoint_base(cfg, policy, data, train_eps, val_eps, scaling)
     alpha, weight_by = float(tc.wmse_alpha), str(tc.wmse_weight_by)
-    spread2 = float(policy.label_spread) ** 2          # the loss is taken on normalised labels
-    photometric = tc.photometric if bool(tc.photometric.enabled) else None
     console.err.print(f"training {out.name}: {policy.describe()}")
     console.err.print(f"data: {where}; {len(train_eps)} train episodes ({base['n_train_frames']} frames), "
                       f"{len(val_eps)} val ({base['n_val_frames']} frames); {total} steps of {B}x{T}")
@@ -277,30 +265,8 @@ def train(cfg: DictConfig, out: Path) -> dict:
             t0 = time.perf_counter() - run.epoch_seconds
             lr0 = float(tc.lr) * sched.lr_lambdas[0](sum(steps[:epoch]))
             windows = data.train_windows(train_eps, T, int(cfg.seed), epoch)[: steps[epoch] * B]
-            policy.train()
-            b0, t_session = run.step_in_epoch, time.perf_counter()
-            for b in range(run.step_in_epoch, steps[epoch]):
-                w = windows[b * B:(b + 1) * B]
-                frames, labels = data.gather(w[:, 0], w[:, 1], T)
-                x = _frames(frames, photometric, int(cfg.seed), epoch, b, device)
-                pred, _ = policy.forward_sequence(x)
-                loss = mse(pred.float(), torch.from_numpy(labels).to(device)) / spread2
-                _check_finite(loss, "training loss", epoch, b, out)
-                opt.zero_grad(set_to_none=True)
-                loss.backward()
-                gnorm = torch.nn.utils.clip_grad_norm_(params, float(tc.grad_clip))
-                _check_finite(gnorm, "gradient norm", epoch, b, out)
-                opt.step()
-                sched.step()
-                policy.net.apply_constraints()
-                run.epoch_losses.append(float(loss.detach()) * spread2)
-                run.step_in_epoch = b + 1
-                bar.update(task, advance=1, loss=run.epoch_losses[-1],
-                           fps=(b + 1 - b0) * B * T / max(time.perf_counter() - t_session, 1e-9),
-                           description=f"epoch {epoch + 1}/{tc.epochs} batch {b + 1}/{steps[epoch]}")
-                if every and run.step_in_epoch % every == 0 and run.step_in_epoch < steps[epoch]:
-                    run.epoch_seconds = time.perf_counter() - t0
-                    _save_last(out, base, policy, opt, sched, run)
+            _train_epoch(cfg, out, base, policy, opt, sched, params, run, data, windows, steps[epoch], t0, device,
+                         bar, task)
             _end_epoch(cfg, out, base, policy, opt, sched, run, data, val_eps, steps[epoch], lr0,
                        time.perf_counter() - t0, alpha, weight_by, device, bar)
     h = run.history[-1]
@@ -313,6 +279,66 @@ def train(cfg: DictConfig, out: Path) -> dict:
                "input_size": base["input_size"], "head_path": policy.perf.describe(), "output_scaling": scaling}
     write_json(summary, out / "metrics.json")
     return summary
+
+
+def _checkpoint_base(cfg, policy: Policy, data: SequenceData, train_eps, val_eps, scaling: dict) -> dict:
+    """What every checkpoint of the run stores besides its weights: sizes, counts, wiring, output
+    scaling, versions, world contract and the resolved config."""
+    # plain JSON types only, so checkpoints load with torch.load(weights_only=True)
+    # (the config keeps its own key types: wiring presets are keyed by int size)
+    base = _plain({"input_size": list(data.input_size),
+                   "counts": dict(policy.net.counts()), "wiring": wiring_lists(policy.net),
+                   "layers": {k: [int(i) for i in v] for k, v in policy.net.layers.items()},
+                   "label_scale": policy.label_scale, "output_scaling": scaling, "versions": provenance(),
+                   "n_train_frames": data.n_frames(train_eps), "n_val_frames": data.n_frames(val_eps)})
+    base["world"] = contract_of_data(data.parts[0].path)   # dt, camera, image size, crop/resize (synbench.contract)
+    base["config"] = OmegaConf.to_container(cfg, resolve=True)
+    return base
+
+
+def _train_epoch(cfg, out, base, policy, opt, sched, params, run: _Run, data, windows: np.ndarray, n_steps: int,
+                 t0: float, device, bar, task) -> None:
+    """Optimiser steps run.step_in_epoch .. n_steps - 1 of epoch run.epoch, batch b on windows[b B:(b + 1) B]
+    ((episode, start) rows); last.pt every train.checkpoint_every steps before the epoch's last."""
+    tc = cfg.train
+    T, B = int(tc.seq_len), int(tc.batch_size)
+    every = int(tc.get("checkpoint_every") or 0)
+    spread2 = float(policy.label_spread) ** 2          # the loss is taken on normalised labels
+    photometric = tc.photometric if bool(tc.photometric.enabled) else None
+    policy.train()
+    b0, t_session = run.step_in_epoch, time.perf_counter()
+    for b in range(run.step_in_epoch, n_steps):
+        w = windows[b * B:(b + 1) * B]
+        frames, labels = data.gather(w[:, 0], w[:, 1], T)
+        x = _frames(frames, photometric, int(cfg.seed), run.epoch, b, device)
+        loss = _train_step(policy, opt, sched, params, x, torch.from_numpy(labels).to(device), spread2,
+                           float(tc.grad_clip), run.epoch, b, out)
+        run.epoch_losses.append(loss)
+        run.step_in_epoch = b + 1
+        bar.update(task, advance=1, loss=run.epoch_losses[-1],
+                   fps=(b + 1 - b0) * B * T / max(time.perf_counter() - t_session, 1e-9),
+                   description=f"epoch {run.epoch + 1}/{tc.epochs} batch {b + 1}/{n_steps}")
+        if every and run.step_in_epoch % every == 0 and run.step_in_epoch < n_steps:
+            run.epoch_seconds = time.perf_counter() - t0
+            _save_last(out, base, policy, opt, sched, run)
+
+
+def _train_step(policy, opt, sched, params, x: torch.Tensor, labels: torch.Tensor, spread2: float, grad_clip: float,
+                epoch: int, batch: int, out: Path) -> float:
+    """One optimiser step on frames x float (B, T, 3, H, W) and scaled labels (B, T): MSE on the
+    normalised labels, gradient-norm clip, AdamW, lr schedule, cell constraints. Returns the loss
+    in scaled units (curvature x label_scale)^2."""
+    pred, _ = policy.forward_sequence(x)
+    loss = mse(pred.float(), labels) / spread2
+    _check_finite(loss, "training loss", epoch, batch, out)
+    opt.zero_grad(set_to_none=True)
+    loss.backward()
+    gnorm = torch.nn.utils.clip_grad_norm_(params, grad_clip)
+    _check_finite(gnorm, "gradient norm", epoch, batch, out)
+    opt.step()
+    sched.step()
+    policy.net.apply_constraints()
+    return float(loss.detach()) * spread2
 
 
 def _end_epoch(cfg, out, base, policy, opt, sched, run: _Run, data, val_eps, n_steps: int, lr0: float,
