@@ -18,7 +18,7 @@ from omegaconf import DictConfig, OmegaConf
 
 from synbench.errors import UserError
 from synbench.io import load_checkpoint, read_meta
-from synbench.report.collect import network_id, networks_of, run_name, seeds_of
+from synbench.networks import network_id, networks_of, run_name, seeds_of
 
 STAGE_ORDER = ("ingest", "augment", "render", "wiring", "train", "evaluate", "simulate", "references", "saliency",
                "ssim", "report")
@@ -121,7 +121,7 @@ def plan(cfg: DictConfig) -> list[Job]:
         elif stage == "wiring":
             for n in nets:
                 net = network_id(**n)
-                jobs.append(Job(stage, f"wiring {net}", _net(n, seeds[0]), (res / "figures" / f"wiring-{n['model']}-{n['wiring']}{n['size']}.png",)))
+                jobs.append(Job(stage, f"wiring {net}", _net(n, seeds[0]), (res / "figures" / f"wiring-{net}.png",)))
         elif stage == "references":
             outs = [runs / "references" / f"{k}-s{s}" / "simulate" for k in cfg.simulate.references for s in seeds]
             jobs.append(Job(stage, "references", (), tuple(o / f for o in outs for f in ("episodes.parquet", "summary.json")),
