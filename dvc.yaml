@@ -6,6 +6,8 @@
 # The matrices follow params.yaml: `networks` and `seeds` of the preset, the seasons of simulate.
 # Every command runs one stage through `python -m synbench.stages.reproduce STAGE --params params.yaml ...`,
 # which applies params.yaml's changes to its preset and always writes fresh outputs.
+# metrics: and plots: are small JSON/CSV files the stages write beside their Parquet (synbench/dvc_files.py),
+# for `dvc metrics show`, `dvc exp show` and `dvc plots show`; git tracks them (.gitignore), DVC does not cache them.
 
 stages:
   ingest:
@@ -66,6 +68,17 @@ stages:
       - runs/${item.net.model}-${item.net.wiring}${item.net.size}-s${item.seed}/last.pt
       - runs/${item.net.model}-${item.net.wiring}${item.net.size}-s${item.seed}/history.parquet
       - runs/${item.net.model}-${item.net.wiring}${item.net.size}-s${item.seed}/metrics.json
+    metrics:   # best validation MSE and wMSE (synbench.dvc_files); git-tracked, so each experiment commit has them
+      - runs/${item.net.model}-${item.net.wiring}${item.net.size}-s${item.seed}/dvc_metrics.json:
+          cache: false
+    plots:     # the training curve: validation MSE per epoch (history.parquet as CSV)
+      - runs/${item.net.model}-${item.net.wiring}${item.net.size}-s${item.seed}/history.csv:
+          cache: false
+          x: epoch
+          y: val_loss
+          title: "${item.net.model}-${item.net.wiring}${item.net.size}-s${item.seed}: validation MSE per epoch"
+          x_label: epoch
+          y_label: validation MSE (curvature x 1000)
 
   evaluate:
     matrix:
@@ -92,6 +105,16 @@ stages:
     params: [simulate, sim, roadsim]
     outs:
       - runs/${item.net.model}-${item.net.wiring}${item.net.size}-s${item.seed}/simulate
+    metrics:   # crash likelihood, Lipschitz, similarity, activity per season and noise level (beside simulate/: DVC refuses overlapping outputs)
+      - runs/${item.net.model}-${item.net.wiring}${item.net.size}-s${item.seed}/conditions.json:
+          cache: false
+    plots:     # crash likelihood per condition
+      - runs/${item.net.model}-${item.net.wiring}${item.net.size}-s${item.seed}/crash.csv:
+          cache: false
+          template: bar_horizontal
+          x: crash_likelihood
+          y: condition
+          title: "${item.net.model}-${item.net.wiring}${item.net.size}-s${item.seed}: crash likelihood per condition"
 
   references:
     cmd: python -m synbench.stages.reproduce references --params params.yaml
@@ -125,6 +148,9 @@ stages:
       - runs/${item.net.model}-${item.net.wiring}${item.net.size}-s${item.seed}/saliency/maps.npz
     outs:
       - runs/${item.net.model}-${item.net.wiring}${item.net.size}-s${item.seed}/saliency/ssim.parquet
+    metrics:   # mean SSIM of clean vs noisy saliency maps per season and noise level
+      - runs/${item.net.model}-${item.net.wiring}${item.net.size}-s${item.seed}/saliency/ssim.json:
+          cache: false
 
   report:
     cmd: python -m synbench.stages.reproduce report --params params.yaml

@@ -1,7 +1,8 @@
 """simulate stage: drive a checkpoint in closed loop over seasons x noise levels (docs/science.md §5).
 
 Reads runs/<run>/checkpoint.pt (or checkpoint=...), writes runs/<run>/simulate/ with steps.parquet,
-episodes.parquet, conditions.parquet, summary.json and the figures, all at once (atomic folder).
+episodes.parquet, conditions.parquet, summary.json and the figures, all at once (atomic folder); then,
+for DVC, runs/<run>/conditions.json and crash.csv beside that folder (synbench.dvc_files).
 Returns one summary row per condition (crash rate and Wilson interval, metric means).
 """
 from __future__ import annotations
@@ -13,6 +14,7 @@ from omegaconf import DictConfig, OmegaConf
 
 from synbench import console
 from synbench.contract import check_world
+from synbench.dvc_files import write_simulate_files
 from synbench.errors import UserError
 from synbench.io import atomic_path, provenance, refuse_overwrite, write_json, write_parquet
 from synbench.paths import checkpoint_path, run_dir
@@ -57,6 +59,7 @@ def run(cfg: DictConfig) -> dict:
                    "figures": [str(out / f) for f in figures],
                    "conditions": [{k: _plain(r[k]) for k in SUMMARY_KEYS} for r in conds.to_dict("records")]}
         write_json({**summary, "config": OmegaConf.to_container(cfg, resolve=True)}, tmp / "summary.json")
+    write_simulate_files(out.parent, conds)
     for c in summary["conditions"]:
         console.out.print(f"{c['season']:>7} noise {c['noise']:<4g} crashes {c['crashes']}/{c['episodes']} "
                           f"({_f(c['crash_rate'])}, 95% {_f(c['wilson_lo'])}-{_f(c['wilson_hi'])}) "

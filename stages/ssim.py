@@ -2,7 +2,8 @@
 
 Reads runs/<run>/saliency/ (from `synbench saliency`); writes runs/<run>/saliency/ssim.parquet
 (season, noise, frame, ssim of the maps as saliency.abs made them; ssim_noabs and ssim_abs under both
-settings when the folder has the raw masks) and ssim.png (bars per season and noise level). Returns the per
+settings when the folder has the raw masks), ssim.png (bars per season and noise level) and, for DVC, ssim.json
+(mean per season and noise level: synbench.dvc_files). Returns the per
 season x level mean, std over frames, standard error and 95 % frame quantiles.
 """
 from __future__ import annotations
@@ -12,6 +13,7 @@ import math
 from omegaconf import DictConfig
 
 from synbench import console
+from synbench.dvc_files import write_ssim_file
 from synbench.io import provenance, refuse_overwrite, write_parquet
 from synbench.metrics.saliency import SSIM_SETTINGS, load_saliency, ssim_table, summarize
 from synbench.paths import run_dir
@@ -29,10 +31,11 @@ def run(cfg: DictConfig) -> dict:
             "variant": sal.meta.get("variant"), "abs": sal.meta.get("abs"), "ssim_settings": SSIM_SETTINGS,
             "saliency_config_hash": sal.meta.get("config_hash")}
     png = ssim_bars([(sal.label, table)], folder / "saliency" / "ssim.png")
-    write_parquet(table, out, meta)    # last: a finished ssim.parquet implies its figure exists
     conditions = [{"season": str(r.season), "noise": float(r.noise), "n": int(r.n),
                    **{k: _num(getattr(r, k)) for k in ("ssim_mean", "ssim_std", "ssim_sem", "ssim_q025", "ssim_q975")}}
                   for r in summary.itertuples(index=False)]
+    write_ssim_file(folder / "saliency", conditions)
+    write_parquet(table, out, meta)    # last: a finished ssim.parquet implies its figure (and ssim.json) exist
     for c in conditions:
         console.out.print(f"[green]ssim[/] {sal.label} {c['season']} noise {c['noise']:g}: "
                           f"{c['ssim_mean']:.3f} +- {c['ssim_std']:.3f} (n={c['n']})")

@@ -1,4 +1,5 @@
-"""train stage: frames (+ augmented frames) -> runs/<run_name>/checkpoint.pt, last.pt, history.parquet, metrics.json.
+"""train stage: frames (+ augmented frames) -> runs/<run_name>/checkpoint.pt, last.pt, history.parquet, metrics.json
+(and, for DVC, dvc_metrics.json and history.csv: synbench.dvc_files).
 
 ``synbench train model=ltc wiring=ncp size=19 season=all`` trains one policy (docs/science.md §4, synbench.training);
 ``--resume`` continues an interrupted run; ``-m model=ltc,ctrnn wiring=ncp,fully`` sweeps (Hydra multirun):
@@ -14,6 +15,7 @@ from pathlib import Path
 from omegaconf import DictConfig
 
 from synbench import console
+from synbench.dvc_files import write_train_files
 from synbench.paths import run_dir
 from synbench.training import train
 
@@ -56,6 +58,7 @@ def _swept_keys(path: Path) -> set[str] | None:
 def run(cfg: DictConfig) -> dict:
     out = run_dir(cfg, sweep_run_name(cfg))
     summary = train(cfg, out)
+    write_train_files(out, summary)
     console.out.print(f"[green]trained[/] {out}: best epoch {summary['best_epoch']} "
                       f"val MSE {summary['best_val_loss']:.5f} wMSE {summary['best_val_wmse']:.5f}")
     return summary
