@@ -270,6 +270,7 @@ report:
   boot_seed: 0
   noisy_level: 0.1
   html: true
+  screenshot: auto
   figures: true
 bench:
   what: cells

@@ -2,13 +2,15 @@
 
 Tables I-V beside the paper's numbers (docs/science.md §6), the SSIM table, the figures of the other stages,
 and a claims section: for each of the paper's claims, whether this project's runs support it,
-contradict it or cannot tell, with the test used (synbench.report.claims). The runs are the
+contradict it or cannot tell, with the test used (synbench.report.claims). With Chromium installed
+(report.screenshot), report.png beside report.html is the first screen as a browser draws it. The runs are the
 preset's ``networks`` x ``seeds`` under paths.runs; a missing artifact leaves a gap ("—"), never a
 number. Each output file is written atomically; report.md is written last.
 """
 from __future__ import annotations
 
 import datetime as _dt
+import subprocess
 from pathlib import Path
 
 import pandas as pd
@@ -102,9 +104,11 @@ def run(cfg: DictConfig) -> dict:
 
     blocks = _document(cfg, st, data, seasons, levels, t1, t2, t3, t4l, t4s, t5, t6, t6abs, tests, claims, shown,
                        res)
+    shot = None
     if bool(cfg.report.html):
         with atomic_path(res / "report.html") as tmp:
             tmp.write_text(to_html(blocks, f"synbench report ({cfg.experiment_name})"))
+        shot = _screenshot(cfg, res / "report.html", res / "report.png")
     with atomic_path(res / "report.md") as tmp:
         tmp.write_text(to_markdown(blocks))
     verdicts = dict(zip(claims["claim"], claims["verdict"]))
@@ -112,8 +116,33 @@ def run(cfg: DictConfig) -> dict:
     console.out.print(f"[green]report[/] {res / 'report.md'}: {n_runs} runs, {len(shown)} figures, claims "
                       + ", ".join(f"{k}={v}" for k, v in verdicts.items()))
     return {"report": str(res / "report.md"), "html": str(res / "report.html") if cfg.report.html else None,
+            "screenshot": str(shot) if shot else None,
             "runs": n_runs, "figures": [str(p) for p, _ in shown], "claims": verdicts,
             "gaps": len(_gaps(data))}
+
+
+def _screenshot(cfg: DictConfig, page: Path, png: Path) -> Path | None:
+    """report.png: the first screen of report.html in headless Chromium (report.screenshot: auto | true | false)."""
+    from synbench.report.browser import find_chromium, screenshot
+
+    mode = str(cfg.report.get("screenshot", "auto")).lower()
+    if mode not in ("auto", "true", "false"):
+        raise UserError(f"config key report.screenshot={mode!r}; valid: auto, true, false")
+    if mode == "false":
+        return None
+    chromium = find_chromium()
+    if chromium is None:
+        if mode == "true":
+            raise UserError("report.screenshot=true needs Chromium (apt-get install chromium, or SYNBENCH_CHROMIUM=PATH)")
+        console.err.print(f"[yellow]skipped[/] {png.name}: no chromium on PATH (apt-get install chromium)")
+        return None
+    try:
+        return screenshot(page, png, chromium)
+    except (RuntimeError, OSError, subprocess.TimeoutExpired) as e:
+        if mode == "true":
+            raise
+        console.err.print(f"[yellow]skipped[/] {png.name}: {e}", soft_wrap=True)
+        return None
 
 
 def _document(cfg, st, data, seasons, levels, t1, t2, t3, t4l, t4s, t5, t6, t6abs, tests, claims, shown,
