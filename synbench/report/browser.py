@@ -104,9 +104,10 @@ def check_page(page: Path, chromium: str | None = None, timeout: float = 120) ->
     page = Path(page).resolve()
     src = page.read_text(encoding="utf-8")
     base = f"<base href='{html.escape(page.parent.as_uri() + '/')}'>"
-    probe = re.sub(r"<head>", "<head>" + base, src, count=1, flags=re.I) if re.search(r"<head>", src, re.I) else base + src
-    probe = re.sub(r"</body>", _PROBE + "</body>", probe, count=1, flags=re.I) if re.search(r"</body>", probe, re.I) \
-        else probe + _PROBE
+    probe = re.sub(r"<head>", lambda m: m.group(0) + base, src, count=1, flags=re.I) \
+        if re.search(r"<head>", src, re.I) else base + src
+    probe = re.sub(r"</body>", lambda m: _PROBE + m.group(0), probe, count=1, flags=re.I) \
+        if re.search(r"</body>", probe, re.I) else probe + _PROBE
     with tempfile.TemporaryDirectory(prefix="synbench-check-") as d:
         f = Path(d) / "check.html"
         f.write_text(probe, encoding="utf-8")
