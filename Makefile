@@ -6,12 +6,13 @@ STAMP := $(VENV)/.installed
 
 .PHONY: install reproduce test bench clean
 
-$(STAMP): pyproject.toml
+$(STAMP): pyproject.toml Makefile
 	$(PY) -m venv $(VENV)
 	$(BIN)/python -m pip install -q --upgrade pip
 	# torch first and pinned: the CPU build (a bare `torch` would pull a multi-GB CUDA build)
 	$(BIN)/python -m pip install -q torch==2.13.0
-	$(BIN)/python -m pip install -q -e '.[test]'
+	# the dvc extra too: tests/test_dvc.py runs `dvc repro` for real (about 15 s more with pip's cache warm)
+	$(BIN)/python -m pip install -q -e '.[test,dvc]'
 	touch $(STAMP)
 
 install: $(STAMP)
