@@ -6,6 +6,7 @@ import pytest
 
 from conftest import last_json, run_cli
 from synbench.io import read_parquet
+from synbench.report.browser import find_chromium
 
 
 @pytest.mark.slow
@@ -19,6 +20,10 @@ def test_reproduce_smoke_end_to_end(root):
     for heading in ("Claims", "Table I", "Table II", "Table III", "Table IV", "Table V", "SSIM", "Figures"):
         assert heading in md, heading
     assert (res / "report.html").is_file() and (res / "figures" / "training.png").is_file()
+    assert (res / "report.png").is_file() == (find_chromium() is not None)   # the first screen, with Chromium
+    for run in (root / "runs").glob("*-s0"):                                 # DVC's views beside the Parquet
+        for f in ("dvc_metrics.json", "history.csv", "conditions.json", "crash.csv", "saliency/ssim.json"):
+            assert (run / f).is_file(), (run.name, f)
     t3 = read_parquet(res / "tables" / "table3.parquet")
     refs = t3["network"].str.startswith("reference-")
     assert (t3.loc[~refs, "episodes"] > 0).all()          # every network drove every condition
