@@ -37,11 +37,13 @@ def test_car_is_the_default_and_one_key_can_be_overridden():
 
 def test_small_robot_recovery_commands_scale_with_the_platform():
     """Lengths x 0.05 and speed x 0.05: the recovery command's largest curvature is the car's x 20."""
-    from synbench.data.gpl import recovery_command
+    from synbench.data.gpl import MIN_SPEED
+    from synbench.roadsim.expert import expert_command
 
     def peak(p):
         c = compose([f"platform={p}"])
         g = c.augment.gpl
-        return abs(recovery_command(0.0, float(c.platform.speed_mps), float(g.lateral_max_m), float(g.yaw_max_rad),
-                                    float(g.omega), float(g.zeta)))
+        v = max(float(c.platform.speed_mps), MIN_SPEED)      # the recovery controller's speed floor
+        return abs(float(expert_command(0.0, float(g.lateral_max_m), float(g.yaw_max_rad), v,
+                                        float(g.omega), float(g.zeta))))
     assert peak("small_robot") == pytest.approx(20 * peak("car"))
