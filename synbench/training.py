@@ -37,6 +37,7 @@ from synbench.io import atomic_path, load_checkpoint, provenance, write_json, wr
 from synbench.metrics.openloop import Accumulator, mse
 from synbench.policy import Policy, build_policy, wiring_lists
 from synbench.seeding import resolve_device, seed_everything
+from synbench.data.augment import photometric_batch
 from synbench.training_data import SequenceData, load_datasets, to_float_frames
 
 RUN_FILES = ("checkpoint.pt", "last.pt", "history.parquet", "metrics.json", "evaluate.parquet")
@@ -224,8 +225,6 @@ def _frames(frames: np.ndarray, pcfg, seed: int, epoch: int, batch: int, device)
     epoch, batch), so a resume replays them."""
     if pcfg is None:
         return to_float_frames(frames, device)
-    from synbench.data.augment import photometric_batch
-
     rng = np.random.default_rng(np.random.SeedSequence([int(seed), int(epoch), int(batch), 0xA06]))
     x = torch.from_numpy(photometric_batch(frames, rng, pcfg))
     return x.to(device, non_blocking=True).permute(0, 1, 4, 2, 3)

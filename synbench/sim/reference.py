@@ -26,7 +26,7 @@ class ReferenceDriver:
     neurons = [("x_0", "motor")]        # the command itself, recorded as the one "neuron"
     needs_frames = False                # the closed loop skips rendering for it
 
-    def __init__(self, kind: str, input_size: tuple[int, int], world=None, rows: slice = slice(None)):
+    def __init__(self, kind: str, input_size: tuple[int, int], world=None, rows: slice = slice(0, 0)):
         if kind not in REFERENCES:
             raise UserError(f"reference driver {kind!r} is not valid; valid: {', '.join(REFERENCES)}")
         self.kind, self.input_size, self.world, self.rows = kind, tuple(input_size), world, rows
