@@ -64,7 +64,7 @@ def crash_figure(t3: pd.DataFrame, path: Path) -> Path | None:
     plt = _plt()
     conds = list(dict.fromkeys(zip(t3["season"], t3["noise"])))
     nets = list(dict.fromkeys(t3["network"]))
-    fig, ax = plt.subplots(figsize=(max(6, 1.4 * len(conds)), 4))
+    fig, ax = plt.subplots(figsize=(max(6, 1.4 * len(conds)) + 2.5, 4))
     width = 0.8 / len(nets)
     for j, net in enumerate(nets):
         sub = t3[t3.network == net].set_index(["season", "noise"])
@@ -80,7 +80,7 @@ def crash_figure(t3: pd.DataFrame, path: Path) -> Path | None:
     ax.set_ylabel("crash likelihood")
     ax.set_ylim(0, 1)
     ax.set_title("crash likelihood, 95 % Wilson intervals (x: the paper's value)")
-    ax.legend(fontsize=7, ncol=2)
+    ax.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0))   # outside: bars reach 1
     return _save(fig, path)
 
 
