@@ -25,6 +25,11 @@ def available() -> bool:
     return numba is not None
 
 
+# (cell name, solver name) -> fn(cell, u (B, T, n) mapped input, x0 (B, state), dt, unfolds, eps) -> (B, T, state).
+# Network._fast_sequence looks the running cell up here; modules with further kernels register into it.
+KERNELS: dict = {}
+
+
 if numba is not None:
     # Layout: the batch is the innermost (contiguous) axis of every array, so each synapse's work is one
     # stride-1 loop over the batch instead of a scattered scalar update per (sample, synapse); the
@@ -226,3 +231,6 @@ def ltc_sequence(cell, u: torch.Tensor, x0: torch.Tensor, dt: float, unfolds: in
         cell.pos(cell.cm).to(u.dtype), cell.pos(cell.gleak).to(u.dtype), cell.vleak.to(u.dtype),
         idx, float(dt), int(unfolds), float(eps))
     return out.to(dtype)
+
+
+KERNELS[("ltc", "fused")] = ltc_sequence

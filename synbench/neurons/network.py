@@ -91,14 +91,15 @@ class Network(nn.Module):
         return torch.stack(out, dim=1)                           # (B, T, state_size)
 
     def _fast_sequence(self, u: torch.Tensor, state: torch.Tensor) -> torch.Tensor | None:
-        """The fused-LTC kernel (synbench.neurons.fast) when it applies; None -> the generic path."""
-        if not (self.fast and self.name == "ltc" and self.solver_name == "fused" and not self.state_clip
-                and u.device.type == "cpu"):
+        """A fused sequence kernel (synbench.neurons.fast.KERNELS) for this cell and solver, if one applies
+        (CPU, numba installed, no state clip, ``model.fast``); None -> the generic torch path, the reference."""
+        if not (self.fast and not self.state_clip and u.device.type == "cpu"):
             return None
         from synbench.neurons import fast
-        if not fast.available():
+        kernel = fast.KERNELS.get((self.name, self.solver_name))
+        if kernel is None or not fast.available():
             return None
-        return fast.ltc_sequence(self.cell, u, state, self.elapsed / self.unfolds, self.unfolds, self.epsilon)
+        return kernel(self.cell, u, state, self.elapsed / self.unfolds, self.unfolds, self.epsilon)
 
     # --------------------------------------------------------------------------------- counts
     def counts(self) -> dict:
