@@ -1,4 +1,4 @@
-"""Closed-loop backends (``sim=roadsim|replay|vista``): each yields one batched world per season.
+"""Closed-loop backends (``sim=roadsim|replay|vista|external``): each yields one batched world per season.
 
 A backend is ``fn(cfg, input_size, noise_levels) -> iterator of WorldSpec`` (synbench.sim.spec); the
 world inside holds len(noise_levels) x episodes cars (see synbench.sim.closedloop) whose spawns
@@ -12,6 +12,7 @@ import numpy as np
 from synbench.errors import UserError
 from synbench.registry import Registry
 from synbench.seeding import spawn_offsets
+from synbench.sim.external import external_contract, external_worlds
 from synbench.sim.replay import replay_contract, replay_worlds
 from synbench.sim.spec import WorldSpec, episode_steps
 from synbench.sim.vista_adapter import vista_worlds
@@ -27,6 +28,8 @@ def world_contract(cfg) -> dict:
         return contract_of_roadsim(cfg)
     if name == "replay":
         return replay_contract(cfg)
+    if name == "external":            # starts the worker: its hello declares frame size, dt (+ camera, crop, resize)
+        return external_contract(cfg)
     if name == "vista" and cfg.sim.get("camera_size"):   # the adapter resizes VISTA's frames to the policy's size
         return {"image_size": [int(v) for v in cfg.sim.camera_size], "adapts": ["image_size"]}
     return {}
@@ -58,3 +61,4 @@ def roadsim_worlds(cfg, input_size, noise_levels):
 
 WORLDS.register("replay")(replay_worlds)
 WORLDS.register("vista")(vista_worlds)
+WORLDS.register("external")(external_worlds)

@@ -1,0 +1,120 @@
+"""Workers that break the outside-world protocol in one way each (tests/test_external_worker.py).
+
+Loaded by synbench/sim/worker_protocol.py as ``tests/workers/faulty.py:Class``; imports only numpy.
+"""
+import os
+import sys
+import time
+
+import numpy as np
+
+import worker_protocol as wp   # the helper that loaded this file (no synbench here)
+
+FIELDS = ("t", "x", "y", "yaw", "lateral_offset", "heading_error", "road_curvature", "distance")
+
+
+class Good:
+    """Drives straight and never crashes: frames of (step index) grey, x = speed * t."""
+
+    frame, dt = [8, 12], 0.1
+
+    def __init__(self, config, seed, frame, dt):
+        self.frame = list(config.get("frame", self.frame))
+
+    def info(self):
+        return {"frame": self.frame, "dt": self.dt, "name": type(self).__name__}
+
+    def reset(self, season, episode, spawn):
+        self.n, self.k = len(episode), 0
+        return self._reply()
+
+    def _reply(self):
+        f = np.full((self.n, *self.frame, 3), self.k % 256, np.uint8)
+        st = {k: np.zeros(self.n) for k in FIELDS}
+        st["t"] = st["t"] + self.k * self.dt
+        st["x"] = st["t"] * 10.0
+        st["distance"] = st["x"].copy()
+        return f, st
+
+    def step(self, kappa, live):
+        self.k += 1
+        return self._reply()
+
+    def close(self):
+        pass
+
+
+class CrashStart(Good):
+    def __init__(self, config, seed, frame, dt):
+        print("CrashStart: the simulator's licence server is down", file=sys.stderr, flush=True)
+        os._exit(3)
+
+
+class CrashMid(Good):
+    def step(self, kappa, live):
+        if self.k == 1:
+            print("CrashMid: segmentation fault in the physics engine", file=sys.stderr, flush=True)
+            os._exit(4)
+        return super().step(kappa, live)
+
+
+class Raises(Good):
+    def step(self, kappa, live):
+        raise RuntimeError("road network has no lane 7")
+
+
+class Hang(Good):
+    def step(self, kappa, live):
+        time.sleep(60)
+
+
+class BadJson(Good):
+    def step(self, kappa, live):
+        os.write(wp.OUT_FD, wp.PREFIX.pack(6, 0) + b"{oops}")
+        time.sleep(60)
+
+
+class WrongSize(Good):
+    def step(self, kappa, live):
+        self.frame = [8, 10]
+        return super().step(kappa, live)
+
+
+class OldVersion(Good):
+    def __init__(self, config, seed, frame, dt):
+        super().__init__(config, seed, frame, dt)
+        wp.PROTOCOL = 99
+
+
+class SlowClock(Good):
+    dt = 0.05
+
+
+class OneCar:
+    """Unbatched (one car per instance): frames of the car's episode id, crashes on its own at step 3."""
+
+    batched = False
+
+    def __init__(self, config, seed, frame, dt):
+        self.k = 0
+
+    def info(self):
+        return {"frame": [4, 6], "dt": 0.1}
+
+    def reset(self, season, episode, spawn):
+        self.e, self.k = episode, 0
+        return self._reply()
+
+    def _reply(self):
+        st = {k: 0.0 for k in FIELDS}
+        st["t"] = self.k * 0.1
+        st["crashed"] = self.e == 1 and self.k >= 3
+        st["crash"] = "collision" if st["crashed"] else None
+        return np.full((4, 6, 3), self.e, np.uint8), st
+
+    def step(self, kappa):
+        self.k += 1
+        return self._reply()
+
+    def close(self):
+        pass
