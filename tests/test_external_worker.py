@@ -2,6 +2,7 @@
 against workers that break it (tests/workers/faulty.py): every failure is one line naming the worker, exit 2."""
 from __future__ import annotations
 
+import glob
 from pathlib import Path
 
 import numpy as np
@@ -52,8 +53,9 @@ def test_wire_round_trip_is_exact_and_refuses_inconsistent_arrays():
         wp.encode({"op": "x"}, {"o": np.array([None], dtype=object)})
 
 
-def test_reference_worker_gives_roadsim_frames_and_poses_bit_for_bit():
-    cfg, cfge = compose(TINY), compose(TINY + REFERENCE)
+@pytest.mark.parametrize("shm", ["true", "false"])   # frames through shared memory, or inline on the pipe
+def test_reference_worker_gives_roadsim_frames_and_poses_bit_for_bit(shm):
+    cfg, cfge = compose(TINY), compose(TINY + REFERENCE + [f"sim.shared_memory={shm}"])
     assert external_contract(cfge) == contract_of_roadsim(cfg)
     a = next(roadsim_worlds(cfg, (32, 80), [0.0, 0.1]))
     gen = external_worlds(cfge, (32, 80), [0.0, 0.1])
@@ -73,6 +75,7 @@ def test_reference_worker_gives_roadsim_frames_and_poses_bit_for_bit():
         b.world.step(kappa)
     assert a.world.state()["crashed"].tolist() == [False, True, True, False]   # the crash rule ran on both sides
     assert list(gen) == []
+    assert glob.glob("/dev/shm/synbench-frames-*") == []       # the frame file is gone once both mapped it
     s = last_stats()
     assert s["steps"] == 8 and s["cars"] == 4 and 0 < s["work_median_s"] < s["rtt_median_s"]
 

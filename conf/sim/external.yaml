@@ -5,3 +5,4 @@ config: {}           # passed verbatim to the worker's constructor (hello messag
 timeout_s: 60.0      # most seconds to wait for any reply (hello with the worker's imports, reset, step) before the worker counts as hung
 road_width: ${platform.lane_width_m}   # synbench's crash rule on the worker's poses: |lateral offset| > road_width / 2, m (platform.lane_width_m)
 max_heading_rad: 0.3141592653589793  # ... or |heading error| > this, rad (pi/10); crashes the worker reports count too
+shared_memory: true  # frames through a shared-memory file (/dev/shm) when the worker offers it, instead of the pipe (one copy instead of two)

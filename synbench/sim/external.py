@@ -19,10 +19,12 @@ import collections
 import fcntl
 import json
 import math
+import mmap
 import os
 import select
 import subprocess
 import sys
+import tempfile
 import threading
 import time
 from pathlib import Path
@@ -44,8 +46,9 @@ _LAST: dict = {}                    # protocol timing of the last finished drive
 class Worker:
     """One worker process and its pipes; ``call`` sends a message and waits for the reply."""
 
-    def __init__(self, python: str, spec: str, timeout_s: float, config: dict, seed: int, frame, dt):
-        self.spec, self.timeout = str(spec), float(timeout_s)
+    def __init__(self, python: str, spec: str, timeout_s: float, config: dict, seed: int, frame, dt,
+                 shared_memory: bool = True):
+        self.spec, self.timeout, self.shared_memory = str(spec), float(timeout_s), bool(shared_memory)
         self.name = f"sim.worker={self.spec}"
         self.stderr = collections.deque(maxlen=50)
         try:
@@ -150,16 +153,38 @@ class ExternalWorld:
 
     def __init__(self, worker: Worker, season: str, episode, s0, lateral, yaw, road_width: float, max_heading: float):
         self.w, self.n = worker, len(episode)
+        self.slots = None
         self.road_width, self.max_heading = float(road_width), float(max_heading)
         self.crashed = np.zeros(self.n, bool)
         self.done = np.zeros(self.n, bool)
         self.reasons: list[str | None] = [None] * self.n
         arrays = {"episode": np.asarray(episode, "<i8"), "spawn_s": np.asarray(s0, "<f8"),
                   "spawn_lateral": np.asarray(lateral, "<f8"), "spawn_yaw": np.asarray(yaw, "<f8")}
-        self._take("reset", *worker.call("reset", {"season": str(season)}, arrays))
+        head = {"season": str(season)}
+        shape = (self.n, *worker.frame, 3)
+        if worker.shared_memory and worker.hello.get("shm") is True and self.n:
+            # frames through a file both processes map (one copy, in the worker) instead of the pipe (two
+            # copies and a wake-up per pipe-full); unlinked once the worker has it open, so nothing is left behind
+            fd, path = tempfile.mkstemp(prefix="synbench-frames-", dir="/dev/shm" if os.path.isdir("/dev/shm") else None)
+            try:
+                os.ftruncate(fd, 2 * int(np.prod(shape)))
+                self.slots = np.frombuffer(mmap.mmap(fd, 2 * int(np.prod(shape))), np.uint8).reshape(2, *shape)
+                head["shm"] = {"path": path, "slots": 2, "shape": list(shape)}
+                self._take("reset", *worker.call("reset", head, arrays))
+            finally:
+                os.close(fd)
+                os.unlink(path)
+        else:
+            self._take("reset", *worker.call("reset", head, arrays))
 
     def _take(self, op: str, head: dict, arr: dict) -> None:
         h, w = self.w.frame
+        slot = head.get("frames_slot")
+        if slot is not None:
+            if self.slots is None or slot not in (0, 1) or "frames" in arr:
+                self.w.fail(f"malformed reply to {op}: frames_slot={slot!r} (shared memory offered: "
+                            f"{self.slots is not None}, slots 0 and 1)")
+            arr = {**arr, "frames": self.slots[slot]}    # valid until the step after next overwrites the slot
         want = {"frames": ((self.n, h, w, 3), np.uint8), **{k: ((self.n,), np.float64) for k in wp.STATE_FIELDS},
                 **{k: ((self.n,), np.bool_) for k in wp.FLAGS}}
         for k, (shape, dt) in want.items():
@@ -208,7 +233,7 @@ class ExternalWorld:
 def _key(cfg) -> str:
     from omegaconf import OmegaConf
     s = cfg.sim
-    return json.dumps([str(s.python), str(s.worker), float(s.timeout_s), OmegaConf.to_container(s.config, resolve=True),
+    return json.dumps([str(s.python), str(s.worker), float(s.timeout_s), bool(s.shared_memory), OmegaConf.to_container(s.config, resolve=True),
                        int(cfg.seed)])
 
 
@@ -229,7 +254,7 @@ def open_worker(cfg, frame=None) -> Worker:
         return _OPEN[key]
     w = Worker(_python(cfg), str(cfg.sim.worker), float(cfg.sim.timeout_s),
                OmegaConf.to_container(cfg.sim.config, resolve=True) or {}, int(cfg.seed),
-               None if frame is None else [int(v) for v in frame], None)
+               None if frame is None else [int(v) for v in frame], None, bool(cfg.sim.shared_memory))
     _OPEN[key] = w
     return w
 

@@ -13,9 +13,13 @@ the payload, the raw bytes of the arrays the header lists in ``"arrays": [[name,
 Master -> worker ``op``: ``hello`` {protocol, config, seed, frame [H, W], dt} · ``reset`` {season} +
 arrays episode i8 (N,), spawn_s / spawn_lateral / spawn_yaw f8 (N,) (spawn_s NaN: the world's default) ·
 ``step`` + arrays kappa f8 (N,) (curvature, 1/m), live b1 (N,) (cars synbench still drives) · ``close``.
-Worker -> master: ``hello`` {protocol, name, batched, frame [H, W], dt, (camera, crop, resize)} · ``frame``
-{work_s, crash: {car: reason}} + arrays frames u1 (N, H, W, 3) and STATE_FIELDS f8 (N,), crashed / done
-b1 (N,) (after a reset and after every step) · ``bye`` · ``error`` {message} (then the worker exits).
+Worker -> master: ``hello`` {protocol, name, batched, shm, frame [H, W], dt, (camera, crop, resize)} ·
+``frame`` {work_s, crash: {car: reason}, (frames_slot)} + arrays frames u1 (N, H, W, 3) and STATE_FIELDS
+f8 (N,), crashed / done b1 (N,) (after a reset and after every step) · ``bye`` · ``error`` {message}
+(then the worker exits). Large frame batches may travel through a shared-memory file instead of the
+pipe: ``reset`` may carry {"shm": {path, slots, shape}} (offered only to a worker whose hello says
+shm: true); the reply then has ``frames_slot`` k instead of the frames array, the frames lying in
+slot k of that file.
 
 The worker class (batched, the default)::
 
@@ -36,6 +40,7 @@ from __future__ import annotations
 import importlib
 import importlib.util
 import json
+import mmap
 import os
 import struct
 import sys
@@ -180,6 +185,25 @@ class Unbatched:
             car.close()
 
 
+class SharedFrames:
+    """The frame slots synbench offered in ``reset`` {"shm": {path, slots, shape}}: a file both map; reply k
+    puts its frames in slot k % slots (synbench reads them before it sends the step after next)."""
+
+    def __init__(self, path: str, slots: int, shape: list):
+        self.slots, self.shape = int(slots), tuple(int(v) for v in shape)
+        size = self.slots * int(np.prod(self.shape))
+        with open(path, "r+b") as f:
+            self.map = mmap.mmap(f.fileno(), size) if size else None
+        self.view = None if self.map is None else np.frombuffer(self.map, np.uint8).reshape(self.slots, *self.shape)
+
+    def put(self, frames: np.ndarray, slot: int) -> bool:
+        """Copy frames into slot; False (send them inline) when they are not uint8 of the offered shape."""
+        if self.view is None or frames.dtype != np.uint8 or frames.shape != self.shape:
+            return False
+        np.copyto(self.view[slot], frames)
+        return True
+
+
 def reply_arrays(frames, state, n: int) -> tuple[dict, dict]:
     """(extra header, arrays) of a frame reply from a worker's (frames, state)."""
     arrays = {"frames": np.asarray(frames)}
@@ -217,7 +241,7 @@ def load(spec: str):
 
 def serve(spec: str, fd_in: int, fd_out: int) -> int:
     """Answer messages on fd_in with replies on fd_out until close / end of input; the exit status."""
-    world, n, op = None, 0, "start"
+    world, n, op, shm, replies = None, 0, "start", None, 0
 
     def fail(why: str) -> int:
         try:
@@ -239,7 +263,7 @@ def serve(spec: str, fd_in: int, fd_out: int) -> int:
                 world = Unbatched(cls, *args) if getattr(cls, "batched", True) is False else cls(*args)
                 info = dict(world.info())
                 write_message(fd_out, {"op": "hello", "protocol": PROTOCOL, "name": str(info.pop("name", spec)),
-                                       "batched": getattr(world, "batched", True) is not False, **info})
+                                       "batched": getattr(world, "batched", True) is not False, "shm": True, **info})
                 continue
             if op == "close":
                 if world is not None:
@@ -250,6 +274,7 @@ def serve(spec: str, fd_in: int, fd_out: int) -> int:
                 raise ProtocolError(f"{op!r} before hello")
             t0 = time.perf_counter()
             if op == "reset":
+                shm = None if header.get("shm") is None else SharedFrames(**header["shm"])
                 episode = arrays["episode"]
                 n = len(episode)
                 spawn = {k[len("spawn_"):]: v for k, v in arrays.items() if k.startswith("spawn_")}
@@ -260,6 +285,10 @@ def serve(spec: str, fd_in: int, fd_out: int) -> int:
                 raise ProtocolError(f"unknown op {op!r}")
             work = time.perf_counter() - t0          # the world's own time: the protocol's cost is the rest
             extra, out = reply_arrays(frames, state, n)
+            if shm is not None and shm.put(out["frames"], replies % shm.slots):
+                extra["frames_slot"] = replies % shm.slots
+                del out["frames"]
+            replies += 1
             write_message(fd_out, {"op": "frame", "work_s": work, **extra}, out)
     except BrokenPipeError:
         return 1
