@@ -6,3 +6,4 @@ head_width: 200        # bench head: frame width (px)
 head_repeats: null     # bench head: timed repetitions (null = repeats)
 head_bf16: false       # bench head: also time forced bf16 autocast + channels_last (slow where bf16 is emulated)
 head_policy_batch: 125 # bench head: cars in the closed-loop policy-step timing (0 = skip it)
+simulate_external: true  # bench simulate: also drive the first network through the reference roadsim worker (sim=external) and time the protocol per batched step

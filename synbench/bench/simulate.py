@@ -88,4 +88,39 @@ def run(cfg: DictConfig) -> dict:
                       f"(target < {TARGET_S:.0f} s for full-length episodes: "
                       f"{'met' if expected_s < TARGET_S else 'missed'}"
                       f"{f', projected {expected_s:.0f} s at this rate' if truncated else ''})", soft_wrap=True)
+    if bool(cfg.bench.get("simulate_external", False)):
+        summary["external"] = external_row(cfg, networks[0], rows[0], device)
     return summary
+
+
+def external_row(cfg: DictConfig, net, roadsim_row: dict, device) -> dict:
+    """The first network again through the reference roadsim worker (sim=external, a subprocess of this
+    interpreter): wall time beside in-process roadsim's, and per batched step the round trip, the worker's
+    own time (its reset/step: render and vehicle) and the protocol's overhead, round trip minus own time."""
+    from synbench.policy import build_policy
+    from synbench.roadsim import Camera
+    from synbench.sim.closedloop import simulate_policy
+    from synbench.sim.external import last_stats
+
+    ncfg = network_cfg(cfg, str(net["model"]), str(net["wiring"]), int(net["size"]))
+    node = OmegaConf.load(CONF_DIR / "sim" / "external.yaml")
+    node.worker, node.config = "synbench.sim.worker_roadsim", {"roadsim": OmegaConf.to_container(ncfg.roadsim),
+                                                             "threads": int(ncfg.threads)}   # as in-process
+    ncfg.sim = node
+    cam = Camera.from_cfg(ncfg.roadsim.camera)
+    policy = build_policy(ncfg, (int(cam.height), int(cam.width)), device=device).eval()
+    t0 = time.perf_counter()
+    with torch.inference_mode():
+        _, _, _, timing = simulate_policy(ncfg, policy, device)
+    wall = time.perf_counter() - t0
+    st = last_stats()
+    row = {"network": roadsim_row["network"], "worker": st.get("worker"), "cars_per_step": st.get("cars"),
+           "wall_s": wall, "worker_start_s": st.get("start_s"), "roadsim_wall_s": roadsim_row["wall_s"], "car_steps": timing["car_steps"],
+           "steps_timed": st.get("steps"), "step_rtt_median_ms": 1e3 * st.get("rtt_median_s", float("nan")),
+           "step_work_median_ms": 1e3 * st.get("work_median_s", float("nan")),
+           "step_overhead_median_ms": 1e3 * st.get("overhead_median_s", float("nan")), "target_overhead_ms": 1.0}
+    console.out.print(f"{'sim=external':>14}: {row['network']} through {row['worker']} in {wall:.1f} s, its start "
+                      f"{row['worker_start_s'] or float('nan'):.1f} s of it (in-process {row['roadsim_wall_s']:.1f} s); per batched step of {row['cars_per_step']} cars: round trip "
+                      f"{row['step_rtt_median_ms']:.2f} ms, worker {row['step_work_median_ms']:.2f} ms, protocol "
+                      f"overhead {row['step_overhead_median_ms']:.2f} ms (target <= 1 ms)", soft_wrap=True)
+    return row

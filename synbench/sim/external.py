@@ -66,6 +66,7 @@ class Worker:
         self._err.start()
         atexit.register(self.kill)
         self.rtt, self.work = [], []      # round trips of step messages and the worker's own time, s
+        t0 = time.perf_counter()
         self.hello = self.call("hello", {"protocol": wp.PROTOCOL, "config": config, "seed": int(seed),
                                          "frame": frame, "dt": dt})[0]
         got = self.hello.get("protocol")
@@ -79,6 +80,7 @@ class Worker:
         if not (isinstance(dt_w, (int, float)) and dt_w > 0 and math.isfinite(dt_w)):
             self.fail(f"hello declares dt={dt_w!r}, not a positive number of seconds")
         self.frame, self.dt = (int(fr[0]), int(fr[1])), float(dt_w)
+        self.start_s = time.perf_counter() - t0      # process start, imports and the worker's constructor
 
     def _drain(self):
         for line in iter(self.proc.stderr.readline, b""):
@@ -123,10 +125,9 @@ class Worker:
         hl, pl = wp.PREFIX.unpack(self._read(wp.PREFIX.size, deadline, op))
         if hl > wp.MAX_HEADER:
             self.fail(f"malformed reply to {op}: header of {hl} bytes (at most {wp.MAX_HEADER})")
-        hb = self._read(hl, deadline, op)
-        payload = self._read(pl, deadline, op) if pl else bytearray()
+        body = self._read(hl + pl, deadline, op)      # header and payload in as few reads as the pipe allows
         try:
-            head, arr = wp.decode(bytes(hb), payload)
+            head, arr = wp.decode(bytes(body[:hl]), memoryview(body)[hl:])
         except wp.ProtocolError as e:
             self.fail(f"malformed reply to {op}: {e}")
         if head["op"] == "error":
@@ -293,7 +294,7 @@ def external_worlds(cfg, input_size, noise_levels):
                             {"worker": w.spec, "worker_name": w.hello.get("name")})
         rtt, work = np.array(w.rtt), np.array(w.work)
         _LAST.clear()
-        _LAST.update({"worker": w.spec, "steps": int(rtt.size), "cars": e * g,
+        _LAST.update({"worker": w.spec, "steps": int(rtt.size), "cars": e * g, "start_s": w.start_s,
                       "rtt_median_s": float(np.median(rtt)) if rtt.size else math.nan,
                       "work_median_s": float(np.median(work)) if work.size else math.nan,
                       "overhead_median_s": float(np.median(rtt - work)) if rtt.size else math.nan})

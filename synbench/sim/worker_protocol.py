@@ -82,14 +82,18 @@ def encode(header: dict, arrays: dict | None = None) -> list:
 
 
 def write_message(fd: int, header: dict, arrays: dict | None = None) -> None:
-    for part in encode(header, arrays):
-        view = memoryview(part)
-        while view.nbytes:
-            n = os.write(fd, view)
-            view = view[n:]
+    """One message in one gathering write (the reader wakes once, not once per array) where the pipe takes it."""
+    parts = [memoryview(p).cast("B") for p in encode(header, arrays)]
+    while parts:
+        n = os.writev(fd, parts[:1024])          # IOV_MAX
+        while parts and n >= parts[0].nbytes:
+            n -= parts[0].nbytes
+            parts.pop(0)
+        if parts and n:
+            parts[0] = parts[0][n:]
 
 
-def decode(hb: bytes, payload: bytearray, max_payload: int | None = None) -> tuple[dict, dict]:
+def decode(hb: bytes, payload) -> tuple[dict, dict]:
     """(header, {name: array}) of one message; arrays are views into ``payload`` (writable, no copy)."""
     try:
         header = json.loads(hb.decode("utf-8"))
@@ -138,9 +142,8 @@ def read_message(fd: int) -> tuple[dict, dict] | None:
     hl, pl = PREFIX.unpack(prefix)
     if hl > MAX_HEADER:
         raise ProtocolError(f"header of {hl} bytes (at most {MAX_HEADER})")
-    hb = read_exact(fd, hl) or b""
-    payload = read_exact(fd, pl) if pl else bytearray()
-    return decode(bytes(hb), payload)
+    body = read_exact(fd, hl + pl) or bytearray()
+    return decode(bytes(body[:hl]), memoryview(body)[hl:])
 
 
 # ------------------------------------------------------------------------------------- worker

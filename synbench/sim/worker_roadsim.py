@@ -2,9 +2,11 @@
 
 It builds exactly the Fleet that ``sim=roadsim`` builds in-process (test roads of the run's seed, car
 g*E + e on road e, the same spawns), so a drive through it gives the same frames, episodes and metrics
-(tests/test_external_worker.py). Its ``sim.config``: ``experiment`` (the preset whose roadsim group it
-composes, default ``default``) and ``overrides`` (a list of further config overrides, e.g.
-``["roadsim.camera.width=64"]``). It needs synbench importable in ``sim.python``.
+(tests/test_external_worker.py). Its ``sim.config``: ``roadsim`` (a whole roadsim config node, as
+``bench simulate`` passes it), else ``experiment`` (the preset whose roadsim group it composes, default
+``default``) and ``overrides`` (a list of further config overrides, e.g. ``["roadsim.camera.width=64"]``).
+``threads`` (default: library default) sets its torch / numba threads as synbench's ``threads`` does.
+It needs synbench importable in ``sim.python``.
 """
 from __future__ import annotations
 
@@ -15,11 +17,19 @@ class World:
     """Batched: one Fleet of N cars per reset."""
 
     def __init__(self, config: dict, seed: int, frame, dt):
+        from omegaconf import OmegaConf
+
         from synbench.config import compose
         from synbench.roadsim import Camera
 
-        overrides = [f"experiment={config.get('experiment', 'default')}", *map(str, config.get("overrides", []))]
-        self.rcfg = compose(overrides).roadsim
+        if config.get("roadsim") is not None:
+            self.rcfg = OmegaConf.create(config["roadsim"])
+        else:
+            overrides = [f"experiment={config.get('experiment', 'default')}", *map(str, config.get("overrides", []))]
+            self.rcfg = compose(overrides).roadsim
+        if config.get("threads"):
+            from synbench.seeding import set_threads
+            set_threads(int(config["threads"]))
         self.seed = int(seed)
         self.cam = Camera.from_cfg(self.rcfg.camera)
         self.fleet = None
