@@ -131,6 +131,24 @@ def test_a_broken_worker_is_one_line_naming_it(cls, needle):
     assert msg.startswith(f"sim.worker={FAULTY}:{cls} (pid ") and needle in msg and "\n" not in msg, msg
 
 
+def test_the_worker_helper_needs_only_the_standard_library_and_numpy():
+    import ast
+    import sys
+
+    tree = ast.parse(Path(wp.__file__).read_text())
+    mods = {a.name.split(".")[0] for n in ast.walk(tree) if isinstance(n, ast.Import) for a in n.names}
+    mods |= {n.module.split(".")[0] for n in ast.walk(tree) if isinstance(n, ast.ImportFrom) and n.level == 0}
+    assert mods - {"__future__", "numpy"} <= set(sys.stdlib_module_names), mods
+    gen = external_worlds(_faulty("Isolated"), (8, 12), [0.0])
+    assert next(gen).meta["worker_name"] == ""          # no synbench module was loaded in the worker
+    gen.close()
+
+
+def test_an_interpreter_that_cannot_start_is_one_line():
+    with pytest.raises(UserError, match=r"^sim.worker=.*: cannot start sim.python=/nonexistent/python"):
+        external_contract(_faulty("Good", "sim.python=/nonexistent/python"))
+
+
 def test_the_worker_contract_is_checked_against_the_checkpoint():
     from synbench.contract import check_world
     with pytest.raises(UserError, match="dt 0.1 s vs 0.05 s"):

@@ -118,3 +118,10 @@ class OneCar:
 
     def close(self):
         pass
+
+
+class Isolated(Good):
+    """Names, in its hello, every synbench module loaded in the worker process (none: the helper is standalone)."""
+
+    def info(self):
+        return {**super().info(), "name": ",".join(sorted(m for m in sys.modules if m.split(".")[0] == "synbench"))}
