@@ -74,6 +74,12 @@ class BadJson(Good):
         time.sleep(60)
 
 
+class Huge(Good):
+    def step(self, kappa, live):
+        os.write(wp.OUT_FD, wp.PREFIX.pack(2, 1 << 40) + b"{}")    # claims a terabyte: refused before reading it
+        time.sleep(60)
+
+
 class WrongSize(Good):
     def step(self, kappa, live):
         self.frame = [8, 10]
