@@ -116,7 +116,7 @@ def test_an_unbatched_worker_is_stacked_and_its_crash_reason_kept():
     ("Raises", "failed in step: RuntimeError: road network has no lane 7"),
     ("Hang", "no reply to step within sim.timeout_s=1.5 s"),
     ("BadJson", "malformed reply to step: header is not JSON"),
-    ("Huge", "malformed reply to step: header of 2 and payload of 1099511627776 bytes"),
+    ("Huge", "malformed reply to step: header of 2 and payload of 4294967295 bytes"),
     ("WrongSize", "malformed reply to step: frames is uint8[2, 8, 10, 3], expected uint8[2, 8, 12, 3]"),
     ("OldVersion", "speaks protocol version 99, synbench speaks 1"),
     ("Nope", "has no class Nope"),

@@ -66,6 +66,7 @@ class Worker:
         self._err.start()
         atexit.register(self.kill)
         self.rtt, self.work = [], []      # round trips of step messages and the worker's own time, s
+        self.max_payload = 1 << 16        # bytes a reply may carry (raised to a batch's frames and poses by reset)
         t0 = time.perf_counter()
         self.hello = self.call("hello", {"protocol": wp.PROTOCOL, "config": config, "seed": int(seed),
                                          "frame": frame, "dt": dt})[0]
@@ -108,10 +109,15 @@ class Worker:
                 self.fail(f"no reply to {op} within sim.timeout_s={self.timeout:g} s (hung?)")
             k = os.readv(fd, [view[got:]])
             if k == 0:
-                code = self.proc.wait(timeout=5)
-                self.fail(f"exited with status {code} before replying to {op}")
+                self.fail(f"{self._exit_status()} before replying to {op}")
             got += k
         return buf
+
+    def _exit_status(self) -> str:
+        try:
+            return f"exited with status {self.proc.wait(timeout=5)}"
+        except subprocess.TimeoutExpired:
+            return "closed its stdout"
 
     def call(self, op: str, header: dict | None = None, arrays: dict | None = None) -> tuple[dict, dict]:
         """Send ``op`` and return the reply (header, arrays); any failure raises UserError via fail()."""
@@ -119,12 +125,12 @@ class Worker:
         try:
             wp.write_message(self.proc.stdin.fileno(), {"op": op, **(header or {})}, arrays)
         except OSError:
-            code = self.proc.wait(timeout=5)
-            self.fail(f"exited with status {code} before {op} could be sent")
+            self.fail(f"{self._exit_status()} before {op} could be sent")
         deadline = t0 + self.timeout
         hl, pl = wp.PREFIX.unpack(self._read(wp.PREFIX.size, deadline, op))
-        if hl > wp.MAX_HEADER:
-            self.fail(f"malformed reply to {op}: header of {hl} bytes (at most {wp.MAX_HEADER})")
+        if hl > wp.MAX_HEADER or pl > self.max_payload:
+            self.fail(f"malformed reply to {op}: header of {hl} and payload of {pl} bytes (at most {wp.MAX_HEADER} "
+                      f"and {self.max_payload})")
         body = self._read(hl + pl, deadline, op)      # header and payload in as few reads as the pipe allows
         try:
             head, arr = wp.decode(bytes(body[:hl]), memoryview(body)[hl:])
@@ -163,6 +169,7 @@ class ExternalWorld:
                   "spawn_lateral": np.asarray(lateral, "<f8"), "spawn_yaw": np.asarray(yaw, "<f8")}
         head = {"season": str(season)}
         shape = (self.n, *worker.frame, 3)
+        worker.max_payload = int(np.prod(shape)) + self.n * (8 * len(wp.STATE_FIELDS) + len(wp.FLAGS)) + (1 << 16)
         if worker.shared_memory and worker.hello.get("shm") is True and self.n:
             # frames through a file both processes map (one copy, in the worker) instead of the pipe (two
             # copies and a wake-up per pipe-full); unlinked once the worker has it open, so nothing is left behind

@@ -76,7 +76,7 @@ class BadJson(Good):
 
 class Huge(Good):
     def step(self, kappa, live):
-        os.write(wp.OUT_FD, wp.PREFIX.pack(2, 1 << 40) + b"{}")    # claims a terabyte: refused before reading it
+        os.write(wp.OUT_FD, wp.PREFIX.pack(2, (1 << 32) - 1) + b"{}")   # claims 4 GiB: refused before reading it
         time.sleep(60)
 
 
