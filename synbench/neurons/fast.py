@@ -1,12 +1,22 @@
-"""A fused kernel for the ``ltc`` cell with the ``fused`` solver: whole sequence, forward and analytic backward.
+"""Fused kernels for the chemical-synapse cells (``ltc``, ``mixed`` with the ``fused`` solver; ``sltc`` with
+``euler`` or ``saturated_euler``): whole sequence, forward and analytic backward.
 
 Why: an LTC step is ~10 tiny tensor ops per unfold; at 32 steps x 6 unfolds eager PyTorch spends its time
 in per-op (and autograd) overhead, not arithmetic (~20x an LSTM of the same size). Here the synapses are
 packed as lists (src, dst, params) over the wiring's non-zero entries only, the sensory terms are
 computed once per frame, and a numba loop runs the unfolds; the backward pass re-walks the unfolds in
-reverse with the exact derivative of x <- (c x + N) / (c + D + eps). Same math as
-synbench.neurons.cells.LTC + solvers.fused (tests check both against ncps and gradcheck).
+reverse with the exact derivative of each update.
 
+One kernel serves the three cells. Each synapse k (j -> i) with activation a_k = S(sigma_k (y_j - mu_k))
+adds alpha_k a_k (+ gamma_k x_j, gap junctions) to a numerator N_i and beta_k a_k to a denominator D_i,
+which start from per-neuron n0_i, d0_i (plus, per frame, an input term NX); the update is then
+
+- mode 0, fused (ltc: alpha = w E, beta = w, n0 = g_l v_l, d0 = g_l; mixed adds gamma = g and the
+  sensory gap sum u @ g in NX): x <- (c x + N) / (c + D + eps), c = p / dt, p = C;
+- modes 1, 2, saturated (sltc: alpha = h, beta = w, n0 = d0 = g_l, p = e_l): x <- x + a (T(b N) p - S(b D) x),
+  (a, b) = (dt, 1) explicit Euler, (1, dt) saturated_euler.
+
+Same math as synbench.neurons.cells + solvers (tests check them against the torch path, ncps and gradcheck).
 CPU tensors only (float32 or float64); without numba, or on another device, Network uses the torch path.
 """
 from __future__ import annotations
@@ -29,15 +39,45 @@ def available() -> bool:
 # Network._fast_sequence looks the running cell up here; modules with further kernels register into it.
 KERNELS: dict = {}
 
+FUSED, EULER, SATURATED_EULER = 0, 1, 2    # kernel update modes (module docstring)
 
 if numba is not None:
+    _POW2 = 2.0 ** -np.arange(128.0)        # 2^-k, k = 0..127: the exponent step of _exp_neg
+    _JIT = dict(cache=True, error_model="numpy", fastmath={"contract"})   # contract: a*b+c may be one FMA
+
+    @njit(inline="always", **_JIT)
+    def _exp_neg(a):
+        """e^-a for a >= 0 (a > 87 is taken as 87: e^-87 ~ 1.6e-38), to ~1 ulp in float64. Arithmetic only
+        (Cody-Waite reduction, degree-13 Taylor, 2^-k from a table), so the batch loops around it vectorise;
+        numba's np.exp is a scalar libm call (no SVML here) and was most of the forward pass."""
+        a = min(a, 87.0)
+        k = np.floor(a * 1.4426950408889634 + 0.5)
+        r = k * 6.93147180369123816490e-01 - a + k * 1.90821492927058770002e-10   # -(a - k ln 2), |r| <= 0.35
+        p = 1.0 / 6227020800.0
+        for c in (1.0 / 479001600.0, 1.0 / 39916800.0, 1.0 / 3628800.0, 1.0 / 362880.0, 1.0 / 40320.0,
+                  1.0 / 5040.0, 1.0 / 720.0, 1.0 / 120.0, 1.0 / 24.0, 1.0 / 6.0, 0.5, 1.0, 1.0):
+            p = p * r + c
+        return p * _POW2[np.int64(k)]
+
+    @njit(inline="always", **_JIT)
+    def _sigmoid(z):
+        e = _exp_neg(abs(z))
+        s = 1.0 / (1.0 + e)
+        return s if z >= 0 else e * s
+
+    @njit(inline="always", **_JIT)
+    def _tanh(z):
+        e = _exp_neg(2.0 * abs(z))
+        t = (1.0 - e) / (1.0 + e)
+        return t if z >= 0 else -t
+
     # Layout: the batch is the innermost (contiguous) axis of every array, so each synapse's work is one
     # stride-1 loop over the batch instead of a scattered scalar update per (sample, synapse); the
     # per-sample loop overhead and the scattered reads were most of the time with (B, T, ...) layouts.
-    @njit(cache=True, error_model="numpy")
+    @njit(**_JIT)
     def _sensory_z(u, ss, ssig, smu):
         """Sigmoid arguments sigma (u_j - mu) of the sensory synapses, (T, Ks, B), from u (T, n, B). The
-        sigmoid itself is left to torch: its vectorised exp beats numba's scalar libm call several times."""
+        sigmoid itself is left to torch (vectorised)."""
         T, n, B = u.shape
         KS = ss.shape[0]
         Z = np.empty((T, KS, B), dtype=u.dtype)
@@ -48,81 +88,101 @@ if numba is not None:
                     Z[t, k, b] = sg * (u[t, s, b] - mu)
         return Z
 
-    @njit(cache=True, error_model="numpy")
-    def _forward(AS, x0, sd, swe, sw, rs, rd, rwe, rw, rsig, rmu, cm, gl, vl, dt, unfolds, eps):
-        """AS (T, Ks, B) sensory synapse activations S(sigma (u_j - mu)), x0 (m, B); swe = sw * se, rwe = rw * re.
+    @njit(**_JIT)
+    def _forward(AS, NX, x0, sd, sa, sb, rs, rd, ra, rb, rsig, rmu, rg, n0, d0, p, dt, unfolds, eps, mode):
+        """AS (T, Ks, B) sensory activations S(sigma (u_j - mu)), NX (T, m, B) or empty, x0 (m, B); synapse
+        lists (src, dst, alpha, beta[, sigma, mu, gamma]); rg empty = no gap junctions.
         Returns X (T, m, B) after each frame and, for the backward pass, XU (T, unfolds, m, B): the state
-        before each unfold, A (T, unfolds, K, B): recurrent activations, DEN (T, unfolds, m, B): denominators."""
+        before each unfold, A (T, unfolds, K, B): recurrent activations, and per unfold P1, P2 (T, unfolds, m, B):
+        the denominator c + D + eps (fused; P2 unused) or S(b D), T(b N) (saturated)."""
         T, KS, B = AS.shape
         m = x0.shape[0]
         K = rs.shape[0]
+        gap, nx = rg.shape[0] > 0, NX.shape[0] > 0
         X = np.empty((T, m, B), dtype=AS.dtype)
         XU = np.empty((T, unfolds, m, B), dtype=AS.dtype)
         A = np.empty((T, unfolds, K, B), dtype=AS.dtype)
-        DEN = np.empty((T, unfolds, m, B), dtype=AS.dtype)
+        P1 = np.empty((T, unfolds, m, B), dtype=AS.dtype)
+        P2 = np.empty((T, unfolds, m, B) if mode != FUSED else (0, 0, 0, 0), dtype=AS.dtype)
         x = x0.copy()
         nr = np.empty((m, B), dtype=AS.dtype)
         dr = np.empty((m, B), dtype=AS.dtype)
         ns = np.empty((m, B), dtype=AS.dtype)
         ds = np.empty((m, B), dtype=AS.dtype)
-        z = np.empty(B, dtype=AS.dtype)  # the input's precision: float32 runs expf, like torch in float32
-        c = cm / dt                       # loop invariant
+        c = p / dt if mode == FUSED else p * 0.0   # (p / dt is float64 for float32 p, as p * 0.0)
+        fa, fb = (dt, 1.0) if mode == EULER else (1.0, dt)
         for t in range(T):
             for i in range(m):            # sensory terms and the leak are constant over the unfolds
-                ns[i, :] = gl[i] * vl[i]
-                ds[i, :] = c[i] + gl[i] + eps
+                ns[i, :] = n0[i]
+                ds[i, :] = c[i] + d0[i] + (eps if mode == FUSED else 0.0)
+                if nx:
+                    ns[i, :] += NX[t, i]
             for k in range(KS):
                 d = sd[k]
                 for b in range(B):
                     a = AS[t, k, b]
-                    ns[d, b] += swe[k] * a
-                    ds[d, b] += sw[k] * a
+                    ns[d, b] += sa[k] * a
+                    ds[d, b] += sb[k] * a
             for q in range(unfolds):
                 XU[t, q] = x
                 nr[:] = ns
                 dr[:] = ds
                 for k in range(K):
                     s, d = rs[k], rd[k]
-                    sg, mu = rsig[k], rmu[k]
+                    sg, mu, al, be = rsig[k], rmu[k], ra[k], rb[k]
                     for b in range(B):
-                        z[b] = sg * (x[s, b] - mu)
-                    for b in range(B):    # the libm exp call is scalar; the loops around it vectorise
-                        z[b] = 1.0 / (1.0 + np.exp(-z[b]))
-                    for b in range(B):
-                        A[t, q, k, b] = z[b]
-                        nr[d, b] += rwe[k] * z[b]
-                        dr[d, b] += rw[k] * z[b]
-                for i in range(m):
-                    for b in range(B):
-                        DEN[t, q, i, b] = dr[i, b]
-                        # x[i] feeds nr/dr only through the sums above, already taken: in place is safe
-                        x[i, b] = (c[i] * x[i, b] + nr[i, b]) / dr[i, b]
+                        a = _sigmoid(sg * (x[s, b] - mu))
+                        A[t, q, k, b] = a
+                        nr[d, b] += al * a
+                        dr[d, b] += be * a
+                    if gap:
+                        g = rg[k]
+                        for b in range(B):
+                            nr[d, b] += g * x[s, b]
+                # x[i] feeds nr/dr only through the sums above, already taken: in place is safe
+                if mode == FUSED:
+                    for i in range(m):
+                        for b in range(B):
+                            P1[t, q, i, b] = dr[i, b]
+                            x[i, b] = (c[i] * x[i, b] + nr[i, b]) / dr[i, b]
+                else:
+                    for i in range(m):
+                        for b in range(B):
+                            sf, tg = _sigmoid(fb * dr[i, b]), _tanh(fb * nr[i, b])
+                            P1[t, q, i, b] = sf
+                            P2[t, q, i, b] = tg
+                            x[i, b] += fa * (tg * p[i] - sf * x[i, b])
             X[t] = x
-        return X, XU, A, DEN
+        return X, XU, A, P1, P2
 
-    @njit(cache=True, error_model="numpy")
-    def _backward(gX, u, X, XU, A, AS, DEN, ss, sd, sw, ssig, smu, se, rs, rd, rw, rsig, rmu, re, cm, gl, vl, dt):
-        """Reverse mode through x' = (c x + g_l v_l + N_r + N_s) / D, D = c + g_l + D_r + D_s + eps, per unfold.
-        gX, X (T, m, B); u (T, n, B); other arrays as returned by _forward. Returns gu (T, n, B), gx0 (m, B)
-        and the parameter gradients (per synapse / per neuron)."""
+    @njit(**_JIT)
+    def _backward(gX, u, X, XU, A, AS, P1, P2, ss, sd, sa, sb, ssig, smu, rs, rd, ra, rb, rsig, rmu, rg, p, dt,
+                  mode, want_nx):
+        """Reverse mode through _forward's unfolds. gX, X (T, m, B); u (T, n, B); other arrays as _forward's.
+        Returns gu (T, n, B), gx0 (m, B), the per-synapse gradients (sensory alpha, beta, sigma, mu; recurrent
+        alpha, beta, sigma, mu, gamma), per-neuron n0, d0, p, and gNX (T, m, B) (empty unless want_nx)."""
         T, unfolds, m, B = XU.shape
         K, KS = rs.shape[0], ss.shape[0]
+        gap = rg.shape[0] > 0
         dt_ = X.dtype
         gu = np.zeros_like(u)
+        gNX = np.empty((T, m, B) if want_nx else (0, 0, 0), dt_)
         # per-(synapse, sample) accumulators, summed over the batch once at the end: a scalar running sum in
         # the batch loop would be a strict-order reduction, which LLVM may not vectorise without fastmath
-        s_sw = np.zeros((KS, B), dt_); s_ssig = np.zeros((KS, B), dt_); s_smu = np.zeros((KS, B), dt_)
-        s_se = np.zeros((KS, B), dt_)
-        s_rw = np.zeros((K, B), dt_); s_rsig = np.zeros((K, B), dt_); s_rmu = np.zeros((K, B), dt_)
-        s_re = np.zeros((K, B), dt_)
-        s_cm = np.zeros((m, B), dt_); s_gl = np.zeros((m, B), dt_); s_vl = np.zeros((m, B), dt_)
+        s_sa = np.zeros((KS, B), dt_); s_sb = np.zeros((KS, B), dt_)
+        s_ssig = np.zeros((KS, B), dt_); s_smu = np.zeros((KS, B), dt_)
+        s_ra = np.zeros((K, B), dt_); s_rb = np.zeros((K, B), dt_)
+        s_rsig = np.zeros((K, B), dt_); s_rmu = np.zeros((K, B), dt_)
+        s_rg = np.zeros((K if gap else 0, B), dt_)
+        s_p = np.zeros((m, B), dt_); s_n0 = np.zeros((m, B), dt_); s_d0 = np.zeros((m, B), dt_)
         gx = np.zeros((m, B), dtype=dt_)
         gnew = np.empty((m, B), dtype=dt_)
         gN = np.empty((m, B), dtype=dt_)
         gD = np.empty((m, B), dtype=dt_)
         gns = np.empty((m, B), dtype=dt_)
         gds = np.empty((m, B), dtype=dt_)
-        c = cm / dt
+        c = p / dt if mode == FUSED else p * 0.0   # (p / dt is float64 for float32 p, as p * 0.0)
+        fa, fb = (dt, 1.0) if mode == EULER else (1.0, dt)
         for t in range(T - 1, -1, -1):
             gx += gX[t]
             gns[:] = 0.0
@@ -130,80 +190,103 @@ if numba is not None:
             for q in range(unfolds - 1, -1, -1):
                 x = XU[t, q]
                 xn = XU[t, q + 1] if q + 1 < unfolds else X[t]
-                for i in range(m):
-                    ci = c[i]
-                    for b in range(B):
-                        n_ = gx[i, b] / DEN[t, q, i, b]      # dx'/dnum = 1/D
-                        d_ = -n_ * xn[i, b]                  # dx'/dD = -x'/D
-                        gN[i, b] = n_
-                        gD[i, b] = d_
-                        gnew[i, b] = ci * n_
-                        s_cm[i, b] += x[i, b] * n_ + d_
-                        gns[i, b] += n_
-                        gds[i, b] += d_
+                if mode == FUSED:
+                    for i in range(m):
+                        ci = c[i]
+                        for b in range(B):
+                            n_ = gx[i, b] / P1[t, q, i, b]   # dx'/dN = 1/den
+                            d_ = -n_ * xn[i, b]              # dx'/dD = -x'/den
+                            gN[i, b] = n_
+                            gD[i, b] = d_
+                            gnew[i, b] = ci * n_
+                            s_p[i, b] += x[i, b] * n_ + d_   # dx'/dc, c = p / dt
+                else:
+                    for i in range(m):
+                        pi = p[i]
+                        for b in range(B):
+                            sf, tg, g_ = P1[t, q, i, b], P2[t, q, i, b], fa * gx[i, b]
+                            gN[i, b] = g_ * pi * fb * (1.0 - tg * tg)
+                            gD[i, b] = -g_ * x[i, b] * fb * sf * (1.0 - sf)
+                            gnew[i, b] = gx[i, b] - g_ * sf
+                            s_p[i, b] += g_ * tg
+                gns += gN
+                gds += gD
                 for k in range(K):
                     s, d = rs[k], rd[k]
-                    w, e, sg, mu = rw[k], re[k], rsig[k], rmu[k]
+                    al, be, sg, mu = ra[k], rb[k], rsig[k], rmu[k]
                     for b in range(B):
                         a = A[t, q, k, b]
-                        gws = gN[d, b] * e + gD[d, b]
-                        s_re[k, b] += gN[d, b] * a
-                        s_rw[k, b] += gws * a
-                        gz = gws * w * a * (1.0 - a)
+                        s_ra[k, b] += gN[d, b] * a
+                        s_rb[k, b] += gD[d, b] * a
+                        gz = (gN[d, b] * al + gD[d, b] * be) * a * (1.0 - a)
                         s_rsig[k, b] += gz * (x[s, b] - mu)
                         s_rmu[k, b] += gz
                         gnew[s, b] += gz * sg
+                    if gap:
+                        g = rg[k]
+                        for b in range(B):
+                            s_rg[k, b] += gN[d, b] * x[s, b]
+                            gnew[s, b] += gN[d, b] * g
                 gx[:] = gnew
-            for i in range(m):            # leak terms, summed over the unfolds
-                for b in range(B):
-                    s_gl[i, b] += vl[i] * gns[i, b] + gds[i, b]
-                    s_vl[i, b] += gl[i] * gns[i, b]
+            s_n0 += gns                   # per-neuron and per-frame terms, summed over the unfolds
+            s_d0 += gds
+            if want_nx:
+                gNX[t] = gns
             for k in range(KS):
                 s, d = ss[k], sd[k]
-                w, e, sg, mu = sw[k], se[k], ssig[k], smu[k]
+                al, be, sg, mu = sa[k], sb[k], ssig[k], smu[k]
                 for b in range(B):
                     a = AS[t, k, b]
-                    gws = gns[d, b] * e + gds[d, b]
-                    s_se[k, b] += gns[d, b] * a
-                    s_sw[k, b] += gws * a
-                    gz = gws * w * a * (1.0 - a)
+                    s_sa[k, b] += gns[d, b] * a
+                    s_sb[k, b] += gds[d, b] * a
+                    gz = (gns[d, b] * al + gds[d, b] * be) * a * (1.0 - a)
                     s_ssig[k, b] += gz * (u[t, s, b] - mu)
                     s_smu[k, b] += gz
                     gu[t, s, b] += gz * sg
-        g_sw = s_sw.sum(axis=1); g_ssig = s_ssig.sum(axis=1); g_smu = -ssig * s_smu.sum(axis=1)
-        g_se = sw * s_se.sum(axis=1)
-        g_rw = s_rw.sum(axis=1); g_rsig = s_rsig.sum(axis=1); g_rmu = -rsig * s_rmu.sum(axis=1)
-        g_re = rw * s_re.sum(axis=1)
-        g_cm = s_cm.sum(axis=1) / dt; g_gl = s_gl.sum(axis=1); g_vl = s_vl.sum(axis=1)
-        return gu, gx, g_sw, g_ssig, g_smu, g_se, g_rw, g_rsig, g_rmu, g_re, g_cm, g_gl, g_vl
+        g_p = s_p.sum(axis=1) * (1.0 / dt if mode == FUSED else 1.0)
+        return (gu, gx, s_sa.sum(axis=1), s_sb.sum(axis=1), s_ssig.sum(axis=1), -ssig * s_smu.sum(axis=1),
+                s_ra.sum(axis=1), s_rb.sum(axis=1), s_rsig.sum(axis=1), -rsig * s_rmu.sum(axis=1), s_rg.sum(axis=1),
+                s_n0.sum(axis=1), s_d0.sum(axis=1), g_p, gNX)
 
 
 def _np(t: torch.Tensor) -> np.ndarray:
     return t.detach().contiguous().numpy()
 
 
-class _LTCSequence(torch.autograd.Function):
-    """(u, x0, sensory and recurrent synapse params, cm, gl, vl) -> X (B, T, m); analytic backward."""
+def _batch_last(t: torch.Tensor | None, dtype) -> np.ndarray:
+    """(B, T, k) -> a (T, k, B) numpy copy (batch innermost); None -> an empty (0, 0, 0) array."""
+    return np.zeros((0, 0, 0), dtype) if t is None else t.detach().permute(1, 2, 0).numpy().copy()
+
+
+class _ChemSequence(torch.autograd.Function):
+    """(u, NX, x0, sensory alpha, beta, sigma, mu, recurrent alpha, beta, sigma, mu, gamma, n0, d0, p) -> X (B, T, m);
+    analytic backward. NX (B, T, m) and gamma may be None (no per-frame term, no gap junctions)."""
 
     @staticmethod
-    def forward(ctx, u, x0, sw, ssig, smu, se, rw, rsig, rmu, re, cm, gl, vl, idx, dt, unfolds, eps):
+    def forward(ctx, u, nx, x0, sa, sb, ssig, smu, ra, rb, rsig, rmu, rg, n0, d0, p, idx, dt, unfolds, eps, mode):
         ss, sd, rs, rd = idx
-        p = [_np(t) for t in (sw, ssig, smu, se, rw, rsig, rmu, re, cm, gl, vl)]
-        un = u.detach().permute(1, 2, 0).numpy().copy()            # (T, n, B), batch innermost; saved, so a copy
-        AS = torch.sigmoid_(torch.from_numpy(_sensory_z(un, ss, p[1], p[2]))).numpy()
-        X, XU, A, DEN = _forward(AS, _np(x0.T), sd, p[0] * p[3], p[0], rs, rd, p[4] * p[7], p[4], p[5], p[6],
-                                 *p[8:], dt, unfolds, eps)
-        ctx.saved = (un, X, XU, A, AS, DEN, idx, p, dt)
+        dtype = np.float32 if u.dtype == torch.float32 else np.float64
+        if rg is None:
+            rg = u.new_zeros(0)
+        q = [_np(t) for t in (sa, sb, ssig, smu, ra, rb, rsig, rmu, rg, n0, d0, p)]
+        un = _batch_last(u, dtype)                                  # (T, n, B), batch innermost; saved
+        AS = torch.sigmoid_(torch.from_numpy(_sensory_z(un, ss, q[2], q[3]))).numpy()
+        X, XU, A, P1, P2 = _forward(AS, _batch_last(nx, dtype), _np(x0.T), sd, q[0], q[1], rs, rd, *q[4:], dt,
+                                    unfolds, eps, mode)
+        ctx.saved = (un, X, XU, A, AS, P1, P2, idx, q, dt, mode, nx is not None, rg.numel() > 0)
         return torch.from_numpy(X).permute(2, 0, 1).contiguous()   # (B, T, m), a copy: X stays private
 
     @staticmethod
     @torch.autograd.function.once_differentiable
     def backward(ctx, gX):
-        un, X, XU, A, AS, DEN, (ss, sd, rs, rd), p, dt = ctx.saved
+        un, X, XU, A, AS, P1, P2, (ss, sd, rs, rd), q, dt, mode, has_nx, has_gap = ctx.saved
         gXT = _np(gX.permute(1, 2, 0)).astype(X.dtype, copy=False)
-        gu, gx0, *g = _backward(gXT, un, X, XU, A, AS, DEN, ss, sd, *p[:4], rs, rd, *p[4:], dt)
-        gu = torch.from_numpy(gu).permute(2, 0, 1)
-        return (gu, torch.from_numpy(gx0).T, *(torch.from_numpy(a) for a in g), None, None, None, None)
+        gu, gx0, gsa, gsb, gssig, gsmu, gra, grb, grsig, grmu, grg, gn0, gd0, gp, gnx = _backward(
+            gXT, un, X, XU, A, AS, P1, P2, ss, sd, *q[:4], rs, rd, *q[4:9], q[11], dt, mode, has_nx)
+        T = torch.from_numpy
+        return (T(gu).permute(2, 0, 1), T(gnx).permute(2, 0, 1) if has_nx else None, T(gx0).T,
+                T(gsa), T(gsb), T(gssig), T(gsmu), T(gra), T(grb), T(grsig), T(grmu), T(grg) if has_gap else None,
+                T(gn0), T(gd0), T(gp), None, None, None, None, None)
 
 
 def _synapses(cell) -> tuple:
@@ -216,21 +299,43 @@ def _synapses(cell) -> tuple:
     return cache
 
 
-def ltc_sequence(cell, u: torch.Tensor, x0: torch.Tensor, dt: float, unfolds: int, eps: float) -> torch.Tensor:
-    """States after each frame (B, T, m) of the fused-solver LTC ``cell`` on mapped input u (B, T, n)."""
+def _run(cell, u, x0, dt, unfolds, eps, mode, sensory, recurrent, gap, nx, n0, d0, p) -> torch.Tensor:
+    """Gather the per-synapse parameters (dense (rows, m) tensors: alpha, beta, sigma, mu and gap) at the
+    wiring's synapses and run the kernel; u (B, T, n) -> (B, T, m) in u's dtype."""
     dtype = u.dtype
     if dtype not in (torch.float32, torch.float64):
         u = u.float()
     idx, R, S = _synapses(cell)
-    take = lambda p, ij: p[ij].to(u.dtype)   # noqa: E731 - parameter values at the synapses
-    out = _LTCSequence.apply(
-        u.contiguous(), x0.to(u.dtype).contiguous(),
-        take(cell.pos(cell.sensory_w), S), take(cell.sensory_sigma, S), take(cell.sensory_mu, S),
-        take(cell.sensory_erev, S),
-        take(cell.pos(cell.w), R), take(cell.sigma, R), take(cell.mu, R), take(cell.erev, R),
-        cell.pos(cell.cm).to(u.dtype), cell.pos(cell.gleak).to(u.dtype), cell.vleak.to(u.dtype),
-        idx, float(dt), int(unfolds), float(eps))
+    take = lambda ps, ij: [t[ij].to(u.dtype) for t in ps]   # noqa: E731 - parameter values at the synapses
+    to = lambda t: None if t is None else t.to(u.dtype)     # noqa: E731
+    out = _ChemSequence.apply(u.contiguous(), to(nx), x0.to(u.dtype).contiguous(), *take(sensory, S),
+                              *take(recurrent, R), None if gap is None else take([gap], R)[0], to(n0), to(d0), to(p),
+                              idx, float(dt), int(unfolds), float(eps), mode)
     return out.to(dtype)
 
 
+def ltc_sequence(cell, u: torch.Tensor, x0: torch.Tensor, dt: float, unfolds: int, eps: float) -> torch.Tensor:
+    """States after each frame (B, T, m) of the fused-solver ``ltc`` or ``mixed`` cell on mapped input u (B, T, n)."""
+    sw, w, gl = cell.pos(cell.sensory_w), cell.pos(cell.w), cell.pos(cell.gleak)
+    gap = nx = None
+    d0 = gl
+    if hasattr(cell, "gap"):      # mixed: gap junctions, x_j - x_i on recurrent synapses and u_j - x_i on sensory
+        sg, gap = cell.pos(cell.sensory_gap) * cell.sensory_mask, cell.pos(cell.gap) * cell.mask
+        nx, d0 = u @ sg, gl + sg.sum(0) + gap.sum(0)
+    return _run(cell, u, x0, dt, unfolds, eps, FUSED,
+                (sw * cell.sensory_erev, sw, cell.sensory_sigma, cell.sensory_mu),
+                (w * cell.erev, w, cell.sigma, cell.mu), gap, nx, gl * cell.vleak, d0, cell.pos(cell.cm))
+
+
+def sltc_sequence(cell, u, x0, dt, unfolds, eps, mode=EULER) -> torch.Tensor:
+    """States after each frame (B, T, m) of the saturated chemical cell ``sltc`` (paper eq. 6)."""
+    gl = cell.pos(cell.gleak)
+    return _run(cell, u, x0, dt, unfolds, eps, mode,
+                (cell.sensory_h, cell.pos(cell.sensory_w), cell.sensory_sigma, cell.sensory_mu),
+                (cell.h, cell.pos(cell.w), cell.sigma, cell.mu), None, None, gl, gl, cell.vleak)
+
+
 KERNELS[("ltc", "fused")] = ltc_sequence
+KERNELS[("mixed", "fused")] = ltc_sequence
+KERNELS[("sltc", "euler")] = sltc_sequence
+KERNELS[("sltc", "saturated_euler")] = lambda *a: sltc_sequence(*a, mode=SATURATED_EULER)
