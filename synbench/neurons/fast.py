@@ -109,6 +109,7 @@ if numba is not None:
         dr = np.empty((m, B), dtype=AS.dtype)
         ns = np.empty((m, B), dtype=AS.dtype)
         ds = np.empty((m, B), dtype=AS.dtype)
+        z = np.empty(B, dtype=AS.dtype)
         c = p / dt if mode == FUSED else p * 0.0   # (p / dt is float64 for float32 p, as p * 0.0)
         fa, fb = (dt, 1.0) if mode == EULER else (1.0, dt)
         for t in range(T):
@@ -130,8 +131,10 @@ if numba is not None:
                 for k in range(K):
                     s, d = rs[k], rd[k]
                     sg, mu, al, be = rsig[k], rmu[k], ra[k], rb[k]
+                    for b in range(B):    # two loops: fewer arrays per loop, fewer alias checks, so both vectorise
+                        z[b] = _sigmoid(sg * (x[s, b] - mu))
                     for b in range(B):
-                        a = _sigmoid(sg * (x[s, b] - mu))
+                        a = z[b]
                         A[t, q, k, b] = a
                         nr[d, b] += al * a
                         dr[d, b] += be * a
