@@ -126,3 +126,27 @@ def test_float32_matches_torch_path(name, solver):
     torch.testing.assert_close(gin[0], ref_gin[0], rtol=1e-3, atol=1e-4)
     for n, g in ref_gp.items():   # sums over the batch, steps and unfolds: relative to the largest entry
         torch.testing.assert_close(gp[n], g, rtol=1e-3, atol=1e-4 * float(g.abs().max()), msg=lambda m: f"{n}: {m}")
+
+
+@pytest.mark.parametrize("name,solver", CASES)
+def test_inference_reuses_parameters_only_while_they_are_unchanged(name, solver):
+    """Without autograd the gathered parameters are kept on the cell: an in-place update (an optimiser
+    step) or a load must still change the next closed-loop step's result, which equals the torch path's."""
+    net = _net(name, solver, seed=2)
+    u = torch.randn(5, 1, 64, dtype=torch.float64, generator=gen(8))
+    for _ in range(3):
+        with torch.inference_mode():
+            got = net(u)[1]
+            net.fast = False
+            want = net(u)[1]
+            net.fast = True
+        torch.testing.assert_close(got, want, rtol=1e-10, atol=1e-12)
+        with torch.no_grad():
+            for p in net.cell.parameters():
+                p.mul_(1.01)
+    state = {k: v + 0.01 for k, v in net.state_dict().items()}
+    net.load_state_dict(state)
+    with torch.no_grad():
+        got = net(u)[1]
+        net.fast = False
+        torch.testing.assert_close(got, net(u)[1], rtol=1e-10, atol=1e-12)

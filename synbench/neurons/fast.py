@@ -302,40 +302,63 @@ def _synapses(cell) -> tuple:
     return cache
 
 
-def _run(cell, u, x0, dt, unfolds, eps, mode, sensory, recurrent, gap, nx, n0, d0, p) -> torch.Tensor:
-    """Gather the per-synapse parameters (dense (rows, m) tensors: alpha, beta, sigma, mu and gap) at the
-    wiring's synapses and run the kernel; u (B, T, n) -> (B, T, m) in u's dtype."""
+def _gathered(cell, build, dtype) -> tuple:
+    """``build(cell)`` -> dense (sensory alpha, beta, sigma, mu), (recurrent ditto), gap, sensory gap, n0, d0, p;
+    returned gathered at the wiring's synapses in ``dtype``. Without autograd (the closed-loop step) the result
+    is kept on the cell and reused until a parameter changes (its version counter or identity)."""
+    key = None
+    if not torch.is_grad_enabled():
+        key = (build, dtype, *((id(q), q._version) for q in cell.parameters()))
+        hit = cell.__dict__.get("_fast_params")
+        if hit is not None and hit[0] == key:
+            return hit[1]
+    _, R, S = _synapses(cell)
+    sens, rec, gap, sg, *per_neuron = build(cell)
+    out = ([t[S].to(dtype) for t in sens], [t[R].to(dtype) for t in rec], None if gap is None else gap[R].to(dtype),
+           None if sg is None else sg.to(dtype), *(t.to(dtype) for t in per_neuron))
+    if key is not None:
+        cell.__dict__["_fast_params"] = (key, out)
+    return out
+
+
+def _run(cell, u, x0, dt, unfolds, eps, mode, build) -> torch.Tensor:
+    """Run the kernel on the parameters ``build`` gives (see _gathered); u (B, T, n) -> (B, T, m) in u's dtype."""
     dtype = u.dtype
     if dtype not in (torch.float32, torch.float64):
         u = u.float()
-    idx, R, S = _synapses(cell)
-    take = lambda ps, ij: [t[ij].to(u.dtype) for t in ps]   # noqa: E731 - parameter values at the synapses
-    to = lambda t: None if t is None else t.to(u.dtype)     # noqa: E731
-    out = _ChemSequence.apply(u.contiguous(), to(nx), x0.to(u.dtype).contiguous(), *take(sensory, S),
-                              *take(recurrent, R), None if gap is None else take([gap], R)[0], to(n0), to(d0), to(p),
-                              idx, float(dt), int(unfolds), float(eps), mode)
+    sens, rec, gap, sg, n0, d0, p = _gathered(cell, build, u.dtype)
+    out = _ChemSequence.apply(u.contiguous(), None if sg is None else u @ sg, x0.to(u.dtype).contiguous(), *sens,
+                              *rec, gap, n0, d0, p, _synapses(cell)[0], float(dt), int(unfolds), float(eps), mode)
     return out.to(dtype)
+
+
+def _ltc_params(cell) -> tuple:
+    """ltc and mixed (module docstring); mixed adds gap junctions, g (x_j - x_i) and g (u_j - x_i)."""
+    sw, w, gl = cell.pos(cell.sensory_w), cell.pos(cell.w), cell.pos(cell.gleak)
+    gap = sg = None
+    d0 = gl
+    if hasattr(cell, "gap"):
+        sg, gap = cell.pos(cell.sensory_gap) * cell.sensory_mask, cell.pos(cell.gap) * cell.mask
+        d0 = gl + sg.sum(0) + gap.sum(0)
+    return ((sw * cell.sensory_erev, sw, cell.sensory_sigma, cell.sensory_mu), (w * cell.erev, w, cell.sigma, cell.mu),
+            gap, sg, gl * cell.vleak, d0, cell.pos(cell.cm))
+
+
+def _sltc_params(cell) -> tuple:
+    """sltc (paper eq. 6): g_i collects h, f_i collects w (module docstring)."""
+    gl = cell.pos(cell.gleak)
+    return ((cell.sensory_h, cell.pos(cell.sensory_w), cell.sensory_sigma, cell.sensory_mu),
+            (cell.h, cell.pos(cell.w), cell.sigma, cell.mu), None, None, gl, gl, cell.vleak)
 
 
 def ltc_sequence(cell, u: torch.Tensor, x0: torch.Tensor, dt: float, unfolds: int, eps: float) -> torch.Tensor:
     """States after each frame (B, T, m) of the fused-solver ``ltc`` or ``mixed`` cell on mapped input u (B, T, n)."""
-    sw, w, gl = cell.pos(cell.sensory_w), cell.pos(cell.w), cell.pos(cell.gleak)
-    gap = nx = None
-    d0 = gl
-    if hasattr(cell, "gap"):      # mixed: gap junctions, x_j - x_i on recurrent synapses and u_j - x_i on sensory
-        sg, gap = cell.pos(cell.sensory_gap) * cell.sensory_mask, cell.pos(cell.gap) * cell.mask
-        nx, d0 = u @ sg, gl + sg.sum(0) + gap.sum(0)
-    return _run(cell, u, x0, dt, unfolds, eps, FUSED,
-                (sw * cell.sensory_erev, sw, cell.sensory_sigma, cell.sensory_mu),
-                (w * cell.erev, w, cell.sigma, cell.mu), gap, nx, gl * cell.vleak, d0, cell.pos(cell.cm))
+    return _run(cell, u, x0, dt, unfolds, eps, FUSED, _ltc_params)
 
 
 def sltc_sequence(cell, u, x0, dt, unfolds, eps, mode=EULER) -> torch.Tensor:
     """States after each frame (B, T, m) of the saturated chemical cell ``sltc`` (paper eq. 6)."""
-    gl = cell.pos(cell.gleak)
-    return _run(cell, u, x0, dt, unfolds, eps, mode,
-                (cell.sensory_h, cell.pos(cell.sensory_w), cell.sensory_sigma, cell.sensory_mu),
-                (cell.h, cell.pos(cell.w), cell.sigma, cell.mu), None, None, gl, gl, cell.vleak)
+    return _run(cell, u, x0, dt, unfolds, eps, mode, _sltc_params)
 
 
 KERNELS[("ltc", "fused")] = ltc_sequence
