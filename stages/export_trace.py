@@ -2,7 +2,8 @@
 
 Reads data/<name>/frames.parquet (name = data.name or <source>-<season>); writes
 <data.trace.out or paths.data/<name>-vista>/episode_NNNN/ with camera_front.avi (data.trace.codec),
-camera_front.csv, speed.csv, imu.csv and params.xml (see synbench.data.vista_trace), so the same
+camera_front.csv, speed.csv, imu.csv, params.xml and (when the frames carry lateral_offset and
+heading_error) synbench_lane.csv (see synbench.data.vista_trace), so the same
 world can be driven in VISTA (``sim=vista``) or read back with ``source=vista``.
 """
 from __future__ import annotations
@@ -57,8 +58,11 @@ def run(cfg: DictConfig) -> dict:
                 raise UserError(f"{src}: episode {e}: frames {dt.max():.3f} s apart; VISTA splits traces at gaps "
                                 ">= 0.2 s")
             folder = tmp / f"episode_{e:04d}"
+            lane = (tuple(df[k].to_numpy()[rows] for k in ("lateral_offset", "heading_error"))
+                    if {"lateral_offset", "heading_error"} <= set(df.columns) else None)
             write_trace(folder, images[rows], t, df["speed"].to_numpy()[rows], df["curvature"].to_numpy()[rows],
-                        {k: float(intr[k]) for k in INTRINSICS}, fps=1.0 / float(np.median(dt)), codec=str(tc.codec))
+                        {k: float(intr[k]) for k in INTRINSICS}, fps=1.0 / float(np.median(dt)), codec=str(tc.codec),
+                        lane=lane)
             written.append(folder.name)
         write_json({"source": str(src), "episodes": episodes, **provenance(cfg)}, tmp / "export.json")
     console.out.print(f"[green]exported[/] {len(written)} VISTA traces -> {out}")

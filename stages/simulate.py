@@ -1,8 +1,9 @@
 """simulate stage: drive a checkpoint in closed loop over seasons x noise levels (docs/science.md §5).
 
-Reads runs/<run>/checkpoint.pt (or checkpoint=...), writes runs/<run>/simulate/ with steps.parquet,
+Reads runs/<run>/checkpoint.pt (or checkpoint=...), writes runs/<run>/simulate/ (sim=vista:
+runs/<run>/simulate-vista/, so the report can set both worlds side by side) with steps.parquet,
 episodes.parquet, conditions.parquet, summary.json and the figures, all at once (atomic folder); then,
-for DVC, runs/<run>/conditions.json and crash.csv beside that folder (synbench.dvc_files).
+for DVC, runs/<run>/conditions.json and crash.csv beside that folder (synbench.dvc_files; not for sim=vista).
 Returns one summary row per condition (crash rate and Wilson interval, metric means).
 """
 from __future__ import annotations
@@ -27,7 +28,7 @@ SUMMARY_KEYS = ("season", "noise", "episodes", "crashes", "crash_rate", "wilson_
 
 
 def run(cfg: DictConfig) -> dict:
-    out = run_dir(cfg) / "simulate"
+    out = run_dir(cfg) / ("simulate-vista" if str(cfg.sim.name) == "vista" else "simulate")
     refuse_overwrite(out, bool(cfg.overwrite))
     if str(cfg.sim.name) == "vista":
         from synbench.sim.vista_adapter import vista_missing
@@ -59,7 +60,8 @@ def run(cfg: DictConfig) -> dict:
                    "figures": [str(out / f) for f in figures],
                    "conditions": [{k: _plain(r[k]) for k in SUMMARY_KEYS} for r in conds.to_dict("records")]}
         write_json({**summary, "config": OmegaConf.to_container(cfg, resolve=True)}, tmp / "summary.json")
-    write_simulate_files(out.parent, conds)
+    if str(cfg.sim.name) != "vista":      # DVC's metrics are roadsim's (or the replay's)
+        write_simulate_files(out.parent, conds)
     for c in summary["conditions"]:
         console.out.print(f"{c['season']:>7} noise {c['noise']:<4g} crashes {c['crashes']}/{c['episodes']} "
                           f"({_f(c['crash_rate'])}, 95% {_f(c['wilson_lo'])}-{_f(c['wilson_hi'])}) "
@@ -67,6 +69,12 @@ def run(cfg: DictConfig) -> dict:
                           f"(after warm-up {_f(c['lipschitz_warm_mean'], '.4g')}) "
                           f"similarity {_f(c['similarity_mean'])} "
                           f"activity {_f(c['activity_corr_mean'])}", soft_wrap=True)
+    for r in conds.to_dict("records"):
+        if "crashes_vista" in r:
+            console.out.print(f"{r['season']:>7} noise {r['noise']:<4g} VISTA's rule: crashes {r['crashes_vista']}/"
+                              f"{r['episodes']} ({_f(_plain(r['crash_rate_vista']))}); {r['crashes_per_km']:.3g} vs "
+                              f"{r['crashes_per_km_vista']:.3g} crashes/km; cut short (not counted): "
+                              f"{r.get('cut_short', 0)}", soft_wrap=True)
     console.out.print(f"[green]simulated[/] {timing['episodes']} episodes in {timing['wall_s']:.1f} s "
                       f"({timing['episodes_per_s']:.1f} episodes/s) -> {out}", soft_wrap=True)
     return summary

@@ -1,4 +1,5 @@
-"""sim=vista: skips cleanly without VISTA; the adapter drives a stand-in with VISTA 2.0.6's API."""
+"""sim=vista: skips cleanly without VISTA; the adapter drives a stand-in with VISTA 2.0.6's API (VISTA itself:
+tests/test_vista_real.py)."""
 from __future__ import annotations
 
 import math
@@ -9,8 +10,10 @@ import pytest
 from omegaconf import OmegaConf
 
 from synbench.config import compose
-from synbench.sim.closedloop import drive
-from synbench.sim.vista_adapter import VistaWorld, vista_missing
+from synbench.errors import UserError
+from synbench.sim import vista_adapter
+from synbench.sim.closedloop import conditions_table, drive, episode_rows
+from synbench.sim.vista_adapter import VistaWorld, frame_geometry, vista_missing
 from tests.conftest import last_json
 
 H, W = 6, 8
@@ -24,7 +27,8 @@ class _State:
 class FakeCar:
     """Documented VISTA Car surface: spawn_camera, reset(trace, segment, frame, initial_dynamics_fn),
     step_dynamics([curvature, speed], dt), step_sensors, observations, relative_state, ego_dynamics,
-    human_curvature, human_speed, speed, done. Here the human path is the straight line x = 0."""
+    human_curvature, human_speed, speed, done, trace_index, timestamp. Here the human path is the straight
+    line x = 0 (VISTA's x: + right) and frames are 0.1 s apart."""
 
     def __init__(self, n_frames):
         self.n_frames, self.stepped = n_frames, 0
@@ -37,6 +41,7 @@ class FakeCar:
         x, y, yaw, _, self.speed = initial_dynamics_fn(0.0, 0.0, 0.0, 0.0, 10.0)
         self.ego_dynamics.x, self.ego_dynamics.y, self.ego_dynamics.yaw = x, y, yaw
         self.frame, self.done, self.human_speed, self.human_curvature = frame_index, False, 10.0, 0.0
+        self.trace_index, self.timestamp = trace_index, 0.1 * frame_index
         self.step_sensors()
 
     def step_dynamics(self, action, dt):
@@ -47,28 +52,33 @@ class FakeCar:
         s.x += v * dt * math.sin(s.yaw)
         s.y += v * dt * math.cos(s.yaw)
         self.frame += 1
+        self.timestamp += dt
         self.stepped += 1
         self.done = self.frame >= self.n_frames
 
     def step_sensors(self):
-        bgr = np.zeros((H, W, 3), np.uint8)
+        bgr = np.zeros((*self.cam["size"], 3), np.uint8)
         bgr[..., 0], bgr[..., 2] = 200, min(self.frame, 255)       # blue high, red = frame number
         self.observations = {self.cam["name"]: bgr}
 
 
+class FakeTrace:
+    """One segment of 40 frames, 0.1 s apart, at 10 m/s (Trace.good_timestamps, multi_sensor, f_speed)."""
+    multi_sensor = types.SimpleNamespace(master_sensor="camera_front")
+    good_timestamps = {"camera_front": [list(0.1 * np.arange(40))]}
+
+    @staticmethod
+    def f_speed(ts):
+        return np.full(np.shape(ts), 10.0)
+
+
 class FakeWorld:
     def __init__(self, trace_paths, trace_config):
-        self.trace_config, self.agents = trace_config, []
+        self.trace_config, self.agents, self.traces = trace_config, [], [FakeTrace() for _ in trace_paths]
 
     def spawn_agent(self, config):
         self.agents.append(FakeCar(n_frames=40))
         return self.agents[-1]
-
-    def set_seed(self, seed):
-        self.rng = np.random.default_rng(seed)
-
-    def sample_new_location(self):
-        return 0, 0, int(self.rng.integers(0, 20))
 
 
 FAKE_VISTA = types.SimpleNamespace(World=FakeWorld)
@@ -96,11 +106,14 @@ class ConstPolicy:
 def test_same_spawn_in_every_noise_group_and_rgb_frames():
     lat = np.array([0.3, -0.2, 0.1])
     w = VistaWorld(FAKE_VISTA, ["t"], sim_cfg(), episodes=3, groups=2, seed=5, input_size=(H, W), lateral=lat,
-                   yaw=np.zeros(3))
+                   yaw=np.zeros(3), steps=20)
     st = w.state()
-    np.testing.assert_allclose(st["lateral_offset"], np.tile(lat, 2))
+    np.testing.assert_allclose(st["lateral_offset"], np.tile(lat, 2))          # + left, as roadsim
+    np.testing.assert_allclose([c.relative_state.x for c in w.cars], -np.tile(lat, 2))   # VISTA's x: + right
+    assert w.render == (2 * H, 2 * W)                      # sim.render_scale 2, shrunk back for the policy
     frames = [c.frame for c in w.cars]
     assert frames[:3] == frames[3:]                        # same sampled location per episode
+    assert max(frames) <= 9                                # 20 steps + 1 s margin fit in the 3.9 s trace
     rgb = w.observe()
     assert rgb.shape == (6, H, W, 3) and (rgb[..., 2] == 200).all()   # BGR -> RGB
     assert [int(v) for v in rgb[:, 0, 0, 0]] == frames
@@ -108,17 +121,47 @@ def test_same_spawn_in_every_noise_group_and_rgb_frames():
 
 def test_crash_rule_and_finished_cars_are_not_stepped():
     dt, v, c = 0.1, 10.0, 0.05
-    w = VistaWorld(FAKE_VISTA, ["t"], sim_cfg(road_width=100.0), 1, 1, 0, (H, W), np.zeros(1), np.zeros(1))
+    w = VistaWorld(FAKE_VISTA, ["t"], sim_cfg(road_width=100.0), 1, 1, 0, (H, W), np.zeros(1), np.zeros(1), 20)
     ro = drive(w, ConstPolicy(c), [0.0], 1, 40, dt, seed=0)
     k = math.floor((math.pi / 10) / (c * v * dt)) + 1        # heading c v dt k first above pi/10
     assert ro.crash_step[0] == k - 1 and w.cars[0].stepped == k
-    w = VistaWorld(FAKE_VISTA, ["t"], sim_cfg(), 2, 1, 0, (H, W), np.zeros(2), np.zeros(2))
+    assert ro.flags["crashed_vista"][0] and not ro.flags["cut_short"][0]   # no lane file: both rules agree
+    w = VistaWorld(FAKE_VISTA, ["t"], sim_cfg(), 2, 1, 0, (H, W), np.zeros(2), np.zeros(2), 20)
     start = [car.frame for car in w.cars]
     ro = drive(w, ConstPolicy(0.0), [0.0], 2, 100, dt, seed=0)
     assert (ro.crash_step == -1).all() and all(car.done for car in w.cars)
     # each car stepped until its trace ended (frame 40) and never after (FakeCar asserts on that)
     assert [car.stepped for car in w.cars] == [40 - s for s in start]
     assert ro.alive.sum(0).tolist() == [40 - s for s in start]
+    assert not ro.flags["cut_short"].any()                  # the 20 steps asked for all fit
+
+
+def test_episode_that_outlasts_its_trace_is_cut_short_never_safe(monkeypatch):
+    dt = 0.1
+    with pytest.raises(UserError, match="no start frame leaves 5.0 s"):     # 40 steps + 1 s > 3.9 s of trace
+        VistaWorld(FAKE_VISTA, ["t"], sim_cfg(), 1, 1, 0, (H, W), np.zeros(1), np.zeros(1), 40)
+    # a car that still reaches the end (here: started near it) is flagged and left out of the crash counts
+    monkeypatch.setattr(vista_adapter, "start_locations", lambda world, e, *a: [(0, 0, 0), (0, 0, 30)][:e])
+    w = VistaWorld(FAKE_VISTA, ["t"], sim_cfg(), 2, 1, 0, (H, W), np.zeros(2), np.zeros(2), 20)
+    ro = drive(w, ConstPolicy(0.0), [0.0], 2, 20, dt, seed=0)
+    assert ro.flags["cut_short"].tolist() == [False, True] and (ro.crash_step == -1).all()
+    _, eps = episode_rows(ro, "summer", [0.0], 2, 0)
+    cond = conditions_table(eps).iloc[0]
+    assert eps["cut_short"].tolist() == [False, True]
+    assert (cond["episodes"], cond["crashes"], cond["cut_short"]) == (1, 0, 1)
+    assert cond["km"] == pytest.approx(20 * dt * 10.0 / 1000) and cond["crashes_per_km"] == 0.0
+
+
+def test_frame_geometry_follows_the_training_crop_and_resize():
+    # roadsim-trained (no crop, no resize): render at 2x the trace, shrink with INTER_AREA
+    assert frame_geometry((32, 80), (32, 80), {"crop": None, "resize": None}, 2) == ((64, 160), (0, 0, 160, 64), "area")
+    # a real recording's box and resize, in the trace's px, scale with the render
+    c = {"crop": [10, 20, 90, 52], "resize": {"size": [16, 40], "interpolation": "linear"}}
+    assert frame_geometry((60, 100), (16, 40), c, 2) == ((120, 200), (20, 40, 180, 104), "linear")
+    with pytest.raises(UserError, match="after the training crop"):
+        frame_geometry((48, 128), (32, 80), None, 1)      # another size and nothing in the contract resizes it
+    with pytest.raises(UserError, match="does not fit"):
+        frame_geometry((32, 80), (32, 80), {"crop": [0, 0, 81, 32]}, 1)
 
 
 @pytest.mark.skipif(vista_missing() is None, reason="VISTA is installed here")

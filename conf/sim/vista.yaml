@@ -7,7 +7,9 @@ steering_ratio: 14.7 # VISTA car config
 car_length: 5.0      # m
 car_width: 2.0       # m
 camera: camera_front # camera name in the trace's params.xml
-camera_size: null    # [H, W] VISTA renders at (null: the policy's input size)
+render_scale: 2      # VISTA renders at this multiple of the trace's camera size, then shrinks (INTER_AREA): halves the error of its black column/row
+camera_size: null    # [H, W] VISTA renders at, overriding render_scale (null: render_scale x the trace's size)
+fast_logging: true   # level-check VISTA's logger before it calls inspect.stack() (6-7x faster steps, same frames)
 speed: null          # m/s driven (null: the recorded human speed)
 bgr: true            # VISTA's frames are BGR: convert to RGB before the policy
 dt: 0.1              # control step, s (match the step the policy was trained at)

@@ -7,7 +7,9 @@ the paper grid: 5 networks x 2 seasons x 3 noise levels x 125 episodes at 78x200
 time per network and in total, episodes/s and car-steps/s, and whether it meets the 10-minute target.
 With ``simulate.steps`` set (short episodes, a quick measurement) ``projected_full_length_s`` is the
 time of the same grid at full length (simulate.seconds / dt steps, no early crashes) at the measured
-car-steps/s — a projection, labelled as such, never a measurement.
+car-steps/s — a projection, labelled as such, never a measurement. With another world given
+(``sim=vista sim.traces=[...]``) each network is also driven there, in the same run, and timed
+beside roadsim (``other_sims``: car-steps/s in each; totals stay roadsim's).
 """
 from __future__ import annotations
 
@@ -49,7 +51,8 @@ def run(cfg: DictConfig) -> dict:
     cam = Camera.from_cfg(cfg.roadsim.camera)
     networks = list(cfg.get("networks") or [{"model": cfg.model.name, "wiring": cfg.wiring.name, "size": cfg.size}])
     sc = cfg.simulate
-    rows, total, episodes, car_steps = [], 0.0, 0, 0
+    rows, total, episodes, car_steps, others = [], 0.0, 0, 0, []
+    other = str(cfg.sim.name) if str(cfg.sim.name) != "roadsim" else None
     for net in networks:
         ncfg = network_cfg(cfg, str(net["model"]), str(net["wiring"]), int(net["size"]))
         ncfg.sim.name = "roadsim"
@@ -67,6 +70,18 @@ def run(cfg: DictConfig) -> dict:
         console.out.print(f"{name:>14}: {timing['episodes']} episodes, {timing['car_steps']} car-steps in {wall:.1f} s "
                           f"({timing['episodes'] / wall:.1f} episodes/s, {timing['car_steps'] / wall:.0f} car-steps/s)",
                           soft_wrap=True)
+        if other:
+            ocfg = network_cfg(cfg, str(net["model"]), str(net["wiring"]), int(net["size"]))
+            t0 = time.perf_counter()
+            with torch.inference_mode():
+                _, _, _, ot = simulate_policy(ocfg, policy, device)
+            owall = time.perf_counter() - t0
+            others.append({"sim": other, "network": name, "wall_s": owall, "episodes": ot["episodes"],
+                           "car_steps": ot["car_steps"], "car_steps_per_s": ot["car_steps"] / owall,
+                           "roadsim_car_steps_per_s": timing["car_steps"] / wall})
+            console.out.print(f"{name:>14} in sim={other}: {ot['car_steps']} car-steps in {owall:.1f} s "
+                              f"({ot['car_steps'] / owall:.0f} car-steps/s; roadsim {timing['car_steps'] / wall:.0f})",
+                              soft_wrap=True)
     dt = float(cfg.roadsim.dt)
     full_steps = max(1, int(round(float(sc.seconds) / dt)))     # episode length without simulate.steps
     full_car_steps = episodes * full_steps                        # upper bound: no car crashes or ends early
@@ -82,7 +97,8 @@ def run(cfg: DictConfig) -> dict:
                "resolution": [int(cam.height), int(cam.width)], "device": str(device),
                "threads": torch.get_num_threads(), "target_s": TARGET_S,
                # judged on the full-length grid: a measurement, or the projection when simulate.steps cut it short
-               "meets_target": expected_s < TARGET_S, "target_judged_on": "projection" if truncated else "measurement"}
+               "meets_target": expected_s < TARGET_S, "target_judged_on": "projection" if truncated else "measurement",
+               "other_sims": others}
     console.out.print(f"[bold]grid[/] {grid} at {cam.height}x{cam.width} on {device}: {total:.1f} s, "
                       f"{episodes / total:.1f} episodes/s, {car_steps / total:.0f} car-steps/s "
                       f"(target < {TARGET_S:.0f} s for full-length episodes: "

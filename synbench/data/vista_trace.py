@@ -7,6 +7,9 @@ Layout (what vista 2.0.6 reads, see docs/references.md):
   speed.csv          ``t,speed`` rows (s, m/s), no header
   imu.csv            no header, 7 columns: t, then zeros except column 6 = yaw rate (rad/s)
   params.xml         <sensors><camera name="camera_front"> properties; vectors comma-separated
+  synbench_lane.csv  (synbench's own, VISTA ignores it) header ``t,lateral_offset,heading_error``: where
+                     the recorded car was in its lane (m, + left of the lane centre; rad), so sim=vista can
+                     measure from the lane centre as roadsim does, not from the recorded path
 Timestamps are written gap-free (VISTA splits segments at gaps >= 0.2 s and mishandles several).
 The camera pose is VISTA's: position "0, height, 0" (y down) and a quaternion (x, y, z, w) whose
 ground-plane normal (VISTA's formula) is the pitched-down camera's (0, cos p, sin p).
@@ -23,6 +26,7 @@ import numpy as np
 from synbench.errors import UserError
 
 CAMERA = "camera_front"
+LANE_FILE = "synbench_lane.csv"
 CODECS = ("MJPG", "FFV1")
 
 
@@ -91,9 +95,10 @@ def read_params(path: Path) -> dict:
 
 
 def write_trace(folder: Path, images: np.ndarray, t: np.ndarray, speed: np.ndarray, curvature: np.ndarray,
-                intr: dict, fps: float, codec: str = "MJPG") -> None:
+                intr: dict, fps: float, codec: str = "MJPG", lane: tuple[np.ndarray, np.ndarray] | None = None) -> None:
     """Write one trace: images uint8 (N, H, W, 3) RGB; t (N,) s (gap-free, increasing); speed (N,) m/s;
-    curvature (N,) 1/m (written as yaw rate = curvature * speed); intr at this resolution."""
+    curvature (N,) 1/m (written as yaw rate = curvature * speed); intr at this resolution; lane: the
+    recorded (lateral_offset (N,) m + left, heading_error (N,) rad) from the lane centre, or None."""
     if codec not in CODECS:
         raise UserError(f"data.trace.codec={codec!r} is not valid; valid: {', '.join(CODECS)}")
     n, h, w, _ = images.shape
@@ -111,3 +116,21 @@ def write_trace(folder: Path, images: np.ndarray, t: np.ndarray, speed: np.ndarr
     (folder / "speed.csv").write_text("".join(f"{t[i]:.6f},{speed[i]:.6f}\n" for i in range(n)))
     (folder / "imu.csv").write_text("".join(f"{t[i]:.6f},0,0,0,0,0,{yaw_rate[i]:.9f}\n" for i in range(n)))
     (folder / "params.xml").write_text(params_xml(intr, h, w))
+    if lane is not None:
+        lat, head = (np.asarray(v, np.float64) for v in lane)
+        (folder / LANE_FILE).write_text("t,lateral_offset,heading_error\n" + "".join(
+            f"{t[i]:.6f},{lat[i]:.6f},{head[i]:.9f}\n" for i in range(n)))
+
+
+def read_lane(folder: Path) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
+    """(t, lateral_offset, heading_error) of a trace's synbench_lane.csv, or None if it has none."""
+    p = Path(folder) / LANE_FILE
+    if not p.is_file():
+        return None
+    try:
+        a = np.loadtxt(p, delimiter=",", skiprows=1, ndmin=2)
+    except ValueError as e:
+        raise UserError(f"{p}: not a t,lateral_offset,heading_error table ({e})") from None
+    if a.shape[1] != 3 or len(a) < 2 or not np.isfinite(a).all() or (np.diff(a[:, 0]) <= 0).any():
+        raise UserError(f"{p}: needs >= 2 rows of finite t,lateral_offset,heading_error with increasing t")
+    return a[:, 0], a[:, 1], a[:, 2]

@@ -18,7 +18,7 @@ from __future__ import annotations
 import copy
 import math
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 import pandas as pd
@@ -32,6 +32,9 @@ from synbench.perception.noise import episode_generator, noise_std
 
 #: per-step fields recorded from the world's state (before the action of that step)
 STATE_FIELDS = ("t", "x", "y", "yaw", "lateral_offset", "heading_error", "road_curvature")
+#: optional per-car flags a world's final state may carry (sim=vista): ``crashed_vista``, a second crash
+#: rule reported beside ``crashed``; ``cut_short``, the episode hit the end of its recording early
+EPISODE_FLAGS = ("crashed_vista", "cut_short")
 
 
 @dataclass
@@ -49,6 +52,7 @@ class Rollout:
     crash_step: np.ndarray
     distance: np.ndarray
     dt: float
+    flags: dict = field(default_factory=dict)   # EPISODE_FLAGS the world reported: name -> bool (N,)
 
 
 def drive(world, policy, noise_stds, episodes: int, steps: int, dt: float, seed: int,
@@ -105,9 +109,10 @@ def drive(world, policy, noise_stds, episodes: int, steps: int, dt: float, seed:
             steps = t + 1
             break
     cut = slice(0, steps)
+    flags = {k: np.asarray(st[k], dtype=bool).copy() for k in EPISODE_FLAGS if k in st}
     return Rollout({k: v[cut] for k, v in fields.items()}, kappa_pred[cut],
                    states[cut] if states is not None else np.zeros((0, n, 0), np.float32),
-                   alive[cut], crash_step, distance, float(dt))
+                   alive[cut], crash_step, distance, float(dt), flags)
 
 
 def episode_rows(ro: Rollout, season: str, noise_levels, episodes: int, seed: int,
@@ -140,6 +145,7 @@ def episode_rows(ro: Rollout, season: str, noise_levels, episodes: int, seed: in
                    "steps": int(rows.size), "time_s": rows.size * ro.dt, "distance_m": float(ro.distance[i]),
                    "lipschitz": lipschitz(kp, ro.dt), "lipschitz_warm": lipschitz(kp[lipschitz_warmup:], ro.dt),
                    "similarity": np.nan, "position_gap_m": np.nan}
+            row.update({k: bool(v[i]) for k, v in ro.flags.items()})
             if clean is not None:
                 _, kc, xyc = series(clean * episodes + e)
                 row["similarity"] = trajectory_similarity(kc, kp)
@@ -159,10 +165,22 @@ def episode_rows(ro: Rollout, season: str, noise_levels, episodes: int, seed: in
 
 
 def conditions_table(episodes: pd.DataFrame) -> pd.DataFrame:
-    """One row per (season, noise): crash likelihood with Wilson interval and metric means/stds."""
+    """One row per (season, noise): crash likelihood with Wilson interval, crashes per km driven, and
+    metric means/stds. Episodes flagged ``cut_short`` (the recording ended first, sim=vista) are left
+    out of the crash counts and counted apart; ``crashed_vista`` adds VISTA's rule as crash_rate_vista etc."""
     out = []
     for (season, noise), d in episodes.groupby(["season", "noise"], sort=False):
-        row = {"season": season, "noise": float(noise), **crash_likelihood(d["crashed"].to_numpy())}
+        cut = d["cut_short"].to_numpy(bool) if "cut_short" in d else np.zeros(len(d), bool)
+        full = d[~cut]
+        row = {"season": season, "noise": float(noise), **crash_likelihood(full["crashed"].to_numpy())}
+        km = float(full["distance_m"].sum()) / 1000.0
+        row["km"], row["crashes_per_km"] = km, row["crashes"] / km if km > 0 else math.nan
+        if "cut_short" in d:
+            row["cut_short"] = int(cut.sum())
+        if "crashed_vista" in d:
+            v = crash_likelihood(full["crashed_vista"].to_numpy(bool))
+            row.update({f"{k}_vista": v[k] for k in ("crashes", "crash_rate", "wilson_lo", "wilson_hi")})
+            row["crashes_per_km_vista"] = v["crashes"] / km if km > 0 else math.nan
         for m in ("lipschitz", "lipschitz_warm", "similarity", "activity_corr"):
             mean, std, _ = mean_std(d[m].to_numpy())
             row[f"{m}_mean"], row[f"{m}_std"] = mean, std
@@ -189,7 +207,9 @@ def simulate_policy(cfg, policy, device) -> tuple[pd.DataFrame, pd.DataFrame, pd
     t0, n_steps, n_eps = time.perf_counter(), 0, 0
     from synbench.sim.worlds import WORLDS
 
-    for spec in WORLDS.get(str(cfg.sim.name))(cfg, policy.input_size, levels):
+    backend = WORLDS.get(str(cfg.sim.name))
+    kw = {"contract": getattr(policy, "world", None)} if getattr(backend, "wants_contract", False) else {}
+    for spec in backend(cfg, policy.input_size, levels, **kw):
         try:
             ro = drive(spec.world, policy, stds, spec.episodes, spec.steps, spec.dt, int(cfg.seed), device)
         except ValueError as e:  # the policy names both sizes when a world's frames do not fit it

@@ -1,30 +1,55 @@
 """``sim=vista``: drive MIT VISTA 2 (PyPI ``vista`` 2.0.6) World / Car / Camera on trace folders.
 
-VISTA is an optional extra with constraints of its own (see docs/references.md): ffmpeg on the PATH,
-``PYOPENGL_PLATFORM=egl`` for head-less rendering (Mesa llvmpipe works without a GPU), and
+VISTA is an optional extra with constraints of its own (see docs/references.md §3): ffmpeg on the
+PATH, ``PYOPENGL_PLATFORM=egl`` for head-less rendering (Mesa llvmpipe works without a GPU), and
 numpy < 1.24 or the shims ``np.int = int`` / ``np.fromstring -> np.frombuffer``; its package declares
-no dependencies (it needs scipy, h5py, ffio, pyrender, shapely, opencv, torch). When ``import vista``
-fails the stage prints one line and skips.
+no dependencies (the ``vista`` extra lists them). When ``import vista`` fails the stage prints one
+line and skips.
 
 VISTA's built-in LaneFollowing task is broken in 2.0.6 (``.theta``), so this adapter drives the
-cars directly and applies synbench's own noise (in the policy) and crash rule:
-|relative_state.x| > road_width / 2 or |relative_state.yaw| > max_heading_rad. Spawns: for episode
-e the world's sampler is seeded from (seed, e), so every noise group starts at the same place, and
-the spawn offset is added through ``initial_dynamics_fn`` (VISTA's x is lateral at reset).
-Frames: VISTA's camera output (BGR, config ``bgr``) is converted to RGB and, only when
-``sim.camera_size`` differs from the policy's input size, resized explicitly with INTER_AREA.
+cars directly; what it changes against VISTA's defaults, and why (docs/references.md §3):
+
+- Logging: VISTA's logger calls ``inspect.stack()`` twice per message even when the level filters
+  the message out, 6-7x the cost of a step; :func:`patch_logging` makes its module functions check
+  the level first (same messages when enabled, same frames).
+- Start frames: episode e starts at a frame drawn (seeded from (seed, e), so every noise group
+  starts there) among the frames that leave the whole episode inside the trace; a car that still
+  reaches the end of its trace before ``steps`` is flagged ``cut_short`` (reported apart, never
+  counted as a safe episode).
+- Signs and reference line: VISTA's ``relative_state.x`` is positive to the right of the recorded
+  path; synbench's lateral offset is positive to the left of the lane centre (roadsim). The
+  adapter reports ``lateral_offset = lane(t) - relative_state.x`` and ``heading_error =
+  heading(t) + relative_state.yaw``, lane(t) and heading(t) the recorded car's own offsets from
+  its lane centre (the trace's synbench_lane.csv, written by export-trace; zero for a trace
+  without one: then the recorded path is the reference). Spawn offsets follow the same signs.
+- Crashes: ``crashed`` is synbench's rule (docs/science.md §5.2) on those lane-centre offsets;
+  ``crashed_vista`` is VISTA's own lane-boundary rule (|relative_state.x| > road_width / 2 or
+  |relative_state.yaw| > pi/10, from the recorded path) over the same steps, reported beside it.
+- Frames: VISTA renders at ``sim.render_scale`` x the trace's camera size (its column 0 and last
+  row are black: the principal point moves to w/2), then the frame goes through the crop and
+  resize of the policy's training data (its world contract, synbench.contract), the final shrink
+  with INTER_AREA unless that contract names another interpolation. BGR -> RGB.
 """
 from __future__ import annotations
 
 import os
+import sys
 from pathlib import Path
 
 import numpy as np
 
-from synbench.data.vista_trace import read_params
+from synbench.data.vista_trace import read_lane, read_params
 from synbench.errors import UserError
 from synbench.seeding import spawn_offsets
 from synbench.sim.spec import WorldSpec, episode_steps
+
+#: seconds of trace a start frame must leave beyond the episode itself (VISTA's closest-frame search
+#: looks one frame ahead, and a car off the recorded path advances along it a little unevenly)
+END_MARGIN_S = 1.0
+#: every VISTA camera's pyrender renderer ever made in this process, kept alive: pyrender's EGL clean-up
+#: terminates the display that all of them share, so a world freed before the next one is made (bench
+#: simulate, one world per network) would break every later render (eglMakeCurrent error 12296)
+_RENDERERS: list = []
 
 
 def numpy_shims() -> None:
@@ -44,6 +69,39 @@ def numpy_shims() -> None:
         np.fromstring = fromstring
 
 
+def patch_logging(vlog=None) -> bool:
+    """Make ``vista.utils.logging``'s debug/info/warning/error/critical check the logger's level before
+    they look at the caller (VISTA's own call ``inspect.stack()`` twice for every message, filtered or
+    not). An enabled message reads as VISTA's: ``[<module path from 'vista'>.<function>] msg``.
+    Idempotent; returns True once patched. ``vlog``: the module (default: import it)."""
+    if vlog is None:
+        from vista.utils import logging as vlog
+    if getattr(vlog, "_synbench_patched", False):
+        return True
+    logger = vlog.logger
+
+    def make(name: str):
+        level = getattr(vlog, name.upper())
+
+        def log(msg, *_a, **_k):
+            if not logger.isEnabledFor(level):
+                return
+            f = sys._getframe(1)
+            parts = os.path.splitext(f.f_code.co_filename)[0].split("/")
+            idx = [i for i, v in enumerate(parts) if v == "vista"]
+            where = ".".join(parts[idx[-1]:]) if idx else parts[0]
+            getattr(logger, name)(f"[{where}.{f.f_code.co_name}] {msg}")
+
+        log.__name__ = name
+        return log
+
+    vlog._synbench_originals = {n: getattr(vlog, n) for n in ("debug", "info", "warning", "error", "critical")}
+    for name in vlog._synbench_originals:
+        setattr(vlog, name, make(name))
+    vlog._synbench_patched = True
+    return True
+
+
 def vista_missing() -> str | None:
     """None if ``import vista`` works, else the one-line reason to skip."""
     import importlib.util
@@ -61,49 +119,135 @@ def vista_missing() -> str | None:
     return None
 
 
+def frame_geometry(raw_hw, input_size, contract: dict | None, render_scale: int, camera_size=None):
+    """How a VISTA render becomes the policy's frame.
+
+    raw_hw: (H, W) px of the trace's camera (params.xml); input_size: the policy's (H, W);
+    contract: the checkpoint's world contract (its crop box is in raw px, its resize names the
+    interpolation); camera_size: an explicit render size (sim.camera_size) or None for
+    render_scale x raw. Returns (render (H, W), crop box (x0, y0, x1, y1) in render px, interpolation
+    name). A crop whose size is not the input size with no resize in the contract is a UserError.
+    """
+    hr, wr = (int(v) for v in raw_hw)
+    h, w = (int(v) for v in input_size)
+    contract = contract or {}
+    render = ((int(camera_size[0]), int(camera_size[1])) if camera_size else
+              (hr * int(render_scale), wr * int(render_scale)))
+    sy, sx = render[0] / hr, render[1] / wr
+    box = contract.get("crop") or [0, 0, wr, hr]
+    x0, y0, x1, y1 = (int(v) for v in box)
+    if not (0 <= x0 < x1 <= wr and 0 <= y0 < y1 <= hr):
+        raise UserError(f"the checkpoint's crop {list(box)} does not fit the {wr}x{hr} trace frames")
+    resize = contract.get("resize")
+    if resize is None and not camera_size and (y1 - y0, x1 - x0) != (h, w):
+        raise UserError(f"the trace frames are {y1 - y0}x{x1 - x0} (after the training crop) but the policy takes "
+                        f"{h}x{w}: export the trace from the policy's training data, or set sim.camera_size")
+    interp = str(resize["interpolation"]) if resize else "area"
+    return render, (round(x0 * sx), round(y0 * sy), round(x1 * sx), round(y1 * sy)), interp
+
+
+def start_locations(world, episodes: int, seed: int, need_s: float, need_m: float | None):
+    """(trace, segment, frame index) per episode: drawn uniformly (seeded by (seed, e)) over the frames of
+    every trace segment that leave need_s s of recording (need_m m of recorded distance if not None)."""
+    cands = []
+    for ti, tr in enumerate(world.traces):
+        segs = tr.good_timestamps[tr.multi_sensor.master_sensor]
+        for si, ts in enumerate(segs):
+            ts = np.asarray(ts, np.float64)
+            if need_m is None:
+                ok = np.flatnonzero(ts[-1] - ts >= need_s)
+            else:
+                v = np.asarray(tr.f_speed(ts), np.float64)
+                s = np.concatenate([[0.0], np.cumsum(0.5 * (v[1:] + v[:-1]) * np.diff(ts))])
+                ok = np.flatnonzero(s[-1] - s >= need_m)
+            cands += [(ti, si, int(f)) for f in ok]
+    if not cands:
+        longest = max((float(np.ptp(ts)) for tr in world.traces
+                       for ts in tr.good_timestamps[tr.multi_sensor.master_sensor]), default=0.0)
+        need = f"{need_s:.1f} s" if need_m is None else f"{need_m:.0f} m"
+        raise UserError(f"sim.traces: no start frame leaves {need} of trace for one episode (simulate.seconds plus "
+                        f"{END_MARGIN_S:g} s); the longest trace segment is {longest:.1f} s: give longer traces "
+                        "or shorter episodes")
+    return [cands[int(np.random.default_rng(np.random.SeedSequence([int(seed), e, 0x7157])).integers(len(cands)))]
+            for e in range(episodes)]
+
+
 class VistaWorld:
     """E * G VISTA cars in one World (Fleet protocol of synbench.sim.closedloop)."""
 
-    def __init__(self, vista, traces, sc, episodes: int, groups: int, seed: int, input_size, lateral, yaw):
-        self.sc, self.input_size = sc, tuple(int(v) for v in input_size)
-        size = tuple(int(v) for v in sc.camera_size) if sc.get("camera_size") else self.input_size
+    def __init__(self, vista, traces, sc, episodes: int, groups: int, seed: int, input_size, lateral, yaw,
+                 steps: int, contract: dict | None = None):
+        self.sc, self.input_size, self.steps = sc, tuple(int(v) for v in input_size), int(steps)
+        raw = [read_params(Path(p) / "params.xml") for p in traces] if (Path(traces[0]) / "params.xml").is_file() \
+            else []
+        sizes = {(p["height"], p["width"]) for p in raw}
+        if len(sizes) > 1:
+            raise UserError(f"sim.traces: the traces' cameras differ in size ({sorted(sizes)}); VISTA renders one size")
+        raw_hw = sizes.pop() if sizes else self.input_size
+        self.render, self.box, self.interp = frame_geometry(raw_hw, self.input_size, contract,
+                                                            int(sc.get("render_scale", 1)), sc.get("camera_size"))
         self.world = vista.World([str(p) for p in traces], trace_config={"road_width": float(sc.road_width)})
+        self.lanes = [read_lane(Path(p)) for p in traces]
         car_cfg = {"length": float(sc.car_length), "width": float(sc.car_width), "wheel_base": float(sc.wheel_base),
                    "steering_ratio": float(sc.steering_ratio), "lookahead_road": False}
         self.cars = []
         for _ in range(episodes * groups):
             car = self.world.spawn_agent(car_cfg)
-            car.spawn_camera({"name": str(sc.camera), "size": size})
+            cam = car.spawn_camera({"name": str(sc.camera), "size": self.render})
+            if getattr(cam, "view_synthesis", None) is not None:
+                _RENDERERS.append(cam.view_synthesis._renderer)
             self.cars.append(car)
-        for e in range(episodes):
-            self.world.set_seed(int(np.random.SeedSequence([int(seed), e, 0x7157]).generate_state(1)[0]))
-            loc = self.world.sample_new_location()
+        self.dt = float(sc.dt)
+        need_s = self.steps * self.dt + END_MARGIN_S
+        need_m = None if sc.get("speed") is None else float(sc.speed) * need_s
+        locs = start_locations(self.world, episodes, seed, need_s, need_m)
+        for e, loc in enumerate(locs):
             fn = _offset_fn(float(lateral[e]), float(yaw[e]))
             for g in range(groups):
                 self.cars[g * episodes + e].reset(*loc, initial_dynamics_fn=fn)
         n = len(self.cars)
-        self.dt = float(sc.dt)
-        self.t, self.dist = np.zeros(n), np.zeros(n)
-        self.crashed, self.done = np.zeros(n, bool), np.zeros(n, bool)
+        self.t, self.dist, self.n_steps = np.zeros(n), np.zeros(n), np.zeros(n, np.int64)
+        self.crashed, self.crashed_vista = np.zeros(n, bool), np.zeros(n, bool)
+        self.done, self.cut_short = np.zeros(n, bool), np.zeros(n, bool)
         self._check()
 
+    def _lane(self, i: int) -> tuple[float, float]:
+        """The recorded car's (lateral offset m + left, heading error rad) from its lane centre at car i's time."""
+        car = self.cars[i]
+        lane = self.lanes[int(car.trace_index)] if hasattr(car, "trace_index") else None
+        if lane is None:
+            return 0.0, 0.0
+        t, lat, head = lane
+        ts = float(car.timestamp)
+        return float(np.interp(ts, t, lat)), float(np.interp(ts, t, head))
+
+    def offsets(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """(lateral_offset m + left of the lane centre, heading_error rad + left, VISTA's relative_state.x
+        m + right of the recorded path, relative_state.yaw rad), each (N,)."""
+        rx = np.array([c.relative_state.x for c in self.cars], float)
+        ryaw = np.array([c.relative_state.yaw for c in self.cars], float)
+        lane = np.array([self._lane(i) for i in range(len(self.cars))], float).reshape(-1, 2)
+        return lane[:, 0] - rx, lane[:, 1] + ryaw, rx, ryaw
+
     def _check(self):
-        lat = np.array([c.relative_state.x for c in self.cars], float)
-        head = np.array([c.relative_state.yaw for c in self.cars], float)
-        self.crashed |= (np.abs(lat) > float(self.sc.road_width) / 2) | (np.abs(head) > float(self.sc.max_heading_rad))
-        self.done |= np.array([bool(c.done) for c in self.cars])
+        lat, head, rx, ryaw = self.offsets()
+        live = ~(self.crashed | self.done)
+        half, max_yaw = float(self.sc.road_width) / 2, float(self.sc.max_heading_rad)
+        self.crashed |= live & ((np.abs(lat) > half) | (np.abs(head) > max_yaw))
+        self.crashed_vista |= live & ((np.abs(rx) > half) | (np.abs(ryaw) > max_yaw))
+        ended = live & ~self.crashed & np.array([bool(c.done) for c in self.cars])
+        self.cut_short |= ended & (self.n_steps < self.steps)
+        self.done |= ended
 
     def observe(self) -> np.ndarray:
-        import cv2
+        from synbench.data.readers_common import crop_resize
         h, w = self.input_size
         out = np.empty((len(self.cars), h, w, 3), np.uint8)
         for i, car in enumerate(self.cars):
             img = np.asarray(car.observations[str(self.sc.camera)])
             if bool(self.sc.bgr):
                 img = img[..., ::-1]
-            if img.shape[:2] != (h, w):
-                img = cv2.resize(np.ascontiguousarray(img), (w, h), interpolation=cv2.INTER_AREA)
-            out[i] = img
+            out[i] = crop_resize(np.ascontiguousarray(img), self.box, (h, w), self.interp)
         return out
 
     def step(self, kappa) -> None:
@@ -114,32 +258,38 @@ class VistaWorld:
             car.step_dynamics(np.array([float(kappa[i]), v]), dt=self.dt)
             car.step_sensors()
             self.t[i] += self.dt
+            self.n_steps[i] += 1
             self.dist[i] += float(car.speed) * self.dt
         self._check()
 
     def state(self) -> dict:
         c = self.cars
+        lat, head, _, _ = self.offsets()
         return {"t": self.t.copy(), "x": np.array([k.ego_dynamics.x for k in c], float),
                 "y": np.array([k.ego_dynamics.y for k in c], float),
                 "yaw": np.array([k.ego_dynamics.yaw for k in c], float),
-                "lateral_offset": np.array([k.relative_state.x for k in c], float),
-                "heading_error": np.array([k.relative_state.yaw for k in c], float),
+                "lateral_offset": lat, "heading_error": head,
                 "road_curvature": np.array([k.human_curvature for k in c], float),
-                "crashed": self.crashed.copy(), "distance": self.dist.copy(), "done": self.done.copy()}
+                "crashed": self.crashed.copy(), "crashed_vista": self.crashed_vista.copy(),
+                "cut_short": self.cut_short.copy(), "distance": self.dist.copy(), "done": self.done.copy()}
 
 
 def _offset_fn(lateral: float, yaw: float):
+    """VISTA initial_dynamics_fn: lateral m + left (VISTA's x is + right), yaw rad + left (as VISTA's)."""
     def fn(x, y, yaw0, steering, speed):
-        return [x + lateral, y, yaw0 + yaw, steering, speed]
+        return [x - lateral, y, yaw0 + yaw, steering, speed]
     return fn
 
 
-def vista_worlds(cfg, input_size, noise_levels):
-    """sim=vista backend: one VistaWorld over cfg.sim.traces (their season label: sim.season)."""
+def vista_worlds(cfg, input_size, noise_levels, contract: dict | None = None):
+    """sim=vista backend: one VistaWorld over cfg.sim.traces (their season label: sim.season).
+    contract: the checkpoint's world contract (its crop and resize are applied to VISTA's frames)."""
     if vista_missing():
         raise UserError(vista_missing())
     import vista
 
+    if bool(cfg.sim.get("fast_logging", True)):
+        patch_logging()
     traces = [Path(p) for p in cfg.sim.traces]
     if not traces:
         raise UserError("config key sim.traces is empty: give VISTA trace folders, e.g. sim.traces=[data/trace]")
@@ -148,8 +298,14 @@ def vista_worlds(cfg, input_size, noise_levels):
             raise UserError(f"{p}: not a VISTA trace folder (no params.xml / camera_front.csv)")
         if (p / "params.xml").is_file():
             read_params(p / "params.xml")  # refuses a DTD before VISTA's own parser reads the file
+    if int(cfg.sim.render_scale) < 1:
+        raise UserError(f"config key sim.render_scale={cfg.sim.render_scale}: must be an integer >= 1")
     e, g = int(cfg.simulate.episodes), len(noise_levels)
     lat, yaw = spawn_offsets(int(cfg.seed), e, float(cfg.simulate.spawn_lateral_m), float(cfg.simulate.spawn_yaw_rad))
-    world = VistaWorld(vista, traces, cfg.sim, e, g, int(cfg.seed), input_size, lat, yaw)
-    yield WorldSpec(str(cfg.sim.season), world, e, episode_steps(cfg.simulate, float(cfg.sim.dt)), float(cfg.sim.dt),
-                    {"traces": [str(p) for p in traces]})
+    steps = episode_steps(cfg.simulate, float(cfg.sim.dt))
+    world = VistaWorld(vista, traces, cfg.sim, e, g, int(cfg.seed), input_size, lat, yaw, steps, contract)
+    yield WorldSpec(str(cfg.sim.season), world, e, steps, float(cfg.sim.dt),
+                    {"traces": [str(p) for p in traces], "render": list(world.render)})
+
+
+vista_worlds.wants_contract = True   # synbench.sim.closedloop passes the checkpoint's world contract
