@@ -82,10 +82,11 @@ def run(cfg: DictConfig) -> dict:
     t5 = T.table5(data, seasons, st["n_boot"], st["seed"])
     t6 = T.table_ssim(data, seasons, _ssim_levels(data), st["n_boot"], st["seed"])
     t6abs = T.table_ssim_abs(data, _ssim_levels(data), st["n_boot"], st["seed"])
+    tx = T.table_cross_sim(data)
     tests, claims = evaluate_claims(data, st["alpha"], st["crash_test"], st["n_boot"], st["seed"])
     tables = {"table1": t1[0], "table2": t2[0], "table3": t3[0], "table4_lipschitz": t4l[0],
               "table4_similarity": t4s[0], "table5": t5[0], "ssim": t6[0], "ssim_abs": t6abs[0],
-              "claim_tests": tests, "claims": claims}
+              "cross_sim": tx[0], "claim_tests": tests, "claims": claims}
     for name, df in tables.items():
         write_parquet(df, res / "tables" / f"{name}.parquet", {"kind": f"report_{name}"})
 
@@ -104,7 +105,7 @@ def run(cfg: DictConfig) -> dict:
         shown += [(p, f"{p.stem} (from another stage)") for p in sorted(fig_dir.glob("*.png")) if p.name not in mine]
 
     blocks = _document(cfg, st, data, seasons, levels, t1, t2, t3, t4l, t4s, t5, t6, t6abs, tests, claims, shown,
-                       res)
+                       res, tx)
     shot = None
     if bool(cfg.report.html):
         with atomic_path(res / "report.html") as tmp:
@@ -147,7 +148,7 @@ def _screenshot(cfg: DictConfig, page: Path, png: Path) -> Path | None:
 
 
 def _document(cfg, st, data, seasons, levels, t1, t2, t3, t4l, t4s, t5, t6, t6abs, tests, claims, shown,
-              res) -> list:
+              res, tx=None) -> list:
     alpha = st["alpha"]
     seeds = sorted({r.seed for rs in data.values() for r in rs})
     noise_note = ("the level is the standard deviation of Gaussian noise on [0, 1] pixels (lineage code)"
@@ -197,6 +198,17 @@ def _document(cfg, st, data, seasons, levels, t1, t2, t3, t4l, t4s, t5, t6, t6ab
                          "column = noise level. The paper: 125 episodes per cell. The reference drivers drive the "
                          "same roads from the same spawns with privileged state (no camera, so noise does not "
                          "reach them): the noise-free expert, the road's curvature ahead alone, and a zero command."),
+        ("h", 2, "roadsim beside VISTA — the same policies in both worlds"),
+        ("table", tx[1], "Crash likelihood, crashed episodes / episodes pooled over seeds [95 % Wilson interval], and "
+                         "crashes per km driven (the metric of VISTA's benchmarks), per network and noise level: "
+                         "roadsim's test roads (in the season the traces are labelled with) beside VISTA driving "
+                         "traces exported from roadsim recordings (`synbench export-trace`, then `synbench simulate "
+                         "sim=vista`). VISTA's columns use synbench's rule on the lane-centre offsets, as roadsim; "
+                         "\"VISTA's rule\" is VISTA's own, from the recorded path, over the same steps. Episodes "
+                         "that reached the end of their trace early are counted apart (cut short), never as safe.")
+        if tx is not None and len(tx[0]) else
+        ("p", "No VISTA runs were found (runs/<run>/simulate-vista/): the roadsim-VISTA comparison needs "
+              "`synbench export-trace` and `synbench simulate sim=vista 'sim.traces=[...]'` per network and seed."),
         ("h", 2, "Table IV — smoothness and trajectory similarity"),
         ("table", t4l[1], f"Lipschitz constant of the predicted curvature (1/m per s): mean ± std over episodes "
                           f"[95 % bootstrap interval of the mean], noise-free and at noise {st['noisy']:g}; over "

@@ -29,6 +29,7 @@ class RunData:
     predictions: pd.DataFrame | None = None   # predictions.parquet (evaluate): true and predicted label per frame
     episodes: pd.DataFrame | None = None      # simulate/episodes.parquet
     conditions: pd.DataFrame | None = None    # simulate/conditions.parquet
+    vista_episodes: pd.DataFrame | None = None  # simulate-vista/episodes.parquet (sim=vista on exported traces)
     ssim: pd.DataFrame | None = None          # saliency/ssim.parquet
     problems: list[str] = field(default_factory=list)
 
@@ -62,6 +63,7 @@ def load_run(runs_root: Path, model: str, wiring: str, size: int, seed: int) -> 
     r.predictions = _maybe(d / "predictions.parquet", r.problems)
     r.episodes = _maybe(d / "simulate" / "episodes.parquet", r.problems)
     r.conditions = _maybe(d / "simulate" / "conditions.parquet", r.problems)
+    r.vista_episodes = _maybe(d / "simulate-vista" / "episodes.parquet", r.problems)
     r.ssim = _maybe(d / "saliency" / "ssim.parquet", r.problems)
     return r
 

@@ -226,6 +226,67 @@ def table3(data, seasons, levels) -> tuple[pd.DataFrame, pd.DataFrame]:
     return num, disp
 
 
+# ------------------------------------------------------------------------------ roadsim beside VISTA
+def _crash_cells(eps: list[pd.DataFrame], noise: float, season: str | None, flag: str = "crashed") -> dict:
+    """Pooled crashes, episodes, Wilson interval and crashes per km of ``flag`` at ``noise`` (episodes
+    flagged cut_short, the recording ended first, are left out and counted)."""
+    k = n = cut = 0
+    km = 0.0
+    for df in eps:
+        if df is None or flag not in df.columns:
+            continue
+        d = df[_rows(df, season, noise)]
+        short = d["cut_short"].to_numpy(bool) if "cut_short" in d.columns else np.zeros(len(d), bool)
+        cut += int(short.sum())
+        d = d[~short]
+        k, n = k + int(d[flag].astype(bool).sum()), n + len(d)
+        km += float(d["distance_m"].sum()) / 1000.0 if "distance_m" in d.columns else math.nan
+    lo, hi = wilson_interval(k, n) if n else (math.nan, math.nan)
+    return {"crashes": k, "episodes": n, "rate": k / n if n else math.nan, "wilson_lo": lo, "wilson_hi": hi,
+            "km": km, "per_km": k / km if n and km > 0 else math.nan, "cut_short": cut}
+
+
+def table_cross_sim(data) -> tuple[pd.DataFrame, pd.DataFrame]:
+    """The same trained policies in roadsim (simulate/) and in VISTA on exported traces (simulate-vista/):
+    crash likelihood [95 % Wilson] and crashes per km side by side, per network and noise level, roadsim
+    restricted to the season(s) the VISTA traces are labelled with. VISTA's columns count synbench's rule
+    (lane centre, as roadsim) and, beside it, VISTA's own (recorded path). Empty when no VISTA run exists."""
+    rows = []
+    for net, runs in data.items():
+        veps = [r.vista_episodes for r in runs if r.vista_episodes is not None]
+        if not veps:
+            continue
+        seasons = sorted({str(s) for d in veps for s in d["season"].unique()})
+        levels = sorted({float(v) for d in veps for v in d["noise"].unique()})
+        for lv in levels:
+            road = {f"roadsim_{k}": v for k, v in _crash_cells([r.episodes for r in runs], lv, None).items()
+                    if k != "cut_short"}
+            for s in seasons:     # roadsim in the traces' season when it drove that season
+                if any(r.episodes is not None and (r.episodes["season"].astype(str) == s).any() for r in runs):
+                    road = {f"roadsim_{k}": v for k, v in _crash_cells([r.episodes for r in runs], lv, s).items()
+                            if k != "cut_short"}
+            vis = _crash_cells(veps, lv, None)
+            vrule = _crash_cells(veps, lv, None, "crashed_vista")
+            rows.append({"network": net, "season": ",".join(seasons), "noise": lv, **road,
+                         **{f"vista_{k}": v for k, v in vis.items()},
+                         **{f"vista_rule_{k}": v for k, v in vrule.items() if k != "cut_short"}})
+    num = pd.DataFrame(rows)
+
+    def rate(r, p):
+        if not r[f"{p}_episodes"]:
+            return DASH
+        return (f"{r[f'{p}_rate']:.2f} ({r[f'{p}_crashes']}/{r[f'{p}_episodes']}) "
+                f"[{r[f'{p}_wilson_lo']:.2f}, {r[f'{p}_wilson_hi']:.2f}]")
+
+    disp = pd.DataFrame([{"network": label(r["network"]), "noise": f"{r['noise']:g}",
+                          "roadsim crash likelihood": rate(r, "roadsim"), "roadsim crashes/km": _f(r["roadsim_per_km"], 2),
+                          "VISTA crash likelihood": rate(r, "vista"), "VISTA crashes/km": _f(r["vista_per_km"], 2),
+                          "VISTA, VISTA's rule": rate(r, "vista_rule"),
+                          "crashes/km, VISTA's rule": _f(r["vista_rule_per_km"], 2),
+                          "VISTA cut short": str(int(r["vista_cut_short"]))} for _, r in num.iterrows()])
+    return num, disp
+
+
 # ------------------------------------------------------------------------------ Tables IV, V, SSIM
 def metric_table(data, metric: str, conds: list[tuple[str, float]], paper_vals: dict, source: str,
                  digits: int, n_boot: int, seed: int) -> tuple[pd.DataFrame, pd.DataFrame]:

@@ -1,0 +1,146 @@
+"""sim=vista against VISTA 2.0.6 itself (the ``vista`` extra; .ci/run installs it with ffmpeg and Mesa EGL).
+
+A short roadsim recording is exported with ``synbench export-trace``; VISTA's World / Car / Camera drive
+it. Checked against things known without VISTA: the recorded frames, the exact flat-ground view of an
+offset pose (synbench.data.synthesis), the recording's own lane offsets, the trace's length. Skips only
+where VISTA or ffmpeg cannot be had; under CI=true it fails instead.
+"""
+from __future__ import annotations
+
+import os
+import shutil
+
+import numpy as np
+import pytest
+
+from synbench.config import compose
+from synbench.data.synthesis import synthesize_view
+from synbench.data.vista_trace import read_params
+from synbench.errors import UserError
+from synbench.io import read_frames, read_parquet
+from synbench.sim import vista_adapter as va
+from tests.conftest import last_json, run_cli
+from tests.test_train_support import tiny_overrides
+
+SMOKE = ["experiment=smoke", "roadsim.dataset.train_episodes=1", "roadsim.dataset.val_episodes=1",
+         "roadsim.dataset.frames=120"]          # two 12 s recordings at 32x80, 10 frames/s
+
+
+def _vista():
+    why = va.vista_missing() or (None if shutil.which("ffmpeg") else "ffmpeg is not on the PATH (VISTA decodes "
+                                 "its traces with it; apt-get install ffmpeg)")
+    if why:
+        if os.environ.get("CI"):
+            pytest.fail(f"CI: {why} (.ci/run installs the vista extra, ffmpeg and Mesa EGL)")
+        pytest.skip(why)
+    import vista
+    va.patch_logging()
+    return vista
+
+
+@pytest.fixture(scope="module")
+def rec(tmp_path_factory):
+    """(root, trace folders, frames, frame table) of an exported two-episode roadsim recording."""
+    _vista()
+    from synbench.stages import ingest
+    root = tmp_path_factory.mktemp("vista")
+    ingest.run(compose(SMOKE + [f"root={root}"]))
+    r = run_cli("export-trace", *SMOKE, f"root={root}", "data.name=sim-summer", "--json")
+    assert r.returncode == 0, r.stderr
+    out = last_json(r.stdout)
+    traces = sorted(str(p) for p in (root / "data" / "sim-summer-vista").glob("episode_*"))
+    assert out["episodes"] == 2 and len(traces) == 2
+    images, df, _ = read_frames(root / "data" / "sim-summer" / "frames.parquet")
+    return root, traces, images, df
+
+
+def _world(traces, n, lateral=None, yaw=None, steps=20, starts=None, **sim):
+    vista = _vista()
+    sc = compose(SMOKE + ["sim=vista"] + [f"sim.{k}={v}" for k, v in sim.items()]).sim
+    if starts is not None:      # every car at a given (trace, segment, frame)
+        orig, va.start_locations = va.start_locations, lambda world, e, *a: list(starts)[:e]
+    try:
+        return va.VistaWorld(vista, traces[:1], sc, n, 1, 0, (32, 80), np.zeros(n) if lateral is None else lateral,
+                             np.zeros(n) if yaw is None else yaw, steps, {"crop": None, "resize": None})
+    finally:
+        if starts is not None:
+            va.start_locations = orig
+
+
+def _recorded(df, images, episode, frame):
+    return images[np.flatnonzero(df["episode"].to_numpy() == episode)[frame]]
+
+
+def _mae(a, b):
+    return float(np.abs(a.astype(float) - b.astype(float)).mean())
+
+
+def test_view_at_the_recorded_pose_is_the_recorded_frame(rec):
+    _, traces, images, df = rec
+    errs = {}
+    for scale in (1, 2):
+        w = _world(traces, 1, starts=[(0, 0, 40)], render_scale=scale)
+        car = w.cars[0]
+        frame = w.observe()[0]
+        f = int(car.frame_number)
+        near = {k: _mae(frame, _recorded(df, images, 0, k)) for k in range(f - 8, f + 9)}
+        errs[scale] = near[f]
+        assert min(near, key=near.get) == f      # the frame recorded there, not one ~1 m before or after
+    # measured 7.3 (x2) and 12.0 (x1) grey levels: MJPG, and VISTA's black column 0 and last row
+    assert errs[2] < 9.0 and errs[2] < 0.8 * errs[1]
+
+
+def test_lateral_sign_matches_roadsim_and_the_exact_view(rec):
+    _, traces, images, df = rec
+    lat = np.array([0.0, 0.5, -0.5])
+    w = _world(traces, 3, lateral=lat, starts=[(0, 0, 40)] * 3)
+    st = w.state()
+    rec_lat = float(np.interp(w.cars[0].timestamp, df["t"].to_numpy()[df["episode"].to_numpy() == 0],
+                              df["lateral_offset"].to_numpy()[df["episode"].to_numpy() == 0]))
+    # + left of the lane centre, as roadsim: the recorded car's own offset plus the spawn offset
+    np.testing.assert_allclose(st["lateral_offset"], rec_lat + lat, atol=2e-6)
+    np.testing.assert_allclose([c.relative_state.x for c in w.cars], -lat, atol=1e-9)   # VISTA's x: + right
+    frames = w.observe()
+    intr = read_params(__import__("pathlib").Path(traces[0]) / "params.xml")
+    for i in (1, 2):
+        right = synthesize_view(frames[:1], intr, lat[i:i + 1], np.zeros(1))[0]
+        wrong = synthesize_view(frames[:1], intr, -lat[i:i + 1], np.zeros(1))[0]
+        rows = slice(12, 31)     # ground rows below the horizon (row 7), above VISTA's black last row
+        # measured 8.5-9.5 against the exact view and 20+ against the mirrored one
+        assert _mae(frames[i][rows], right[rows]) < 0.6 * _mae(frames[i][rows], wrong[rows])
+
+
+def test_episodes_fit_in_their_trace_and_too_long_ones_are_refused(rec):
+    _, traces, _, _ = rec
+    steps = 100                                    # 10 s + 1 s margin of the 11.9 s trace
+    w = _world(traces, 4, steps=steps)
+    starts = [c.frame_index for c in w.cars]
+    assert max(starts) <= 9
+    for _ in range(steps):                         # drive the recorded curvature: on the path, never crashes
+        w.step(np.array([c.human_curvature for c in w.cars]))
+    st = w.state()
+    assert not st["done"].any() and not st["cut_short"].any() and not st["crashed"].any()
+    assert (w.n_steps == steps).all()
+    with pytest.raises(UserError, match="no start frame leaves 12.0 s"):
+        _world(traces, 1, steps=110)
+
+
+def test_simulate_drives_a_trained_policy_through_vista(rec, tmp_path):
+    root, traces, _, _ = rec
+    from synbench.training import train
+    run = tmp_path / "runs" / "t"
+    train(compose(tiny_overrides(root, "train.epochs=1", "train.max_steps_per_epoch=2")), run)
+    r = run_cli("simulate", "experiment=smoke", f"root={tmp_path}", f"checkpoint={run / 'checkpoint.pt'}",
+                "run_name=t", "device=cpu", "threads=1", "sim=vista", f"sim.traces=[{','.join(traces)}]",
+                "simulate.episodes=2", "simulate.seconds=3", "simulate.noise_levels=[0.0,0.1]",
+                "simulate.figures=false", "--json")
+    assert r.returncode == 0, r.stderr
+    out = last_json(r.stdout)
+    assert out.get("skipped") is not True and out["sim"] == "vista" and out["episodes"] == 4
+    conds = read_parquet(run / "simulate-vista" / "conditions.parquet")
+    eps = read_parquet(run / "simulate-vista" / "episodes.parquet")
+    assert (conds["cut_short"] == 0).all() and {"crashes_vista", "crashes_per_km", "crashes_per_km_vista"} <= set(conds)
+    assert not eps["cut_short"].any()
+    # an episode that did not crash drove all 30 steps
+    assert (eps.loc[~eps["crashed"], "steps"] == 30).all()
+    assert not (run / "conditions.json").exists()      # DVC's metrics stay roadsim's

@@ -1,0 +1,42 @@
+"""The report's roadsim-beside-VISTA table: counts, Wilson intervals and crashes per km from hand-made episodes."""
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from synbench.metrics.stats import wilson_interval
+from synbench.report import tables as T
+from synbench.report.collect import RunData
+
+
+def _eps(crashed, distance, noise=0.0, season="summer", **flags):
+    return pd.DataFrame({"season": season, "noise": noise, "crashed": crashed, "distance_m": distance, **flags})
+
+
+def test_cross_sim_table_pools_seeds_and_leaves_cut_short_episodes_out():
+    a = RunData("ltc-ncp19", 0, Path("a"), episodes=pd.concat([_eps([True, False], [100.0, 400.0]),
+                                                               _eps([False], [50.0], season="winter")]),
+                vista_episodes=_eps([True, False, False], [200.0, 300.0, 10.0], crashed_vista=[True, True, False],
+                                    cut_short=[False, False, True]))
+    b = RunData("ltc-ncp19", 1, Path("b"), episodes=_eps([False, False], [250.0, 250.0]),
+                vista_episodes=_eps([False], [500.0], crashed_vista=[False], cut_short=[False]))
+    num, disp = T.table_cross_sim({"ltc-ncp19": [a, b], "ctrnn-ncp19": [RunData("ctrnn-ncp19", 0, Path("c"))]})
+    assert len(num) == 1                       # the network without a VISTA run has no row
+    r = num.iloc[0]
+    # roadsim, summer only (the traces' season): 1 crash in 4 episodes over 1.0 km
+    assert (r.roadsim_crashes, r.roadsim_episodes) == (1, 4) and r.roadsim_per_km == pytest.approx(1.0)
+    # VISTA: the cut-short episode is left out (3 episodes, 1.0 km) and counted apart
+    assert (r.vista_crashes, r.vista_episodes, r.vista_cut_short) == (1, 3, 1)
+    assert r.vista_per_km == pytest.approx(1.0) and r.vista_rule_crashes == 2 and r.vista_rule_per_km == pytest.approx(2.0)
+    assert (r.vista_wilson_lo, r.vista_wilson_hi) == pytest.approx(wilson_interval(1, 3))
+    assert disp.iloc[0]["VISTA crash likelihood"].startswith("0.33 (1/3)")
+    assert disp.iloc[0]["VISTA cut short"] == "1"
+
+
+def test_cross_sim_table_is_empty_without_vista_runs():
+    num, disp = T.table_cross_sim({"ltc-ncp19": [RunData("ltc-ncp19", 0, Path("a"), episodes=_eps([True], [1.0]))]})
+    assert num.empty and disp.empty
+    assert np.isnan(T._crash_cells([], 0.0, None)["rate"])
