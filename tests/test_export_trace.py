@@ -101,6 +101,8 @@ def test_vista_itself_loads_the_trace(tmp_path):
     export_trace.run(compose([f"root={tmp_path}", "data.name=rec"]))
     world = vista.World([str(tmp_path / "data" / "rec-vista" / "episode_0000")], {"road_width": 4})
     car = world.spawn_agent({"length": 5.0, "width": 2.0, "wheel_base": 2.78, "steering_ratio": 14.7})
-    car.spawn_camera({"name": "camera_front", "size": (fx.H, fx.W)})
+    cam = car.spawn_camera({"name": "camera_front", "size": (fx.H, fx.W)})
+    from synbench.sim.vista_adapter import _RENDERERS
+    _RENDERERS.append(cam.view_synthesis._renderer)   # freed, pyrender's EGL clean-up would end later tests' renders
     world.reset()
     assert car.observations["camera_front"].shape[:2] == (fx.H, fx.W)

@@ -144,3 +144,32 @@ def test_simulate_drives_a_trained_policy_through_vista(rec, tmp_path):
     # an episode that did not crash drove all 30 steps
     assert (eps.loc[~eps["crashed"], "steps"] == 30).all()
     assert not (run / "conditions.json").exists()      # DVC's metrics stay roadsim's
+
+
+def test_patched_logging_reads_as_vistas_and_skips_filtered_messages(monkeypatch):
+    import inspect
+    import logging
+    _vista()
+    from vista.utils import logging as vlog
+    records = []
+    handler = logging.Handler()
+    handler.emit = records.append
+    monkeypatch.setattr(vlog.logger, "handlers", [handler])
+    level = vlog.logger.level
+    vlog.logger.setLevel(logging.DEBUG)
+    try:
+        vlog._synbench_originals["info"]("hello")
+        vlog.info("hello")
+    finally:
+        vlog.logger.setLevel(level)
+    assert len(records) == 2 and records[0].getMessage() == records[1].getMessage()
+    assert records[0].getMessage().endswith(".test_patched_logging_reads_as_vistas_and_skips_filtered_messages] hello")
+    assert not vlog.logger.isEnabledFor(logging.DEBUG)
+
+    def stack(*a, **k):
+        raise AssertionError("inspect.stack() called for a filtered message")
+    monkeypatch.setattr(inspect, "stack", stack)
+    vlog.debug("filtered")                              # patched: the level is checked first
+    with pytest.raises(AssertionError, match="filtered message"):
+        vlog._synbench_originals["debug"]("filtered")   # VISTA's own looks at the stack regardless
+    assert len(records) == 2

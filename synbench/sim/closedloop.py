@@ -165,16 +165,18 @@ def episode_rows(ro: Rollout, season: str, noise_levels, episodes: int, seed: in
 
 
 def conditions_table(episodes: pd.DataFrame) -> pd.DataFrame:
-    """One row per (season, noise): crash likelihood with Wilson interval, crashes per km driven, and
-    metric means/stds. Episodes flagged ``cut_short`` (the recording ended first, sim=vista) are left
-    out of the crash counts and counted apart; ``crashed_vista`` adds VISTA's rule as crash_rate_vista etc."""
+    """One row per (season, noise): crash likelihood with Wilson interval and metric means/stds. With the
+    flags of sim=vista: episodes flagged ``cut_short`` (the recording ended first) are left out of the crash
+    counts and counted apart, km and crashes_per_km are added, and ``crashed_vista`` adds VISTA's own rule
+    as crashes_vista, crash_rate_vista, wilson_lo/hi_vista and crashes_per_km_vista."""
     out = []
     for (season, noise), d in episodes.groupby(["season", "noise"], sort=False):
         cut = d["cut_short"].to_numpy(bool) if "cut_short" in d else np.zeros(len(d), bool)
         full = d[~cut]
         row = {"season": season, "noise": float(noise), **crash_likelihood(full["crashed"].to_numpy())}
         km = float(full["distance_m"].sum()) / 1000.0
-        row["km"], row["crashes_per_km"] = km, row["crashes"] / km if km > 0 else math.nan
+        if "cut_short" in d or "crashed_vista" in d:     # sim=vista (the report computes roadsim's from episodes)
+            row["km"], row["crashes_per_km"] = km, row["crashes"] / km if km > 0 else math.nan
         if "cut_short" in d:
             row["cut_short"] = int(cut.sum())
         if "crashed_vista" in d:
