@@ -173,3 +173,14 @@ def test_patched_logging_reads_as_vistas_and_skips_filtered_messages(monkeypatch
     with pytest.raises(AssertionError, match="filtered message"):
         vlog._synbench_originals["debug"]("filtered")   # VISTA's own looks at the stack regardless
     assert len(records) == 2
+
+
+def test_bench_simulate_times_vista_beside_roadsim(rec):
+    _, traces, _, _ = rec
+    from synbench.bench import simulate as bench_simulate
+    out = bench_simulate.run(compose(SMOKE + ["device=cpu", "networks=[{model:ltc,wiring:ncp,size:19}]",
+                                              "simulate.episodes=1", "simulate.steps=5", "simulate.noise_levels=[0.0]",
+                                              "simulate.seasons=[summer]", "sim=vista", f"sim.traces=[{traces[0]}]"]))
+    assert [n["network"] for n in out["networks"]] == ["ltc-ncp19"]      # roadsim's totals, as without sim=vista
+    (o,) = out["other_sims"]
+    assert o["sim"] == "vista" and o["episodes"] == 1 and 0 < o["car_steps"] <= 5 and o["car_steps_per_s"] > 0
