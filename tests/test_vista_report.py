@@ -40,3 +40,23 @@ def test_cross_sim_table_is_empty_without_vista_runs():
     num, disp = T.table_cross_sim({"ltc-ncp19": [RunData("ltc-ncp19", 0, Path("a"), episodes=_eps([True], [1.0]))]})
     assert num.empty and disp.empty
     assert np.isnan(T._crash_cells([], 0.0, None)["rate"])
+
+
+def test_report_shows_the_table_or_says_there_is_no_vista_run(root):
+    from synbench.io import read_parquet, write_parquet
+    from test_report import N_EP, _report, make_runs
+    make_runs(root)
+    fast = ("report.n_boot=100", "report.html=false", "report.figures=false", "report.screenshot=false")
+    _report(root, *fast)
+    assert "No VISTA runs were found" in (root / "results" / "report.md").read_text()
+    # ltc-ncp19, seed 0, in VISTA: 1 crash by synbench's rule, 2 by VISTA's, in 4 episodes of 250 m
+    write_parquet(_eps([True, False, False, False], [250.0] * 4, crashed_vista=[True, True, False, False],
+                       cut_short=[False] * 4), root / "runs" / "ltc-ncp19-s0" / "simulate-vista" / "episodes.parquet")
+    _report(root, *fast, "overwrite=true")
+    md = (root / "results" / "report.md").read_text()
+    assert "roadsim beside VISTA" in md and "No VISTA runs were found" not in md
+    num = read_parquet(root / "results" / "tables" / "cross_sim.parquet")
+    assert num["network"].tolist() == ["ltc-ncp19"]
+    r = num.iloc[0]
+    assert (r.vista_crashes, r.vista_episodes, r.vista_rule_crashes) == (1, 4, 2) and r.vista_per_km == 1.0
+    assert (r.roadsim_crashes, r.roadsim_episodes) == (0, 2 * N_EP)      # summer, noise 0, both seeds: no crash
