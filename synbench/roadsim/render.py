@@ -64,7 +64,7 @@ def render(pack: RoadPack, cam: Camera, look: Look, geom: np.ndarray, x, y, yaw,
     out = np.empty((n, cam.height * cam.width, 3), np.uint8)
     args = (cam.rays, look, pack, geom, *pose)
     if backend_name(backend) == "numba":
-        _render_numba(out, cam.width, *args)
+        _render_numba(out, cam.width, *args, cam=cam)
     else:
         chunk = max(1, (1 << 19) // max(1, len(cam.rays.gx)))   # bound the numpy temporaries (~4 MB each)
         for a in range(0, n, chunk):
@@ -125,13 +125,13 @@ def _render_numpy(out, rays, look, pack, geom, px, py, yaw, s_hint, rows):
     kn = look.knobs
     tx = np.floor(wx * INV_TEXEL).astype(np.int64) & (TEX - 1)
     ty = np.floor(wy * INV_TEXEL).astype(np.int64) & (TEX - 1)
-    nf = look.tex[ty, tx]
+    nf = look.tex[ty, tx].astype(np.float64)   # widened before any arithmetic, as the numba kernel does
     wm = _clip01(fd * 2.5)
-    nv = nf * (1.0 - wm) + look.tex_low[ty, tx] * wm
+    nv = nf * (1.0 - wm) + look.tex_low[ty, tx].astype(np.float64) * wm
     dark = _clip01((nv - kn[2]) * 8.0)
     fx = np.floor(wx * INV_FINE).astype(np.int64) & (FINE - 1)
     fy = np.floor(wy * INV_FINE).astype(np.int64) & (FINE - 1)
-    nr = 0.5 + (look.fine[fy, fx] - 0.5) * (1.0 - _clip01(fd * 5.0))
+    nr = 0.5 + (look.fine[fy, fx].astype(np.float64) - 0.5) * (1.0 - _clip01(fd * 5.0))
     ad = np.abs(d)
     ia = 1.0 / np.maximum(np.maximum(fl, fd * q), 1e-3)
     fade = np.minimum(1.0, LINE_W * ia)
@@ -155,14 +155,210 @@ def _render_numpy(out, rays, look, pack, geom, px, py, yaw, s_hint, rows):
 
 
 # ------------------------------------------------------------------------------------ numba
-def _render_numba(out, width, rays, look, pack, geom, px, py, yaw, s_hint):
+#: rows of Plan.gtab: per ground pixel, the car-independent factors of the shading (each computed
+#: in numpy by the very operation the per-pixel code would apply, so using it changes no bit)
+#: rows of the kernel's per-(car, row) scratch buffer: the values pass 1 gathers for pass 2
+B_WX, B_WY, B_S, B_T, B_DX, B_DY, B_SH, B_CH, B_NF, B_NL, B_FN = range(11)
+G_X, G_Y, G_INV_DIST, G_FL, G_FD, G_WM, G_WM1, G_NRW, G_WF1, G_DFAR, G_H1, G_HAZE = range(12)   # G_HAZE..+2: pal[4, c] * h
+
+
+class Plan:
+    """Per (camera, look) tables of the numba kernel, built once: everything that does not depend on the car.
+
+    gtab (12 + 2, G) float64: G_* rows; row_k (H + 1,) int64: ground pixels of image row r are
+    k = row_k[r] .. row_k[r+1]-1, at pixels gpix[k]; sky pixels of row r are sky_pix[row_s[r]:row_s[r+1]]
+    with their final colour sky_u8 (P, 3) unless they are tree-line candidates (tree_pix[row_t[r]:row_t[r+1]],
+    the sky pixels whose elevation lies between -0.05 rad and the highest tree top), drawn tree_u8 (3,).
+    """
+
+    def __init__(self, cam: Camera, look: Look):
+        rays, h, w = cam.rays, cam.height, cam.width
+        gi = rays.ground_index.reshape(h, w)
+        fd = rays.fp_depth
+        wm = _clip01(fd * 2.5)
+        wf = _clip01(fd * INV_DASH)
+        haze = look.haze_w
+        rows = [rays.gx, rays.gy, rays.inv_dist, rays.fp_lat, fd, wm, 1.0 - wm, 1.0 - _clip01(fd * 5.0),
+                1.0 - wf, (DASH_ON / DASH_PERIOD) * wf, 1.0 - haze] + [look.palette[4, c] * haze for c in range(3)]
+        self.gtab = np.ascontiguousarray(np.stack(rows))
+        self.gpix = np.flatnonzero(rays.ground_index >= 0).astype(np.int64)
+        self.row_k = np.concatenate([[0], np.cumsum((gi >= 0).sum(axis=1))]).astype(np.int64)
+        sky = rays.ground_index < 0
+        cand = sky & (rays.elev > -0.05) & (rays.elev < look.treeline.max())
+        self.sky_pix = np.flatnonzero(sky).astype(np.int64)
+        self.row_s = np.concatenate([[0], np.cumsum(sky.reshape(h, w).sum(axis=1))]).astype(np.int64)
+        self.tree_pix = np.flatnonzero(cand).astype(np.int64)
+        self.row_t = np.concatenate([[0], np.cumsum(cand.reshape(h, w).sum(axis=1))]).astype(np.int64)
+        u8 = lambda v: np.floor(np.minimum(np.maximum(v, 0.0), 255.0) + 0.5).astype(np.uint8)   # noqa: E731
+        self.sky_u8 = np.ascontiguousarray(u8(look.sky))
+        self.tree_u8 = u8(look.palette[5])
+        self.width = int((gi >= 0).sum(axis=1).max(initial=1)) or 1   # scratch length: most ground pixels in a row
+
+
+_PLANS: dict = {}
+
+
+def plan_for(cam: Camera, look: Look) -> Plan:
+    """The (cached) Plan of ``cam`` and ``look`` (looks.look_for hands out the same Look object per key)."""
+    key = (cam, id(look))
+    hit = _PLANS.get(key)
+    if hit is None or hit[0] is not look:
+        if len(_PLANS) > 32:
+            _PLANS.clear()
+        hit = _PLANS[key] = (look, Plan(cam, look))
+    return hit[1]
+
+
+#: image rows per parallel task: enough work to amortise the task's scratch buffers
+ROWS_PER_TASK = 16
+
+
+def _render_numba(out, width, rays, look, pack, geom, px, py, yaw, s_hint, cam=None):
+    pl = plan_for(cam, look)
+    _kernel2(out, cam.height, pl.gtab, pl.gpix, pl.row_k, pl.sky_pix, pl.row_s, pl.tree_pix, pl.row_t, pl.sky_u8,
+             pl.tree_u8, pl.width, rays.elev, rays.azim, look.palette, look.knobs, look.tex, look.tex_low, look.fine,
+             look.treeline, pack.table, pack.count, float(pack.ds), geom, px, py, np.cos(yaw), np.sin(yaw), yaw, s_hint)
+
+
+def _chan_py(pal, c, kn, nv, nr, dark, cov, snow, on, h1, hz):
+    """Channel c of a ground pixel as uint8: _ground's operations with the haze factors 1 - h, pal[4, c] * h
+    taken from the plan."""
+    g = pal[0, c] + (nv - 0.5) * kn[0]
+    g = g * (1.0 - dark) + pal[1, c] * dark
+    rd = pal[2, c] + (nr - 0.5) * kn[1]
+    rd = rd * (1.0 - cov) + pal[3, c] * cov
+    rd = rd * (1.0 - snow) + g * snow
+    v = rd * on + g * (1.0 - on)
+    v = v * h1 + hz
+    return np.uint32(np.floor(min(max(v, 0.0), 255.0) + 0.5))
+
+
+def _shade_py(m, k0, gtab, buf, rgb, xn, yn, ds, pal, kn, geom):
+    """Pass 2 of the kernel: the shading of the m ground pixels k0.. of one (car, row) from the gathered
+    values buf (B_* rows), packed r | g << 8 | b << 16 into rgb[j]. One store stream and no branches,
+    so LLVM vectorises it."""
+    for j in range(m):
+        k = k0 + j
+        sh = buf[B_SH, j]
+        ch = buf[B_CH, j]
+        d = (-buf[B_DX, j]) * sh + buf[B_DY, j] * ch
+        d = FAR if abs(buf[B_T, j]) > ds else d
+        q = abs((-(buf[B_WX, j] - xn)) * sh + (buf[B_WY, j] - yn) * ch) * gtab[G_INV_DIST, k]
+        fd = gtab[G_FD, k]
+        nf = buf[B_NF, j]
+        nv = nf * gtab[G_WM1, k] + buf[B_NL, j] * gtab[G_WM, k]
+        dark = min(max((nv - kn[2]) * 8.0, 0.0), 1.0)
+        ad = abs(d)
+        ia = 1.0 / max(max(gtab[G_FL, k], fd * q), 1e-3)
+        on = min(max((geom[0] - ad) * ia + 0.5, 0.0), 1.0)
+        nr = 0.5 + (buf[B_FN, j] - 0.5) * gtab[G_NRW, k]
+        fade = min(1.0, LINE_W * ia)
+        cov_e = min(max((LINE_W * 0.5 - abs(ad - geom[1])) * ia + 0.5, 0.0), 1.0) * fade
+        s = buf[B_S, j]
+        sm = s - DASH_PERIOD * np.floor(s * INV_PERIOD)
+        dash = (gtab[G_WF1, k] if sm < DASH_ON else 0.0) + gtab[G_DFAR, k]
+        cov_c = min(max((LINE_W * 0.5 - ad) * ia + 0.5, 0.0), 1.0) * fade * dash
+        cov = max(cov_e, cov_c) * (1.0 - kn[3] * min(max((nr - 0.35) * 3.0, 0.0), 1.0))
+        snow_sh = kn[4] * min(max((ad - (geom[1] - 0.45 + 0.8 * (nf - 0.5))) * INV_SNOW_EDGE + 0.5, 0.0), 1.0)
+        u = abs(ad - geom[2] * 0.5)
+        track = min(max(1.0 - abs(u - TRACK_OFF) * INV_TRACK, 0.0), 1.0)
+        snow = max(snow_sh, kn[5] * (1.0 - track) * min(max((nf - 0.3) * 2.5, 0.0), 1.0))
+        h1 = gtab[G_H1, k]
+        r = _chan(pal, 0, kn, nv, nr, dark, cov, snow, on, h1, gtab[G_HAZE, k])
+        g = _chan(pal, 1, kn, nv, nr, dark, cov, snow, on, h1, gtab[G_HAZE + 1, k])
+        b = _chan(pal, 2, kn, nv, nr, dark, cov, snow, on, h1, gtab[G_HAZE + 2, k])
+        rgb[j] = r | (g << np.uint32(8)) | (b << np.uint32(16))
+
+
+def _kernel2_py(out, height, gtab, gpix, row_k, sky_pix, row_s, tree_pix, row_t, sky_u8, tree_u8, scratch_w,
+                elev, azim, pal, kn, tex, tex_low, fine, treeline, road, count, ds, geom, px, py, pc, ps, yaw, s_hint):
+    """The numpy backend's operations per pixel, in three passes per (car, image row): a scalar pass
+    with the gathers (foot point on the road table, texture samples), a branch-free pass with all the
+    shading arithmetic (which LLVM vectorises), and the copy into the frame. Branch-free means the
+    pavement terms are also computed where on == 0 (rd * 0 + g * 1 == g exactly, as in numpy)."""
+    n_cars = out.shape[0]
+    jobs = n_cars * height
+    tasks = (jobs + ROWS_PER_TASK - 1) // ROWS_PER_TASK
+    inv_ds = 1.0 / ds
+    for task in numba.prange(tasks):
+        buf = np.empty((11, scratch_w))
+        rgb = np.empty(scratch_w, np.uint32)
+        for job in range(task * ROWS_PER_TASK, min(jobs, (task + 1) * ROWS_PER_TASK)):
+            n = job // height
+            r = job - n * height
+            # sky and tree line
+            for a in range(row_s[r], row_s[r + 1]):
+                p = sky_pix[a]
+                out[n, p, 0] = sky_u8[p, 0]
+                out[n, p, 1] = sky_u8[p, 1]
+                out[n, p, 2] = sky_u8[p, 2]
+            for a in range(row_t[r], row_t[r + 1]):
+                p = tree_pix[a]
+                it = int(np.floor((yaw[n] + azim[p]) * TREE_SCALE)) & (TREES - 1)
+                if elev[p] < treeline[it]:
+                    out[n, p, 0] = tree_u8[0]
+                    out[n, p, 1] = tree_u8[1]
+                    out[n, p, 2] = tree_u8[2]
+            k0 = row_k[r]
+            m = row_k[r + 1] - k0
+            if m == 0:
+                continue
+            hi = count[n] - 1
+            xn, yn, cn, sn, s0 = px[n], py[n], pc[n], ps[n], s_hint[n]
+            # pass 1: gathers
+            for j in range(m):
+                gx = gtab[G_X, k0 + j]
+                gy = gtab[G_Y, k0 + j]
+                wx = xn + cn * gx - sn * gy
+                wy = yn + sn * gx + cn * gy
+                s = s0 + gx
+                i = -1
+                dx = 0.0
+                dy = 0.0
+                t = 0.0
+                for _ in range(ITERS):
+                    q = min(max(int(np.floor(s * inv_ds + 0.5)), 0), hi)
+                    if q == i:   # same sample again: the rest of the iterations would repeat this one exactly
+                        break
+                    i = q
+                    dx = wx - road[n, i, 0]
+                    dy = wy - road[n, i, 1]
+                    t = dx * road[n, i, 2] + dy * road[n, i, 3]
+                    s = i * ds + t
+                buf[B_WX, j] = wx
+                buf[B_WY, j] = wy
+                buf[B_S, j] = s
+                buf[B_T, j] = t
+                buf[B_DX, j] = dx
+                buf[B_DY, j] = dy
+                buf[B_SH, j] = road[n, i, 3]
+                buf[B_CH, j] = road[n, i, 2]
+                tx = int(np.floor(wx * INV_TEXEL)) & (TEX - 1)
+                ty = int(np.floor(wy * INV_TEXEL)) & (TEX - 1)
+                buf[B_NF, j] = tex[ty, tx]
+                buf[B_NL, j] = tex_low[ty, tx]
+                fx = int(np.floor(wx * INV_FINE)) & (FINE - 1)
+                fy = int(np.floor(wy * INV_FINE)) & (FINE - 1)
+                buf[B_FN, j] = fine[fy, fx]
+            # pass 2: shading, branch-free
+            _shade(m, k0, gtab, buf, rgb, xn, yn, ds, pal, kn, geom)
+            # pass 3: into the frame
+            for j in range(m):
+                p = gpix[k0 + j]
+                v = rgb[j]
+                out[n, p, 0] = v & 255
+                out[n, p, 1] = (v >> 8) & 255
+                out[n, p, 2] = v >> 16
+
+
+def _render_numba_v1(out, width, rays, look, pack, geom, px, py, yaw, s_hint):
     _kernel(out, width, rays.ground_index, rays.gx, rays.gy, rays.inv_dist, rays.fp_lat, rays.fp_depth, rays.elev, rays.azim,
             look.sky, look.haze_w, look.palette, look.knobs, look.tex, look.tex_low, look.fine, look.treeline,
             pack.table, pack.count, float(pack.ds), geom,
             px, py, np.cos(yaw), np.sin(yaw), yaw, s_hint)
 
 
-def _kernel_py(out, width, gidx, gxa, gya, inv_dist, fpl, fpd, elev, azim, sky, haze_w, pal, kn, tex, tex_low, fine,
+def _kernel_v1_py(out, width, gidx, gxa, gya, inv_dist, fpl, fpd, elev, azim, sky, haze_w, pal, kn, tex, tex_low, fine,
                treeline, road, count, ds, geom, px, py, pc, ps, yaw, s_hint):
     """Scalar twin of _render_numpy, one (car, image row) per parallel iteration. Its two shortcuts
     (stop iterating once the foot-point sample repeats; skip the pavement terms where on == 0) give
@@ -247,4 +443,7 @@ def _kernel_py(out, width, gidx, gxa, gya, inv_dist, fpl, fpd, elev, azim, sky, 
 
 
 _ground_jit = numba.njit(inline="always", cache=True)(_ground) if numba is not None else _ground
-_kernel = numba.njit(parallel=True, cache=True)(_kernel_py) if numba is not None else None
+_kernel = numba.njit(parallel=True, cache=True)(_kernel_v1_py) if numba is not None else None
+_chan = numba.njit(inline="always", cache=True)(_chan_py) if numba is not None else None
+_shade = numba.njit(nogil=True, cache=True)(_shade_py) if numba is not None else None
+_kernel2 = numba.njit(parallel=True, nogil=True, cache=True)(_kernel2_py) if numba is not None else None
