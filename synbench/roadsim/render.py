@@ -192,6 +192,7 @@ class Plan:
         u8 = lambda v: np.floor(np.minimum(np.maximum(v, 0.0), 255.0) + 0.5).astype(np.uint8)   # noqa: E731
         self.sky_u8 = np.ascontiguousarray(u8(look.sky))
         self.tree_u8 = u8(look.palette[5])
+        self.tex2 = np.ascontiguousarray(np.stack([look.tex, look.tex_low], axis=-1))   # one cache line for both samples
         self.width = int((gi >= 0).sum(axis=1).max(initial=1)) or 1   # scratch length: most ground pixels in a row
 
 
@@ -216,7 +217,7 @@ ROWS_PER_TASK = 16
 def _render_numba(out, width, rays, look, pack, geom, px, py, yaw, s_hint, cam=None):
     pl = plan_for(cam, look)
     _kernel2(out, cam.height, pl.gtab, pl.gpix, pl.row_k, pl.sky_pix, pl.row_s, pl.tree_pix, pl.row_t, pl.sky_u8,
-             pl.tree_u8, pl.width, rays.elev, rays.azim, look.palette, look.knobs, look.tex, look.tex_low, look.fine,
+             pl.tree_u8, pl.width, rays.elev, rays.azim, look.palette, look.knobs, pl.tex2, look.fine,
              look.treeline, pack.table, pack.count, float(pack.ds), geom, px, py, np.cos(yaw), np.sin(yaw), yaw, s_hint)
 
 
@@ -271,7 +272,7 @@ def _shade_py(m, k0, gtab, buf, rgb, xn, yn, ds, pal, kn, geom):
 
 
 def _kernel2_py(out, height, gtab, gpix, row_k, sky_pix, row_s, tree_pix, row_t, sky_u8, tree_u8, scratch_w,
-                elev, azim, pal, kn, tex, tex_low, fine, treeline, road, count, ds, geom, px, py, pc, ps, yaw, s_hint):
+                elev, azim, pal, kn, tex2, fine, treeline, road, count, ds, geom, px, py, pc, ps, yaw, s_hint):
     """The numpy backend's operations per pixel, in three passes per (car, image row): a scalar pass
     with the gathers (foot point on the road table, texture samples), a branch-free pass with all the
     shading arithmetic (which LLVM vectorises), and the copy into the frame. Branch-free means the
@@ -305,25 +306,28 @@ def _kernel2_py(out, height, gtab, gpix, row_k, sky_pix, row_s, tree_pix, row_t,
                 continue
             hi = count[n] - 1
             xn, yn, cn, sn, s0 = px[n], py[n], pc[n], ps[n], s_hint[n]
-            # pass 1: gathers
+            # pass 1: gathers. All ITERS foot-point iterations run, as in numpy (once the sample repeats, the
+            # rest repeat it exactly); with no branch the out-of-order core overlaps consecutive pixels.
+            # int() truncates where numpy floors: both give the same index after the clamp to >= 0
+            # (they differ only on (-1, 0), which the clamp sends to 0), for |s| / ds < 2**62
+            rn = road[n]
             for j in range(m):
-                gx = gtab[G_X, k0 + j]
-                gy = gtab[G_Y, k0 + j]
+                kj = np.uint64(k0 + j)
+                gx = gtab[G_X, kj]
+                gy = gtab[G_Y, kj]
                 wx = xn + cn * gx - sn * gy
                 wy = yn + sn * gx + cn * gy
                 s = s0 + gx
-                i = -1
+                i = 0
                 dx = 0.0
                 dy = 0.0
                 t = 0.0
                 for _ in range(ITERS):
-                    q = min(max(int(np.floor(s * inv_ds + 0.5)), 0), hi)
-                    if q == i:   # same sample again: the rest of the iterations would repeat this one exactly
-                        break
-                    i = q
-                    dx = wx - road[n, i, 0]
-                    dy = wy - road[n, i, 1]
-                    t = dx * road[n, i, 2] + dy * road[n, i, 3]
+                    i = min(max(int(s * inv_ds + 0.5), 0), hi)
+                    u = np.uint64(i)   # unsigned: no negative-index wraparound in the address arithmetic
+                    dx = wx - rn[u, 0]
+                    dy = wy - rn[u, 1]
+                    t = dx * rn[u, 2] + dy * rn[u, 3]
                     s = i * ds + t
                 buf[B_WX, j] = wx
                 buf[B_WY, j] = wy
@@ -331,14 +335,14 @@ def _kernel2_py(out, height, gtab, gpix, row_k, sky_pix, row_s, tree_pix, row_t,
                 buf[B_T, j] = t
                 buf[B_DX, j] = dx
                 buf[B_DY, j] = dy
-                buf[B_SH, j] = road[n, i, 3]
-                buf[B_CH, j] = road[n, i, 2]
-                tx = int(np.floor(wx * INV_TEXEL)) & (TEX - 1)
-                ty = int(np.floor(wy * INV_TEXEL)) & (TEX - 1)
-                buf[B_NF, j] = tex[ty, tx]
-                buf[B_NL, j] = tex_low[ty, tx]
-                fx = int(np.floor(wx * INV_FINE)) & (FINE - 1)
-                fy = int(np.floor(wy * INV_FINE)) & (FINE - 1)
+                buf[B_SH, j] = rn[i, 3]
+                buf[B_CH, j] = rn[i, 2]
+                tx = np.uint64(int(np.floor(wx * INV_TEXEL)) & (TEX - 1))
+                ty = np.uint64(int(np.floor(wy * INV_TEXEL)) & (TEX - 1))
+                buf[B_NF, j] = tex2[ty, tx, 0]
+                buf[B_NL, j] = tex2[ty, tx, 1]
+                fx = np.uint64(int(np.floor(wx * INV_FINE)) & (FINE - 1))
+                fy = np.uint64(int(np.floor(wy * INV_FINE)) & (FINE - 1))
                 buf[B_FN, j] = fine[fy, fx]
             # pass 2: shading, branch-free
             _shade(m, k0, gtab, buf, rgb, xn, yn, ds, pal, kn, geom)
