@@ -8,8 +8,11 @@ def test_bench_sim_reports_render_and_closed_loop_figures(root):
     assert r.returncode == 0, r.stderr
     out = last_json(r.stdout)
     assert [(row["height"], row["width"]) for row in out["render"]] == [(16, 40), (20, 48)]
+    modes = ["numpy"] + (["numba_v1", "numba_serial", "numba_parallel"] if "numba" in out["backends"] else [])
     for row in out["render"]:
-        assert all(row[f"{be}_frames_per_s"] > 0 for be in out["backends"])
+        assert all(row[f"{m}_frames_per_s"] > 0 for m in modes)
+        if "numba" in out["backends"]:
+            assert row["parallel_over_v1"] > 0 and row["parallel_over_serial"] > 0
     cl = out["closed_loop"]
     assert (cl["height"], cl["width"], cl["cars"]) == (20, 48, 3)
     assert cl["car_steps_per_s"] > 0 and cl["car_steps_per_cpu_s"] > 0 and cl["crashed"] == 0

@@ -122,3 +122,74 @@ def test_unknown_season_is_user_error(rc):
     roads = make_roads(rc, "test", 1, 0)
     with pytest.raises(UserError, match="valid: summer, winter"):
         Fleet(roads, Camera(16, 40), OmegaConf.create(OmegaConf.to_container(rc)), "spring", 0)
+
+
+# ------------------------------------------------------------------------------ the fast numba kernel
+def _scene(rc, cam, season, n, seed):
+    """n cars at random poses on their roads (on the lane, on the verge, far off, turned), rendered by
+    the given backend; returns a function backend -> frames."""
+    roads = make_roads(rc, "test", n, seed)
+    rng = np.random.default_rng(seed)
+    x, y, yaw = poses(roads, rng.uniform(5, 600, n), rng.uniform(-9, 9, n), rng.uniform(-0.7, 0.7, n))
+    return lambda backend: render_views(roads, cam, x, y, yaw, season, rc, backend=backend)
+
+
+@pytest.fixture
+def numba_threads():
+    """Restores numba's thread count after a test that changes it."""
+    before = numba.get_num_threads()
+    yield numba.config.NUMBA_NUM_THREADS
+    numba.set_num_threads(before)
+
+
+@pytest.mark.skipif(numba is None, reason="numba is not installed")
+@pytest.mark.parametrize("season", ["summer", "winter"])
+def test_numba_equals_numpy_at_the_paper_resolution(rc, season):
+    """78x200, 9 cars: the size where float32 texture arithmetic once made numpy differ in a few pixels."""
+    render = _scene(rc, Camera(78, 200), season, 9, 5)
+    np.testing.assert_array_equal(render("numba"), render("numpy"))
+
+
+@pytest.mark.skipif(numba is None, reason="numba is not installed")
+@pytest.mark.parametrize("season,n,seed", [("summer", 1, 0), ("winter", 1, 1), ("summer", 7, 2), ("winter", 13, 3),
+                                           ("summer", 32, 4)])
+def test_parallel_equals_serial_and_the_old_kernel(rc, numba_threads, season, n, seed):
+    """Any thread count gives the same bits as one thread, and as the previous (v1) numba kernel; batch
+    sizes 1, odd and not a multiple of the rows per task."""
+    from synbench.roadsim import render as R
+    cam = Camera(48, 128)
+    render = _scene(rc, cam, season, n, seed)
+    numba.set_num_threads(1)
+    serial = render("numba")
+    for t in sorted({2, numba_threads}):
+        numba.set_num_threads(t)
+        np.testing.assert_array_equal(render("numba"), serial)
+    np.testing.assert_array_equal(render("numpy"), serial)
+    roads = make_roads(rc, "test", n, seed)
+    rng = np.random.default_rng(seed)
+    x, y, yaw = poses(roads, rng.uniform(5, 600, n), rng.uniform(-9, 9, n), rng.uniform(-0.7, 0.7, n))
+    f = Fleet(roads, cam, rc, season, 0)
+    f.x, f.y, f.yaw = x, y, yaw
+    f._frenet(f.pack.nearest_s(x, y))
+    out_v1 = np.empty((n, cam.height * cam.width, 3), np.uint8)
+    R._render_numba_v1(out_v1, cam.width, cam.rays, f.look, f.pack, f.geom, *(np.ascontiguousarray(v, np.float64)
+                       for v in (f.x, f.y, f.yaw, f.s)))
+    np.testing.assert_array_equal(out_v1.reshape(f.observe().shape), f.observe())
+
+
+@pytest.mark.skipif(numba is None, reason="numba is not installed")
+def test_odd_cameras_and_sky_only_rows(rc):
+    """A camera pitched up (rows of sky only, tree line across the frame) and a wide one looking down."""
+    for cam in (Camera(20, 33, hfov_deg=120.0, pitch_deg=-3.0), Camera(17, 41, hfov_deg=30.0, pitch_deg=20.0)):
+        render = _scene(rc, cam, "winter", 3, 7)
+        np.testing.assert_array_equal(render("numba"), render("numpy"))
+
+
+def test_observe_a_slice_of_the_cars_equals_those_rows(rc):
+    roads = make_roads(rc, "test", 7, 0)
+    f = Fleet(roads, Camera(24, 64), rc, "winter", 0)
+    for _ in range(5):
+        f.step(f.expert())
+    full = f.observe()
+    for sl in (slice(0, 3), slice(3, 7), slice(6, 7)):
+        np.testing.assert_array_equal(f.observe(sl), full[sl])

@@ -1,5 +1,10 @@
-"""``synbench bench sim``: roadsim render frames/s per resolution and backend, and batched closed-loop
+"""``synbench bench sim``: roadsim render frames/s per resolution and mode, and batched closed-loop
 car-steps/s (render + expert + vehicle + crash check) for roadsim.bench.batch cars.
+
+Render modes: ``numpy`` (the reference), and with numba ``numba_v1`` (the previous numba kernel, kept
+for this comparison and the equality test only), ``numba_serial`` (the kernel on one thread) and
+``numba_parallel`` (on ``threads`` threads); all four give the same images bit for bit. Each row
+gives frames/s per mode and the ratios parallel/v1, parallel/serial and parallel/numpy.
 
 Backends are timed round-robin (synbench.bench.timing.interleaved_medians) so machine noise hits
 them alike; medians of wall time are reported, with the load average at the start because the
@@ -11,6 +16,8 @@ from __future__ import annotations
 import os
 import statistics
 import time
+
+import numpy as np
 
 from omegaconf import DictConfig, OmegaConf
 
@@ -28,28 +35,57 @@ def _with(rc, **changes):
     return c
 
 
+def _numba_modes(fleet: Fleet, threads: int) -> dict:
+    """Callables rendering ``fleet``'s current views with the v1 kernel (``threads`` threads), the kernel on
+    one thread, and on ``threads`` threads."""
+    from synbench.roadsim import render as R
+
+    def v1():
+        o = np.empty((fleet.n, fleet.cam.height * fleet.cam.width, 3), np.uint8)
+        R._render_numba_v1(o, fleet.cam.width, fleet.cam.rays, fleet.look, fleet.pack, fleet.geom,
+                           *(np.ascontiguousarray(v, np.float64) for v in (fleet.x, fleet.y, fleet.yaw, fleet.s)))
+        return o
+
+    def serial():
+        numba.set_num_threads(1)
+        try:
+            return fleet.observe()
+        finally:
+            numba.set_num_threads(threads)
+
+    return {"numba_v1": v1, "numba_serial": serial, "numba_parallel": fleet.observe}
+
+
 def run(cfg: DictConfig) -> dict:
     rc, b = cfg.roadsim, cfg.roadsim.bench
     repeats, batch, steps = int(cfg.bench.repeats), int(b.batch), int(b.steps)
     if numba is not None and int(cfg.threads) > 0:
         numba.set_num_threads(min(int(cfg.threads), numba.config.NUMBA_NUM_THREADS))
     backends = ["numpy"] + (["numba"] if numba is not None else [])
+    threads = numba.get_num_threads() if numba is not None else 0
     roads = make_roads(rc, "test", batch, int(cfg.seed))
     out: dict = {"batch": batch, "backends": backends, "load_average_1min": os.getloadavg()[0],
-                 "numba_threads": numba.get_num_threads() if numba is not None else 0, "render": []}
+                 "numba_threads": threads, "render": []}
     fleets = {}
     for h, w in b.resolutions:
         fleets = {be: Fleet(roads, Camera.from_cfg(_with(rc.camera, height=int(h), width=int(w))),
                             _with(rc, backend=be), "summer", int(cfg.seed)) for be in backends}
         for f in fleets.values():
             f.step(f.expert())                          # move off the spawn point (and compile numba)
-        med = interleaved_medians({be: f.observe for be, f in fleets.items()}, repeats=repeats, warmup=1)
-        row = {"height": int(h), "width": int(w),
-               **{f"{be}_frames_per_s": batch / t for be, t in med.items()}}
-        if "numba" in med:
-            row["numba_over_numpy"] = med["numpy"] / med["numba"]
+        modes = {"numpy": fleets["numpy"].observe}
+        if numba is not None:
+            modes.update(_numba_modes(fleets["numba"], threads))
+        med = interleaved_medians(modes, repeats=repeats, warmup=1)
+        row = {"height": int(h), "width": int(w), **{f"{m}_frames_per_s": batch / t for m, t in med.items()}}
+        if numba is not None:
+            row["numba_frames_per_s"] = row["numba_parallel_frames_per_s"]
+            row["numba_over_numpy"] = med["numpy"] / med["numba_parallel"]
+            row["parallel_over_v1"] = med["numba_v1"] / med["numba_parallel"]
+            row["parallel_over_serial"] = med["numba_serial"] / med["numba_parallel"]
         out["render"].append(row)
-        console.out.print(f"render {h}x{w}: " + ", ".join(f"{be} {batch / t:.0f} frames/s" for be, t in med.items()))
+        console.out.print(f"render {h}x{w}: " + ", ".join(f"{m} {batch / t:.0f}" for m, t in med.items()) + " frames/s"
+                          + (f"; parallel/v1 {row['parallel_over_v1']:.2f}x, parallel/serial "
+                             f"{row['parallel_over_serial']:.2f}x on {threads} threads" if numba is not None else ""))
 
     # closed loop at the last (largest) resolution with the fastest backend
     be = backends[-1]
