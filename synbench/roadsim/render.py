@@ -214,7 +214,7 @@ def plan_for(cam: Camera, look: Look) -> Plan:
 ROWS_PER_TASK = 16
 
 
-def _render_numba(out, width, rays, look, pack, geom, px, py, yaw, s_hint, cam=None):
+def _render_numba(out, width, rays, look, pack, geom, px, py, yaw, s_hint, *, cam: Camera):
     pl = plan_for(cam, look)
     _kernel2(out, cam.height, pl.gtab, pl.gpix, pl.row_k, pl.sky_pix, pl.row_s, pl.tree_pix, pl.row_t, pl.sky_u8,
              pl.tree_u8, pl.width, rays.elev, rays.azim, look.palette, look.knobs, pl.tex2, look.fine,
