@@ -12,6 +12,7 @@ defaults:
   - saliency: default   # VisualBackprop and SSIM (docs/science.md §5)
   - report: default     # report stage
   - bench: default      # benchmarks
+  - perf: default       # compiled perception path (perf.compile: auto | true | false)
   - _self_
   - experiment: default # preset: smoke | default | paper (selects the *scale* of the groups above)
 

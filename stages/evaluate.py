@@ -43,6 +43,10 @@ def run(cfg: DictConfig) -> dict:
     if len(eps) == 0:
         raise UserError(f"{dirs[0]}: no episode has split {split!r} (train.eval_split)")
     tc = cfg.train
+    from synbench.perception.compiled import compile_mode, decide
+    compile_yes, compile_why = decide(cfg, data.n_frames(eps))
+    if compile_yes:   # frozen inference graph of the head (docs/decisions.md D30)
+        policy.compile_head("inference", strict=compile_mode(cfg) == "true", cfg=cfg)
     chunks: list[dict] = []
     scores = score_episodes(policy, data, eps, int(tc.seq_len), int(tc.val_batch), float(tc.wmse_alpha),
                             str(tc.wmse_weight_by), device, frames_out=chunks)
@@ -60,6 +64,7 @@ def run(cfg: DictConfig) -> dict:
         console.out.print(f"{ckpt.parent.name} {r['season']}: MSE {r['mse']:.5f}  wMSE {r['wmse']:.5f}  "
                           f"slope {r['slope']:.3f}  "
                           f"({r['n_frames']} frames, {r['episodes']} {split} episodes)")
-    return {"evaluate": str(out), "split": split, "checkpoint": str(ckpt),
+    return {"evaluate": str(out), "split": split, "checkpoint": str(ckpt), "compile": compile_why,
+            "compile_s": policy.compiled.compile_s if policy.compiled is not None else None,
             "seasons": {r["season"]: {k: r[k] for k in ("mse", "wmse", "wmse_paper", "n_frames")} for r in rows},
             "all": scores["all"]}

@@ -13,6 +13,7 @@ are cast to float32 before the cell, so the ODE state is always integrated in fp
 """
 from __future__ import annotations
 
+import time
 from pathlib import Path
 from typing import Any, Mapping
 
@@ -43,6 +44,10 @@ class Policy(nn.Module):
         self.register_buffer("label_spread", torch.ones(()))
         self.perf = perf
         self._state: torch.Tensor | None = None
+        #: the compiled head (synbench.perception.compiled.CompiledHead) when compile_head() made one
+        self.compiled = None
+        #: optional per-part timer of step() (dict part -> seconds, added to), None = no timing
+        self.timer: dict | None = None
 
     # ------------------------------------------------------------------ description
     @property
@@ -67,14 +72,38 @@ class Policy(nn.Module):
         return (f"{type(self.net).__name__} with {self.net.neurons} neurons ({', '.join(f'{k} {len(v)}' for k, v in self.net.layers.items())}), "
                 f"{c.get('synapses', '?')} synapses, {c.get('params', '?')} cell params; "
                 f"ConvHead {h}x{w} -> {self.head.out_features} features ({head_params} params); "
-                f"output = curvature x {self.label_scale:g}; head path: {self.perf.describe()}")
+                f"output = curvature x {self.label_scale:g}; head path: {self.perf.describe()}"
+                + (f", compiled ({self.compiled.kind})" if self.compiled is not None and self.compiled.active else ""))
+
+    def compile_head(self, kind: str = "inference", strict: bool = False, cfg=None):
+        """Run the head through torch.compile from now on (synbench.perception.compiled.CompiledHead):
+        ``inference`` freezes the current weights (call it once they are final), ``training``
+        compiles forward + backward. Returns the CompiledHead."""
+        from synbench.perception.compiled import CompiledHead
+        self.compiled = CompiledHead(self.head, self.perf, kind, strict, cfg)
+        return self.compiled
+
+    def eager_head(self) -> None:
+        """Back to the eager head (e.g. after training, before a frozen inference compile)."""
+        self.compiled = None
+
+    def for_group(self, world, group: int, episodes: int) -> "Policy":
+        """A view for one noise group of the closed loop: the same modules (and compiled head),
+        its own recurrent state. (A shallow copy: reset() gives it its own state tensor.)"""
+        import copy
+        view = copy.copy(self)
+        view._state = None
+        return view
 
     # ------------------------------------------------------------------ sequence API (training)
     def features(self, frames: torch.Tensor) -> torch.Tensor:
         """frames float (N, 3, H, W) in [0, 1] -> sensory features (N, head.out_features) in the cell's dtype (fp32)."""
         frames = frames.to(next(self.head.parameters()).dtype)   # no-op for the usual fp32 head
-        with self.perf.autocast():
-            u = self.head(self.perf.prepare_input(frames))
+        if self.compiled is not None:
+            u = self.compiled(self.perf.prepare_input(frames))
+        else:
+            with self.perf.autocast():
+                u = self.head(self.perf.prepare_input(frames))
         # cells integrate in their own dtype (fp32) whatever the head's autocast precision
         return u.to(next(self.net.parameters()).dtype)
 
@@ -110,12 +139,21 @@ class Policy(nn.Module):
             raise ValueError(f"call reset({frames.shape[0]}) before step() "
                              f"(state is for {None if self._state is None else self._state.shape[0]} cars)")
         p = next(self.net.parameters())
+        timer = self.timer
+        t0 = time.perf_counter() if timer is not None else 0.0
         x = frames_to_tensor(frames, device=p.device)
         x = add_noise(x, float(noise_std), generators)
-        y, xs, self._state = self.net.step(self.features(x), self._state)
+        u = self.features(x)
+        if timer is not None:
+            t1 = time.perf_counter()
+            timer["head"] = timer.get("head", 0.0) + (t1 - t0)
+        y, xs, self._state = self.net.step(u, self._state)
         y = y[:, 0].double() * self.label_spread.double() + self.label_center.double()
         kappa = y.cpu().numpy() / self.label_scale
-        return kappa, xs.float().cpu().numpy()
+        xs = xs.float().cpu().numpy()
+        if timer is not None:
+            timer["cell"] = timer.get("cell", 0.0) + (time.perf_counter() - t1)
+        return kappa, xs
 
 
 # ---------------------------------------------------------------------- construction

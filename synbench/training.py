@@ -35,6 +35,7 @@ from synbench.contract import contract_of_data
 from synbench.errors import UserError
 from synbench.io import atomic_path, load_checkpoint, provenance, write_json, write_parquet
 from synbench.metrics.openloop import Accumulator, mse
+from synbench.perception.compiled import compile_mode, decide
 from synbench.policy import Policy, build_policy, wiring_lists
 from synbench.seeding import resolve_device, seed_everything
 from synbench.data.augment import photometric_batch
@@ -266,7 +267,11 @@ def train(cfg: DictConfig, out: Path) -> dict:
         _restore(out, cfg, policy, opt, sched, run, device)
     base = _checkpoint_base(cfg, policy, data, train_eps, val_eps, scaling)
     alpha, weight_by = float(tc.wmse_alpha), str(tc.wmse_weight_by)
-    console.err.print(f"training {out.name}: {policy.describe()}")
+    # the compiled head (forward + backward; the cell stays eager), where the run repays the compile
+    compile_yes, compile_why = decide(cfg, (total - sum(steps[:run.epoch]) - run.step_in_epoch) * B * T)
+    if compile_yes:
+        policy.compile_head("training", strict=compile_mode(cfg) == "true", cfg=cfg)
+    console.err.print(f"training {out.name}: {policy.describe()} [{compile_why}]")
     console.err.print(f"data: {where}; {len(train_eps)} train episodes ({base['n_train_frames']} frames), "
                       f"{len(val_eps)} val ({base['n_val_frames']} frames); {total} steps of {B}x{T}")
     t_run = time.perf_counter()
@@ -292,7 +297,10 @@ def train(cfg: DictConfig, out: Path) -> dict:
                "seconds_this_session": time.perf_counter() - t_run,
                "train_frames_per_s_median": float(np.median([r["train_frames_per_s"] for r in run.history])),
                "counts": base["counts"], "n_train_frames": base["n_train_frames"], "n_val_frames": base["n_val_frames"],
-               "input_size": base["input_size"], "head_path": policy.perf.describe(), "output_scaling": scaling}
+               "input_size": base["input_size"], "head_path": policy.perf.describe(), "output_scaling": scaling,
+               "compile": compile_why, "compiled": bool(policy.compiled is not None and policy.compiled.active),
+               "compile_s": policy.compiled.compile_s if policy.compiled is not None else None,
+               "epoch_seconds_median": float(np.median([r["seconds"] for r in run.history]))}
     write_json(summary, out / "metrics.json")
     return summary
 

@@ -6,6 +6,8 @@ defaults:
   - override /simulate: smoke
   - override /saliency: smoke
 experiment_name: smoke      # name of this preset (shown in the report)
+perf:
+  compile: false            # the smoke run is too short to repay a compile (perf.compile=true still asks for one)
 seeds: [0]                  # training seeds per network
 networks:                   # the paper's five networks (Table I)
   - {model: ltc, wiring: ncp, size: 19}

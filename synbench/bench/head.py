@@ -5,6 +5,10 @@ Paths, timed round-robin in one run (medians over bench.head_repeats, default be
   channels_last  fp32, NHWC input (as decoded from uint8 frames) and weights
   auto           resolve_perf("auto", "auto"): what training and closed loop use by default
   bf16           forced bf16 autocast + channels_last (only with bench.head_bf16=true)
+  compiled       auto's precision/layout through torch.compile (synbench.perception.compiled):
+                 forward = the frozen inference graph, forward+backward = the compiled training
+                 graph (unless perf.compile=false); its first call (trace + compile, or the load
+                 from inductor's cache) is reported as compile_s, outside the medians
 Forward runs under no_grad; forward+backward is head -> sum -> backward (weight gradients of every
 layer, no input gradient, as in training). Batch bench.head_batch at bench.head_height x head_width.
 
@@ -18,7 +22,8 @@ FLOP per frame from the layer shapes: 2 x MACs forward; forward+backward adds th
 of every layer and the input gradient of every layer but the first (3 x MACs - MACs of conv 1).
 
 Also the closed-loop policy step (Policy.step: uint8 frames -> head -> one cell step) for
-bench.head_policy_batch cars with a 19-neuron cfg.model on cfg.wiring, plain vs auto.
+bench.head_policy_batch cars with a 19-neuron cfg.model on cfg.wiring, plain vs auto (vs compiled),
+each split per step into its parts: head (uint8 -> features) and cell (one cell step + outputs).
 """
 from __future__ import annotations
 
@@ -99,21 +104,34 @@ def _paths(cfg: DictConfig, device: torch.device) -> dict:
     return paths
 
 
-def _head_fns(perf, head: ConvHead, nhwc: torch.Tensor):
-    """(forward fn, forward+backward fn) of ``head`` prepared for ``perf`` on frames ``nhwc``."""
+def _head_fns(perf, head: ConvHead, nhwc: torch.Tensor, compiled: bool = False, cfg=None):
+    """(forward fn, forward+backward fn) of ``head`` prepared for ``perf`` on frames ``nhwc``;
+    ``compiled``: through the frozen inference / compiled training graphs (two copies of the head)."""
+    import copy
+
+    from synbench.perception.compiled import CompiledHead
     head = perf.prepare(head)
     x = perf.prepare_input(nhwc) if perf.channels_last else nhwc.contiguous()
+    if compiled:
+        inf = CompiledHead(copy.deepcopy(head).eval(), perf, "inference", strict=True, cfg=cfg)
+        trn = CompiledHead(head, perf, "training", strict=True, cfg=cfg)
+        run_inf, run_trn = inf, trn
+    else:
+        def run_inf(v):
+            with perf.autocast():
+                return head(v)
+        run_trn = run_inf
 
     def fwd():
-        with torch.no_grad(), perf.autocast():
-            return head(x)
+        with torch.no_grad():
+            return run_inf(x)
 
     def fwd_bwd():
         for p in head.parameters():
             p.grad = None
-        with perf.autocast():
-            y = head(x)
-        perf.features(y).sum().backward()
+        perf.features(run_trn(x)).sum().backward()
+    if compiled:
+        fwd.compiled, fwd_bwd.compiled = inf, trn
     return fwd, fwd_bwd
 
 
@@ -123,18 +141,38 @@ def policy_steps(cfg: DictConfig, device: torch.device, size: tuple[int, int], r
     n = int(cfg.bench.head_policy_batch)
     base = OmegaConf.to_container(cfg, resolve=True)
     frames = np.random.default_rng(int(cfg.seed)).integers(0, 256, (n, *size, 3), dtype=np.uint8)
-    fns, desc = {}, {}
-    for name, (prec, fmt) in {"plain": ("fp32", "contiguous"), "auto": ("auto", "auto")}.items():
+    from synbench.perception.compiled import compile_mode
+    fns, desc, timers, pols = {}, {}, {}, {}
+    variants = {"plain": ("fp32", "contiguous"), "auto": ("auto", "auto")}
+    if compile_mode(cfg) != "false":
+        variants["compiled"] = ("auto", "auto")
+    for name, (prec, fmt) in variants.items():
         pol = build_policy(OmegaConf.create({**base, "size": 19, "precision": prec, "memory_format": fmt}), size, device)
-        pol.reset(n)
+        pol.eval().reset(n)
+        compile_s = None
+        if name == "compiled":
+            pol.compile_head("inference", strict=True, cfg=cfg)
+            pol.step(frames)
+            compile_s = pol.compiled.compile_s
+        timers[name] = {}
+        pols[name] = pol
         fns[name] = lambda p=pol: p.step(frames)
-        desc[name] = pol.perf.describe()
+        desc[name] = pol.perf.describe() + (f", compiled (first call {compile_s:.1f} s)" if compile_s is not None else "")
         cell = f"{type(pol.net).__name__} ({cfg.model.name}, {cfg.wiring.name}, {pol.net.neurons} neurons)"
     med = interleaved_medians(fns, repeats=reps, warmup=1)
+    for name, pol in pols.items():   # the parts, from a second timed pass with the per-part timer on
+        pol.timer = timers[name]
+        for _ in range(reps):
+            pol.step(frames)
+        pol.timer = None
     out = {"batch": n, "cell": cell}
     for name, t in med.items():
-        out[name] = {"path": desc[name], "step_s": t, "steps_per_s": 1.0 / t, "frames_per_s": n / t}
+        parts = {k: 1e3 * v / reps for k, v in timers[name].items()}
+        out[name] = {"path": desc[name], "step_s": t, "steps_per_s": 1.0 / t, "frames_per_s": n / t,
+                     "parts_ms_per_step": parts, "slowest_part": max(parts, key=parts.get)}
     out["speedup_auto"] = med["plain"] / med["auto"]
+    if "compiled" in med:
+        out["speedup_compiled_vs_auto"] = med["auto"] / med["compiled"]
     return out
 
 
@@ -150,12 +188,20 @@ def run(cfg: DictConfig) -> dict:
     template = ConvHead(input_size=size)
     macs, first = head_macs(template)
     flop = {"fwd": 2.0 * macs, "fwd_bwd": 2.0 * (3 * macs - first)}
+    from synbench.perception.compiled import compile_mode
     paths = _paths(cfg, device)
-    fns = {}
+    if compile_mode(cfg) != "false":
+        paths["compiled"] = paths["auto"]
+    fns, compile_s = {}, {}
     for name, perf in paths.items():
         head = ConvHead(input_size=size)
         head.load_state_dict(template.state_dict())
-        fns[f"{name}/fwd"], fns[f"{name}/fwd_bwd"] = _head_fns(perf, head, nhwc)
+        fns[f"{name}/fwd"], fns[f"{name}/fwd_bwd"] = _head_fns(perf, head, nhwc, name == "compiled", cfg)
+        if name == "compiled":   # first calls: trace + compile (or cache load), timed on their own
+            fns[f"{name}/fwd"]()
+            fns[f"{name}/fwd_bwd"]()
+            compile_s = {"fwd": fns[f"{name}/fwd"].compiled.compile_s,
+                         "fwd_bwd": fns[f"{name}/fwd_bwd"].compiled.compile_s}
     threads = torch.get_num_threads()
     peak = cpu_peak(threads) if device.type == "cpu" else {"fp32_gflops": None, "bf16_gflops": None,
                                                            "how": "not estimated for GPUs"}
@@ -165,7 +211,7 @@ def run(cfg: DictConfig) -> dict:
     rows = {}
     for name, perf in paths.items():
         pk = peak["bf16_gflops"] if perf.dtype is not None and peak["bf16_gflops"] else peak["fp32_gflops"]
-        row = {"path": perf.describe()}
+        row = {"path": perf.describe() + (", compiled" if name == "compiled" else "")}
         for kind in ("fwd", "fwd_bwd"):
             fps = b / med[f"{name}/{kind}"]
             row[f"{kind}_fps"] = fps
@@ -174,15 +220,29 @@ def run(cfg: DictConfig) -> dict:
         rows[name] = row
         frac = row["fwd_bwd_fraction_of_peak"]
         console.out.print(f"{name:14s} fwd {row['fwd_fps']:8.1f} frames/s  fwd+bwd {row['fwd_bwd_fps']:8.1f} frames/s"
-                          + (f"  ({100 * frac:4.1f} % of peak)" if frac else "") + f"  [{perf.describe()}]")
+                          + (f"  ({100 * frac:4.1f} % of peak)" if frac else "") + f"  [{row['path']}]")
     speed = {k: rows["auto"][f"{k}_fps"] / rows["plain"][f"{k}_fps"] for k in ("fwd", "fwd_bwd")}
     console.out.print(f"auto / plain: fwd {speed['fwd']:.2f}x  fwd+bwd {speed['fwd_bwd']:.2f}x; peak {peak['how']}")
+    comp = None
+    if "compiled" in rows:
+        comp = {k: rows["compiled"][f"{k}_fps"] / rows["auto"][f"{k}_fps"] for k in ("fwd", "fwd_bwd")}
+        console.out.print(f"compiled / auto: fwd {comp['fwd']:.2f}x (target 3x)  fwd+bwd {comp['fwd_bwd']:.2f}x "
+                          f"(target 1.5x); compile (first call, not in the medians): fwd {compile_s['fwd']:.1f} s, "
+                          f"fwd+bwd {compile_s['fwd_bwd']:.1f} s")
     out = {"input_size": list(size), "batch": b, "repeats": reps, "threads": threads, "device": str(device),
            "mflop_per_frame": {k: v / 1e6 for k, v in flop.items()}, "peak": peak, "paths": rows,
-           "speedup_auto": speed, "target_speedup_fwd_bwd": 3.0, "meets_target": speed["fwd_bwd"] >= 3.0}
+           "speedup_auto": speed, "target_speedup_fwd_bwd": 3.0, "meets_target": speed["fwd_bwd"] >= 3.0,
+           "speedup_compiled_vs_auto": comp, "compile_s": compile_s or None,
+           "compiled_meets_target": None if comp is None else (comp["fwd"] >= 3.0 and comp["fwd_bwd"] >= 1.5)}
     if int(cfg.bench.head_policy_batch) > 0:
         out["policy_step"] = policy_steps(cfg, device, size, reps)
         ps = out["policy_step"]
         console.out.print(f"policy step ({ps['batch']} cars, {ps['cell']}): plain {ps['plain']['steps_per_s']:.1f} "
-                          f"steps/s, auto {ps['auto']['steps_per_s']:.1f} steps/s")
+                          f"steps/s, auto {ps['auto']['steps_per_s']:.1f} steps/s"
+                          + (f", compiled {ps['compiled']['steps_per_s']:.1f} steps/s" if "compiled" in ps else ""))
+        for name in ("plain", "auto", "compiled"):
+            if name in ps:
+                parts = ps[name]["parts_ms_per_step"]
+                console.out.print(f"  {name:9s} per step: " + ", ".join(f"{k} {v:.2f} ms" for k, v in parts.items())
+                                  + f"; slowest: {ps[name]['slowest_part']}")
     return out

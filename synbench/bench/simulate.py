@@ -39,6 +39,24 @@ def network_cfg(cfg: DictConfig, model: str, wiring: str, size: int) -> DictConf
     return out
 
 
+def per_step_ms(parts: dict) -> dict:
+    """{part: ms per world step} of synbench.sim.closedloop.drive's ``parts`` (parts with time only)."""
+    from synbench.sim.closedloop import PARTS
+    n = max(int(parts.get("steps", 0)), 1)
+    return {k: 1e3 * parts[k] / n for k in PARTS if parts.get(k)}
+
+
+def slowest(parts: dict) -> str:
+    ms = per_step_ms(parts)
+    return max(ms, key=ms.get) if ms else "n/a"
+
+
+def parts_line(parts: dict) -> str:
+    ms = per_step_ms(parts)
+    total = sum(ms.values()) or 1.0
+    return ", ".join(f"{k} {v:.2f} ms ({100 * v / total:.0f} %)" for k, v in ms.items())
+
+
 def run(cfg: DictConfig) -> dict:
     from synbench.policy import build_policy
     from synbench.roadsim import Camera
@@ -50,22 +68,34 @@ def run(cfg: DictConfig) -> dict:
     networks = list(cfg.get("networks") or [{"model": cfg.model.name, "wiring": cfg.wiring.name, "size": cfg.size}])
     sc = cfg.simulate
     rows, total, episodes, car_steps = [], 0.0, 0, 0
+    parts_all: dict = {}
+    compile_s = 0.0
     for net in networks:
         ncfg = network_cfg(cfg, str(net["model"]), str(net["wiring"]), int(net["size"]))
         ncfg.sim.name = "roadsim"
         policy = build_policy(ncfg, (int(cam.height), int(cam.width)), device=device).eval()
+        parts: dict = {}
         t0 = time.perf_counter()
         with torch.inference_mode():
-            _, eps, conds, timing = simulate_policy(ncfg, policy, device)
+            _, eps, conds, timing = simulate_policy(ncfg, policy, device, parts)
         wall = time.perf_counter() - t0
+        c_s = float(timing.get("compile_s") or 0.0)
+        parts["head"] = parts.get("head", 0.0) - c_s      # the compile is reported on its own
+        parts["compile"] = c_s
+        compile_s += c_s
+        for k, v in parts.items():
+            parts_all[k] = parts_all.get(k, 0) + v
         name = network_id(net["model"], net["wiring"], net["size"])
         rows.append({"network": name, "wall_s": wall, "episodes": timing["episodes"],
-                     "car_steps": timing["car_steps"], "crash_rate": float(eps["crashed"].mean())})
+                     "car_steps": timing["car_steps"], "crash_rate": float(eps["crashed"].mean()),
+                     "compile": timing.get("compile"), "compiled": timing.get("compiled", False), "compile_s": c_s,
+                     "parts_ms_per_step": per_step_ms(parts)})
         total += wall
         episodes += timing["episodes"]
         car_steps += timing["car_steps"]
         console.out.print(f"{name:>14}: {timing['episodes']} episodes, {timing['car_steps']} car-steps in {wall:.1f} s "
-                          f"({timing['episodes'] / wall:.1f} episodes/s, {timing['car_steps'] / wall:.0f} car-steps/s)",
+                          f"({timing['episodes'] / wall:.1f} episodes/s, {timing['car_steps'] / wall:.0f} car-steps/s); "
+                          f"compile {c_s:.1f} s ({timing.get('compile')}); per step {parts_line(parts)}",
                           soft_wrap=True)
     dt = float(cfg.roadsim.dt)
     full_steps = max(1, int(round(float(sc.seconds) / dt)))     # episode length without simulate.steps
@@ -80,9 +110,12 @@ def run(cfg: DictConfig) -> dict:
                "projected_full_length_s": full_car_steps / (car_steps / total),
                "is_paper_grid": (len(networks), len(sc.seasons), len(sc.noise_levels), int(sc.episodes)) == (5, 2, 3, 125),
                "resolution": [int(cam.height), int(cam.width)], "device": str(device),
-               "threads": torch.get_num_threads(), "target_s": TARGET_S,
+               "threads": torch.get_num_threads(), "target_s": TARGET_S, "compile_s": compile_s,
+               "parts_ms_per_step": per_step_ms(parts_all), "slowest_part": slowest(parts_all),
                # judged on the full-length grid: a measurement, or the projection when simulate.steps cut it short
                "meets_target": expected_s < TARGET_S, "target_judged_on": "projection" if truncated else "measurement"}
+    console.out.print(f"[bold]per step[/] (all networks, world steps of every car at once): {parts_line(parts_all)}; "
+                      f"slowest: [bold]{slowest(parts_all)}[/]; compile {compile_s:.1f} s in all", soft_wrap=True)
     console.out.print(f"[bold]grid[/] {grid} at {cam.height}x{cam.width} on {device}: {total:.1f} s, "
                       f"{episodes / total:.1f} episodes/s, {car_steps / total:.0f} car-steps/s "
                       f"(target < {TARGET_S:.0f} s for full-length episodes: "

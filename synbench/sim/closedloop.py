@@ -51,14 +51,23 @@ class Rollout:
     dt: float
 
 
+#: the parts of a closed-loop step that ``drive(parts=...)`` times; ``policy`` is a reference
+#: driver's whole step (a Policy's is split into head and cell), ``protocol`` everything else
+PARTS = ("render", "head", "cell", "policy", "vehicle", "protocol")
+
+
 def drive(world, policy, noise_stds, episodes: int, steps: int, dt: float, seed: int,
-          device: torch.device | str = "cpu") -> Rollout:
+          device: torch.device | str = "cpu", parts: dict | None = None) -> Rollout:
     """Drive G = len(noise_stds) groups of ``episodes`` cars for at most ``steps`` steps of ``dt`` s.
 
     ``policy`` is copied once per group (each copy holds its group's recurrent state), so a single
     render serves every noise level; a driver with ``for_group(world, g, episodes)`` (the reference
-    drivers, synbench.sim.reference) is bound to its group's cars instead. Stops early once every
-    car has crashed or finished.
+    drivers, synbench.sim.reference; a Policy's view shares its modules and compiled head) is bound
+    to its group's cars instead. Stops early once every car has crashed or finished.
+
+    ``parts``, when a dict, gets seconds added per part of :data:`PARTS` (render = world.observe,
+    head / cell = Policy.step's two halves, vehicle = world.step + world.state, protocol = the
+    rest of the loop); None (the default) times nothing.
     """
     stds = [float(s) for s in noise_stds]
     n = len(stds) * episodes
@@ -74,12 +83,24 @@ def drive(world, policy, noise_stds, episodes: int, steps: int, dt: float, seed:
     crash_step = np.full(n, -1, dtype=np.int64)
     on_road = np.ones(n, dtype=bool)
     distance = np.zeros(n)
+    timed = parts is not None
+    split = timed and all(hasattr(p, "timer") for p in policies)   # Policy: head and cell timed inside step
+    if timed:
+        for p in policies if split else ():
+            p.timer = parts
+        clock = time.perf_counter
+        t_loop = clock()
     st = world.state()
     for t in range(steps):
         for k in STATE_FIELDS:
             fields[k][t] = st[k]
         alive[t] = on_road
+        if timed:
+            t1 = clock()
         frames = world.observe() if getattr(policy, "needs_frames", True) else np.zeros((n, 0, 0, 3), np.uint8)
+        if timed:
+            t2 = clock()
+            parts["render"] = parts.get("render", 0.0) + (t2 - t1)
         kappa = np.empty(n)
         xs = []
         for g, (p, std) in enumerate(zip(policies, stds)):
@@ -87,13 +108,19 @@ def drive(world, policy, noise_stds, episodes: int, steps: int, dt: float, seed:
             k_g, x_g = p.step(frames[sl], noise_std=std, generators=gens[g] if std > 0 else None)
             kappa[sl] = k_g
             xs.append(np.asarray(x_g, dtype=np.float32))
+        if timed and not split:
+            parts["policy"] = parts.get("policy", 0.0) + (clock() - t2)
         x_all = np.concatenate(xs, axis=0)
         if states is None:
             states = np.full((steps, n, x_all.shape[1]), np.nan, dtype=np.float32)
         states[t] = x_all
         kappa_pred[t] = kappa
+        if timed:
+            t3 = clock()
         world.step(kappa)
         after = st = world.state()      # the state after step t is the state before step t+1
+        if timed:
+            parts["vehicle"] = parts.get("vehicle", 0.0) + (clock() - t3)
         crashed_now = on_road & np.asarray(after["crashed"], dtype=bool)
         crash_step[crashed_now] = t
         distance[on_road] = np.asarray(after["distance"], dtype=np.float64)[on_road]
@@ -104,6 +131,13 @@ def drive(world, policy, noise_stds, episodes: int, steps: int, dt: float, seed:
         if not on_road.any():
             steps = t + 1
             break
+    if timed:
+        for p in policies if split else ():
+            p.timer = None
+        inside = sum(parts.get(k, 0.0) for k in PARTS if k != "protocol")
+        parts["loop"] = parts.get("loop", 0.0) + (clock() - t_loop)
+        parts["protocol"] = parts["loop"] - inside
+        parts["steps"] = parts.get("steps", 0) + steps
     cut = slice(0, steps)
     return Rollout({k: v[cut] for k, v in fields.items()}, kappa_pred[cut],
                    states[cut] if states is not None else np.zeros((0, n, 0), np.float32),
@@ -170,8 +204,32 @@ def conditions_table(episodes: pd.DataFrame) -> pd.DataFrame:
     return pd.DataFrame(out)
 
 
-def simulate_policy(cfg, policy, device) -> tuple[pd.DataFrame, pd.DataFrame, pd.DataFrame, dict]:
-    """Drive ``policy`` on every world of cfg.sim -> (steps, episodes, conditions, timing)."""
+def closed_loop_frames(cfg) -> int:
+    """Frames the head sees in cfg's closed loop at most: seasons x noise levels x episodes x steps."""
+    sc = cfg.simulate
+    dt = float(cfg.get("roadsim", {}).get("dt", 0.1))
+    steps = int(sc.steps) if sc.get("steps") else max(1, int(round(float(sc.seconds) / dt)))
+    return len(sc.seasons) * len(sc.noise_levels) * int(sc.episodes) * steps
+
+
+def compile_for_closed_loop(cfg, policy) -> str | None:
+    """Compile a Policy's head (frozen inference graph) when cfg.perf says so for this closed loop's
+    work (synbench.perception.compiled.decide); returns the reason, None for other drivers."""
+    if not hasattr(policy, "compile_head") or policy.compiled is not None:
+        return None
+    from synbench.perception.compiled import compile_mode, decide
+    yes, why = decide(cfg, closed_loop_frames(cfg))
+    if yes:
+        policy.compile_head("inference", strict=compile_mode(cfg) == "true", cfg=cfg)
+    return why
+
+
+def simulate_policy(cfg, policy, device, parts: dict | None = None) -> tuple[pd.DataFrame, pd.DataFrame, pd.DataFrame, dict]:
+    """Drive ``policy`` on every world of cfg.sim -> (steps, episodes, conditions, timing).
+
+    A Policy's head is compiled first where cfg.perf says so (:func:`compile_for_closed_loop`);
+    timing["compile_s"] is the first compiled call's time (trace + compile or cache load), inside
+    wall_s. ``parts`` (a dict) collects per-part seconds, see :func:`drive`."""
     sc = cfg.simulate
     levels = [float(v) for v in sc.noise_levels]
     if len(set(levels)) != len(levels) or any(v < 0 for v in levels):
@@ -187,11 +245,12 @@ def simulate_policy(cfg, policy, device) -> tuple[pd.DataFrame, pd.DataFrame, pd
     layers = {k: list(v) for k, v in getattr(getattr(policy, "net", None), "layers", {}).items()}
     steps, episodes = [], []
     t0, n_steps, n_eps = time.perf_counter(), 0, 0
+    compile_why = compile_for_closed_loop(cfg, policy)
     from synbench.sim.worlds import WORLDS
 
     for spec in WORLDS.get(str(cfg.sim.name))(cfg, policy.input_size, levels):
         try:
-            ro = drive(spec.world, policy, stds, spec.episodes, spec.steps, spec.dt, int(cfg.seed), device)
+            ro = drive(spec.world, policy, stds, spec.episodes, spec.steps, spec.dt, int(cfg.seed), device, parts)
         except ValueError as e:  # the policy names both sizes when a world's frames do not fit it
             raise UserError(f"sim={cfg.sim.name}: {e}") from None
         s, e = episode_rows(ro, spec.season, levels, spec.episodes, int(cfg.seed), layers, str(sc.constant_neuron),
@@ -209,4 +268,9 @@ def simulate_policy(cfg, policy, device) -> tuple[pd.DataFrame, pd.DataFrame, pd
     timing = {"wall_s": wall, "episodes": n_eps, "car_steps": n_steps,
               "episodes_per_s": n_eps / wall if wall > 0 else math.nan,
               "car_steps_per_s": n_steps / wall if wall > 0 else math.nan}
+    compiled = getattr(policy, "compiled", None)
+    if compile_why is not None:
+        timing["compile"] = compile_why
+        timing["compiled"] = bool(compiled is not None and compiled.active)
+        timing["compile_s"] = compiled.compile_s if compiled is not None else None
     return pd.concat(steps, ignore_index=True), eps, conditions_table(eps), timing
