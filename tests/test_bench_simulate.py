@@ -37,7 +37,7 @@ def test_bench_simulate_rates_and_target_on_a_known_drive(root, monkeypatch, ste
     clock = types.SimpleNamespace(t=0.0)
     clock.perf_counter = lambda: clock.t
 
-    def fake_drive(cfg, policy, device):      # each network: 8 episodes, ``car_steps`` steps, 10 s on the clock
+    def fake_drive(cfg, policy, device, parts=None):      # each network: 8 episodes, ``car_steps`` steps, 10 s on the clock
         clock.t += 10.0
         return None, pd.DataFrame({"crashed": [True] + [False] * 7}), None, {"episodes": 8, "car_steps": car_steps}
     monkeypatch.setattr(bench_simulate, "time", clock)
