@@ -143,10 +143,13 @@ class Policy(nn.Module):
         t0 = time.perf_counter() if timer is not None else 0.0
         x = frames_to_tensor(frames, device=p.device)
         x = add_noise(x, float(noise_std), generators)
+        if timer is not None:
+            t0b = time.perf_counter()
+            timer["input"] = timer.get("input", 0.0) + (t0b - t0)
         u = self.features(x)
         if timer is not None:
             t1 = time.perf_counter()
-            timer["head"] = timer.get("head", 0.0) + (t1 - t0)
+            timer["head"] = timer.get("head", 0.0) + (t1 - t0b)
         y, xs, self._state = self.net.step(u, self._state)
         y = y[:, 0].double() * self.label_spread.double() + self.label_center.double()
         kappa = y.cpu().numpy() / self.label_scale

@@ -158,6 +158,20 @@ def test_frozen_channels_last_forward_agrees_with_eager(dtype):
     assert float((y_e.double().abs()).max()) > 3 * float(tol.max())   # the bound is below a third of the outputs
 
 
+def test_two_heads_of_one_shape_each_get_their_own_frozen_graph():
+    """bench simulate builds five policies with heads of one shape in one process: each compiled
+    head must run its own weights, not the first one's frozen into a shared graph."""
+    perf = resolve_perf("fp32", "contiguous", "cpu")
+    x = _frames(2)
+    for seed in (0, 1):
+        head = _head(seed=seed).eval()
+        c = comp.CompiledHead(head, perf, "inference", strict=True)
+        with torch.no_grad():
+            y_c, y_e = c(x), head(x)
+        tol = 2 * _running_bound(head, x, 2.0 ** -24, _gamma_prob)
+        assert torch.all((y_c.double() - y_e.double()).abs() <= tol)
+
+
 def test_training_graph_forward_and_gradients_agree_with_eager_fp64():
     perf = resolve_perf("fp32", "channels_last", "cpu")       # fp32 = no autocast; the weights are fp64
     h_e = perf.prepare(_head(torch.float64))
@@ -315,7 +329,7 @@ def test_drive_parts_add_up_and_group_views_share_the_compiled_head():
     parts = {}
     ro = drive(World(4), pol, [0.0, 0.1], 2, 5, 0.1, 0, "cpu", parts)
     assert ro.kappa_pred.shape == (5, 4) and parts["steps"] == 5
-    for k in ("render", "head", "cell", "vehicle"):
+    for k in ("render", "input", "head", "cell", "vehicle"):
         assert parts[k] > 0
     assert abs(sum(parts.get(k, 0.0) for k in PARTS) - parts["loop"]) < 1e-9 and parts["protocol"] >= 0
     assert pol.timer is None

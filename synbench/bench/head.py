@@ -23,7 +23,8 @@ of every layer and the input gradient of every layer but the first (3 x MACs - M
 
 Also the closed-loop policy step (Policy.step: uint8 frames -> head -> one cell step) for
 bench.head_policy_batch cars with a 19-neuron cfg.model on cfg.wiring, plain vs auto (vs compiled),
-each split per step into its parts: head (uint8 -> features) and cell (one cell step + outputs).
+each split per step into its parts: input (uint8 -> float frames), head (-> features) and cell
+(one cell step + outputs).
 """
 from __future__ import annotations
 

@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import os
 import time
+import types
 from pathlib import Path
 from typing import Callable
 
@@ -109,8 +110,17 @@ class CompiledHead:
         self.compile_s: float | None = None
         self.failed: str | None = None
         setup_cache(cfg)
-        self._fn: Callable | None = torch.compile(self._eager, dynamic=None,
+        self._fn: Callable | None = torch.compile(self._own_code(), dynamic=None,
                                                   options={"freezing": kind == "inference"})
+
+    def _own_code(self) -> Callable:
+        """``self._eager`` over a code object of its own: dynamo keeps compiled graphs, guards and
+        the recompile count per code object, so each CompiledHead's frozen graph is its own (its
+        compile loads from the on-disk cache after the first) and never counts against another's."""
+        f = type(self)._eager
+        code = f.__code__.replace(co_name=f"_eager_{id(self):x}")
+        return types.MethodType(types.FunctionType(code, f.__globals__, code.co_name, f.__defaults__,
+                                                   f.__closure__), self)
 
     def _eager(self, x: torch.Tensor) -> torch.Tensor:
         with self.perf.autocast():

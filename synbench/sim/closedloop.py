@@ -52,8 +52,8 @@ class Rollout:
 
 
 #: the parts of a closed-loop step that ``drive(parts=...)`` times; ``policy`` is a reference
-#: driver's whole step (a Policy's is split into head and cell), ``protocol`` everything else
-PARTS = ("render", "head", "cell", "policy", "vehicle", "protocol")
+#: driver's whole step (a Policy's is split into input, head and cell), ``protocol`` everything else
+PARTS = ("render", "input", "head", "cell", "policy", "vehicle", "protocol")
 
 
 def drive(world, policy, noise_stds, episodes: int, steps: int, dt: float, seed: int,
@@ -66,7 +66,8 @@ def drive(world, policy, noise_stds, episodes: int, steps: int, dt: float, seed:
     to its group's cars instead. Stops early once every car has crashed or finished.
 
     ``parts``, when a dict, gets seconds added per part of :data:`PARTS` (render = world.observe,
-    head / cell = Policy.step's two halves, vehicle = world.step + world.state, protocol = the
+    input / head / cell = Policy.step's parts: uint8 -> float frames + camera noise, the conv head,
+    the cell step and its outputs; vehicle = world.step + world.state, protocol = the
     rest of the loop); None (the default) times nothing.
     """
     stds = [float(s) for s in noise_stds]
