@@ -234,3 +234,5 @@ def ltc_sequence(cell, u: torch.Tensor, x0: torch.Tensor, dt: float, unfolds: in
 
 
 KERNELS[("ltc", "fused")] = ltc_sequence
+
+from synbench.neurons import fast_dense  # noqa: E402,F401 - registers the electrical/dense cells' kernels

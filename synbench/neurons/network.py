@@ -92,14 +92,15 @@ class Network(nn.Module):
 
     def _fast_sequence(self, u: torch.Tensor, state: torch.Tensor) -> torch.Tensor | None:
         """A fused sequence kernel (synbench.neurons.fast.KERNELS) for this cell and solver, if one applies
-        (CPU, numba installed, no state clip, ``model.fast``); None -> the generic torch path, the reference."""
-        if not (self.fast and not self.state_clip and u.device.type == "cpu"):
+        (CPU, numba installed, ``model.fast``; a state clip only where the kernel takes it); None -> the generic torch path, the reference."""
+        if not (self.fast and u.device.type == "cpu"):
             return None
         from synbench.neurons import fast
         kernel = fast.KERNELS.get((self.name, self.solver_name))
-        if kernel is None or not fast.available():
+        if kernel is None or not fast.available() or (self.state_clip and not getattr(kernel, "clips", False)):
             return None
-        return kernel(self.cell, u, state, self.elapsed / self.unfolds, self.unfolds, self.epsilon)
+        clip = {"clip": self.state_clip} if self.state_clip else {}   # only kernels marked ``clips`` take it
+        return kernel(self.cell, u, state, self.elapsed / self.unfolds, self.unfolds, self.epsilon, **clip)
 
     # --------------------------------------------------------------------------------- counts
     def counts(self) -> dict:
