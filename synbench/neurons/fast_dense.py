@@ -15,8 +15,9 @@ Two kernel families:
   (q = 1 / (1/dt + D + eps): alpha = q / dt, c = q, f = identity).
 - ``_Gated``: one discrete update per frame from z = W^T x + p_t (4m rows): lstm (state [h, c]) and cfc.
 
-Recurrent weights are dense (m, m) / (m, 4m) rows = source; zero entries (masked synapses) are skipped
-in the state loops, so the NCP's sparsity is used without a synapse list. CPU, float32 or float64.
+Recurrent weights are dense (m, m) / (m, 4m) rows = source, and the per-step products W^T x and W g are
+BLAS calls (np.dot): at m = 64 about 3x a numba loop with the batch innermost, and no slower than a loop
+that skips the NCP's zero entries at m = 19 (measured). CPU, float32 or float64.
 """
 from __future__ import annotations
 
@@ -28,33 +29,42 @@ from synbench.neurons import fast
 if fast.available():
     from numba import njit
 
-    @njit(cache=True, error_model="numpy")
-    def _wtx(W, x, z):
-        """z (k, B) += W^T x for W (m, k), x (m, B); zero weights skipped."""
-        m, k = W.shape
-        B = x.shape[1]
-        for i in range(m):
-            for j in range(k):
-                w = W[i, j]
-                if w != 0.0:
-                    for b in range(B):
-                        z[j, b] += w * x[i, b]
+    # tanh and the sigmoid from one branch-free expm1, so LLVM vectorises them over the batch: libm's scalar
+    # tanh/exp calls were most of a step (5 ns against 18 ns per float64 value, measured). expm1(a), a in
+    # [-40, 0]: Taylor series to degree 12 at a / 2^8, then e^(2b) - 1 = y (y + 2) eight times, which does not
+    # amplify relative error for y in [-1, 0]; max relative error of tanh 9e-16 over 1e6 N(0, 9) draws.
+    @njit(cache=True, error_model="numpy", inline="always")
+    def _expm1neg(a):
+        a = max(a, -40.0) * 0.00390625
+        p = ((((((((((a / 479001600.0 + 1.0 / 39916800.0) * a + 1.0 / 3628800.0) * a + 1.0 / 362880.0) * a
+                  + 1.0 / 40320.0) * a + 1.0 / 5040.0) * a + 1.0 / 720.0) * a + 1.0 / 120.0) * a + 1.0 / 24.0) * a
+              + 1.0 / 6.0) * a + 0.5) * a + 1.0
+        y = p * a
+        y = y * (y + 2.0)
+        y = y * (y + 2.0)
+        y = y * (y + 2.0)
+        y = y * (y + 2.0)
+        y = y * (y + 2.0)
+        y = y * (y + 2.0)
+        y = y * (y + 2.0)
+        y = y * (y + 2.0)
+        return y
+
+    @njit(cache=True, error_model="numpy", inline="always")
+    def _tanh(z):
+        y = _expm1neg(-2.0 * abs(z))
+        r = -y / (2.0 + y)
+        return r if z >= 0 else -r
+
+    @njit(cache=True, error_model="numpy", inline="always")
+    def _sig(v):
+        y = _expm1neg(-abs(v))          # e^-|v| - 1
+        s = 1.0 / (2.0 + y)             # S(|v|)
+        return s if v >= 0 else (1.0 + y) * s
 
     @njit(cache=True, error_model="numpy")
-    def _wg(W, g, out):
-        """out (m, B) += W g for W (m, k), g (k, B); zero weights skipped."""
-        m, k = W.shape
-        B = g.shape[1]
-        for i in range(m):
-            for j in range(k):
-                w = W[i, j]
-                if w != 0.0:
-                    for b in range(B):
-                        out[i, b] += w * g[j, b]
-
-    @njit(cache=True, error_model="numpy")
-    def _affine_forward(P, x0, W, alpha, c, clip, act, unfolds):
-        """P (T, m, B), x0 (m, B) -> X (T, m, B) after each frame, XU (T, U, m, B) the state before each
+    def _affine_forward(P, x0, WT, alpha, c, clip, act, unfolds):
+        """P (T, m, B), x0 (m, B), WT = W^T (m, m) -> X (T, m, B) after each frame, XU (T, U, m, B) the state before each
         unfold and A (T, U, m, B) f(z), for the backward pass. act: 1 = tanh, 0 = identity; clip 0 = off."""
         T, m, B = P.shape
         X = np.empty((T, m, B), dtype=P.dtype)
@@ -65,11 +75,10 @@ if fast.available():
         for t in range(T):
             for q in range(unfolds):
                 XU[t, q] = x
-                z[:] = P[t]
-                _wtx(W, x, z)
+                z[:] = P[t] + np.dot(WT, x)     # BLAS: ~3x a numba loop at m = 64, and no slower at 19
                 for i in range(m):
                     for b in range(B):
-                        a = np.tanh(z[i, b]) if act == 1 else z[i, b]
+                        a = _tanh(z[i, b]) if act == 1 else z[i, b]
                         A[t, q, i, b] = a
                         v = alpha[i] * x[i, b] + c[i] * a     # x feeds z only, already taken: in place is safe
                         if clip > 0.0:
@@ -103,17 +112,13 @@ if fast.available():
                         s_c[i, b] += g * a
                         GZ[t, q, i, b] = g * ci * (1.0 - a * a) if act == 1 else g * ci
                         gnew[i, b] = g * al
-                _wg(W, GZ[t, q], gnew)
+                gnew += np.dot(W, GZ[t, q])
                 gx[:] = gnew
         return gx, GZ, s_a.sum(axis=1), s_c.sum(axis=1)
 
     @njit(cache=True, error_model="numpy")
-    def _sig(v):
-        return 1.0 / (1.0 + np.exp(-v))
-
-    @njit(cache=True, error_model="numpy")
-    def _gated_forward(P, x0, W, kind, elapsed):
-        """P (T, 4m, B), x0 (s, B) -> S (T, s, B) states after each frame and G (T, 4m, B) the activations.
+    def _gated_forward(P, x0, WT, kind, elapsed):
+        """P (T, 4m, B), x0 (s, B), WT = W^T (4m, m) -> S (T, s, B) states after each frame and G (T, 4m, B) the activations.
         kind 0 = lstm (s = 2m, state [h, c]; G = S(i), S(f), T(g), S(o)); kind 1 = cfc (s = m;
         G = T(z1), T(z2), gate S(z_a elapsed + z_b), unused)."""
         T, k, B = P.shape
@@ -123,19 +128,18 @@ if fast.available():
         x = x0.copy()
         z = np.empty((k, B), dtype=P.dtype)
         for t in range(T):
-            z[:] = P[t]
-            _wtx(W, x[:m], z)
+            z[:] = P[t] + np.dot(WT, np.ascontiguousarray(x[:m]))
             for i in range(m):
                 for b in range(B):
                     if kind == 0:
                         gi, gf = _sig(z[i, b]), _sig(z[m + i, b])
-                        gg, go = np.tanh(z[2 * m + i, b]), _sig(z[3 * m + i, b])
+                        gg, go = _tanh(z[2 * m + i, b]), _sig(z[3 * m + i, b])
                         cc = gf * x[m + i, b] + gi * gg
                         x[m + i, b] = cc
-                        x[i, b] = go * np.tanh(cc)
+                        x[i, b] = go * _tanh(cc)
                         G[t, i, b], G[t, m + i, b], G[t, 2 * m + i, b], G[t, 3 * m + i, b] = gi, gf, gg, go
                     else:
-                        t1, t2 = np.tanh(z[i, b]), np.tanh(z[m + i, b])
+                        t1, t2 = _tanh(z[i, b]), _tanh(z[m + i, b])
                         gate = _sig(z[2 * m + i, b] * elapsed + z[3 * m + i, b])
                         x[i, b] = t1 * (1.0 - gate) + gate * t2
                         G[t, i, b], G[t, m + i, b], G[t, 2 * m + i, b] = t1, t2, gate
@@ -157,7 +161,7 @@ if fast.available():
                     gh = gx[i, b]
                     if kind == 0:
                         gi, gf, gg, go = G[t, i, b], G[t, m + i, b], G[t, 2 * m + i, b], G[t, 3 * m + i, b]
-                        tc = np.tanh(S[t, m + i, b])
+                        tc = _tanh(S[t, m + i, b])
                         gc = gx[m + i, b] + gh * go * (1.0 - tc * tc)
                         GZ[t, i, b] = gc * gg * gi * (1.0 - gi)
                         GZ[t, m + i, b] = gc * prev[m + i, b] * gf * (1.0 - gf)
@@ -171,8 +175,7 @@ if fast.available():
                         GZ[t, m + i, b] = gh * gate * (1.0 - t2 * t2)
                         GZ[t, 2 * m + i, b] = gp * elapsed
                         GZ[t, 3 * m + i, b] = gp
-                    gx[i, b] = 0.0
-            _wg(W, GZ[t], gx[:m])
+            gx[:m] = np.dot(W, GZ[t])
         return gx, GZ
 
 
@@ -198,7 +201,7 @@ class _Affine(torch.autograd.Function):
     @staticmethod
     def forward(ctx, P, x0, W, alpha, c, clip, act, unfolds):
         Wn, an, cn = _np(W), _np(alpha), _np(c)
-        X, XU, A = _affine_forward(_tmb(P), _np(x0.T), Wn, an, cn, clip, act, unfolds)
+        X, XU, A = _affine_forward(_tmb(P), _np(x0.T), _np(W.T), an, cn, clip, act, unfolds)
         ctx.saved = (XU, A, Wn, an, cn, clip, act)
         return torch.from_numpy(X).permute(2, 0, 1)
 
@@ -218,7 +221,7 @@ class _Gated(torch.autograd.Function):
     @staticmethod
     def forward(ctx, P, x0, W, kind, elapsed):
         Wn, x0n = _np(W), _np(x0.T)
-        S, G = _gated_forward(_tmb(P), x0n, Wn, kind, elapsed)
+        S, G = _gated_forward(_tmb(P), x0n, _np(W.T), kind, elapsed)
         ctx.saved = (S, G, x0n, Wn, kind, elapsed)
         return torch.from_numpy(S).permute(2, 0, 1)
 
