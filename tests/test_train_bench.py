@@ -1,5 +1,6 @@
 """bench train on crafted step times (the timer faked, so the answers are known): throughput = frames /
-step time, cell overhead relative to the head-alone step, the 25 % target judged on both sides."""
+step time, cell overhead and cell share relative to the head-alone step, per frame size, the 25 % target
+judged on both sides and exactly on its boundary."""
 import pytest
 
 from synbench.bench import train as bench_train
@@ -7,20 +8,23 @@ from synbench.config import compose
 from tests.test_train_support import make_dataset, tiny_overrides
 
 STEP_S = {"head": 0.100, "ctrnn-ncp19": 0.124, "eec-fully8": 0.126}   # crafted medians, s
+# second frame size: ctrnn exactly +25 % (0.125 / 0.100 - 1 is 0.25000000000000006 in floats), eec just over
+STEP_S2 = {"head": 0.100, "ctrnn-ncp19": 0.125, "eec-fully8": 0.1251}
 
 
 def test_bench_train_figures_from_known_step_times(root, monkeypatch):
     make_dataset(root, size=(16, 24))                 # bench takes its input size from the data
-    timed = {}
+    calls = []
 
     def fake_medians(fns, repeats, warmup):
-        timed.update(fns)
-        return {k: STEP_S[k] for k in fns}
+        calls.append(set(fns))
+        return {k: (STEP_S, STEP_S2)[len(calls) - 1][k] for k in fns}
     monkeypatch.setattr(bench_train, "interleaved_medians", fake_medians)
-    cfg = compose(tiny_overrides(root, "bench.what=train", "bench.repeats=1", "train.batch_size=2",
-                                 "train.seq_len=3", "networks=[{model:ctrnn,wiring:ncp,size:19},{model:eec,wiring:fully,size:8}]"))
+    cfg = compose(tiny_overrides(root, "bench.what=train", "bench.repeats=1", "train.batch_size=2", "train.seq_len=3",
+                                 "bench.train_sizes=[[16,24],[20,32]]",   # the data's size is not timed twice
+                                 "networks=[{model:ctrnn,wiring:ncp,size:19},{model:eec,wiring:fully,size:8}]"))
     r = bench_train.run(cfg)
-    assert set(timed) == set(STEP_S)
+    assert calls == [set(STEP_S), set(STEP_S)] and list(r["by_size"]) == ["16x24", "20x32"]
     assert r["input_size"] == [16, 24] and r["batch"] == 2 and r["seq_len"] == 3
     assert r["networks"]["ctrnn-ncp19"]["params"] == 482            # Table I row 3
     assert r["head_step_s"] == 0.100 and r["head_frames_per_s"] == pytest.approx(60.0)   # 2 x 3 frames / 0.1 s
@@ -29,11 +33,23 @@ def test_bench_train_figures_from_known_step_times(root, monkeypatch):
     assert ok["cell_overhead"] == pytest.approx(0.24) and over["cell_overhead"] == pytest.approx(0.26)
     assert ok["cell_share"] == pytest.approx(0.024 / 0.124)
     assert ok["meets_target"] is True and over["meets_target"] is False   # target: overhead <= 0.25
+    assert r["by_size"]["16x24"]["networks"] == r["networks"]
+    two = r["by_size"]["20x32"]
+    assert two["input_size"] == [20, 32] and two["head_step_s"] == 0.100
+    assert two["networks"]["ctrnn-ncp19"]["cell_share"] == pytest.approx(0.2)       # 0.025 of a 0.125 s step
+    assert two["networks"]["ctrnn-ncp19"]["meets_target"] is True                  # exactly 25 %: on target
+    assert two["networks"]["eec-fully8"]["meets_target"] is False
+
+
+def test_target_boundary_is_exact_safe():
+    assert bench_train.meets((0.125 - 0.1) / 0.1) and bench_train.meets((0.375 - 0.3) / 0.3)
+    assert not bench_train.meets(0.2501) and bench_train.meets(0.0)
 
 
 def test_bench_train_times_real_steps(root):
     make_dataset(root, size=(16, 24))
     cfg = compose(tiny_overrides(root, "bench.what=train", "bench.repeats=1", "train.batch_size=2",
-                                 "train.seq_len=3", "networks=[{model:ctrnn,wiring:ncp,size:19}]"))
+                                 "train.seq_len=3", "bench.train_sizes=[[24,40]]", "networks=[{model:ctrnn,wiring:ncp,size:19}]"))
     r = bench_train.run(cfg)
     assert r["head_step_s"] > 0 and r["networks"]["ctrnn-ncp19"]["step_s"] > 0
+    assert r["by_size"]["24x40"]["networks"]["ctrnn-ncp19"]["step_s"] > 0

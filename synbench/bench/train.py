@@ -4,11 +4,13 @@ For each network of the experiment preset (cfg.networks; the paper's five by def
 step (head + cell forward, backward, grad clip, AdamW step) on a batch of train.batch_size x
 train.seq_len random frames, against the same step with the head alone (head -> Linear(64, 1) per
 frame, the cell removed). Timed round-robin (medians over bench.repeats), so machine noise hits all
-alike. cell_overhead = (t_policy - t_head) / t_head; the target is <= 0.25.
-Input size: the ingested data/sim-summer frames if present, else roadsim.camera, else 78 x 200.
+alike. cell_overhead = (t_policy - t_head) / t_head, the target <= 0.25; cell_share = (t_policy - t_head) / t_policy.
+Input size: the ingested data/sim-summer frames if present, else roadsim.camera, else 78 x 200; then
+each of bench.train_sizes (default 48 x 128 and 78 x 200), every figure per size under ``by_size``.
 """
 from __future__ import annotations
 
+import math
 from pathlib import Path
 
 import torch
@@ -22,6 +24,7 @@ from synbench.policy import build_policy
 from synbench.seeding import resolve_device
 
 FALLBACK_SIZE = (78, 200)
+TARGET = 0.25          # cell overhead over the head-alone step
 
 
 def input_size(cfg: DictConfig) -> tuple[tuple[int, int], str]:
@@ -48,9 +51,14 @@ def _step_fn(model, params, forward, labels):
     return step
 
 
-def run(cfg: DictConfig) -> dict:
-    device = resolve_device(str(cfg.device))
-    (h, w), source = input_size(cfg)
+def meets(overhead: float, target: float = TARGET) -> bool:
+    """overhead <= target, judged so that float rounding of an exact boundary (0.125 s over 0.100 s gives
+    0.25000000000000006) counts as on target: a relative slack of 1e-9, far below any timer's resolution."""
+    return overhead <= target or math.isclose(overhead, target, rel_tol=1e-9)
+
+
+def _time_size(cfg: DictConfig, h: int, w: int, device) -> dict:
+    """Train-step medians of cfg.networks and of the head alone at frames h x w -> the figures of one size."""
     b, t = int(cfg.train.batch_size), int(cfg.train.seq_len)
     g = torch.Generator().manual_seed(int(cfg.seed))
     nhwc = (torch.rand(b * t, h, w, 3, generator=g) * 255).to(torch.uint8)
@@ -74,22 +82,38 @@ def run(cfg: DictConfig) -> dict:
     fns["head"] = _step_fn(head_only, list(head_only.head.parameters()) + list(readout.parameters()),
                            lambda: readout(head_only.features(frames.reshape(b * t, 3, h, w))).reshape(b, t), labels)
     reps = int(cfg.bench.repeats)
-    console.err.print(f"bench train: {len(fns)} train steps of {b}x{t} frames at {h}x{w} ({source}), "
-                      f"{reps} repeats each, {torch.get_num_threads()} threads, head path: {head_policy.perf.describe()}")
+    console.err.print(f"bench train: {len(fns)} train steps of {b}x{t} frames at {h}x{w}, {reps} repeats each, "
+                      f"{torch.get_num_threads()} threads, head path: {head_policy.perf.describe()}")
     med = interleaved_medians(fns, repeats=reps, warmup=1)
     t_head = med["head"]
     rows = {}
     for name in info:
         tm = med[name]
-        rows[name] = {"step_s": tm, "frames_per_s": b * t / tm, "cell_overhead": (tm - t_head) / t_head,
-                      "cell_share": (tm - t_head) / tm, "params": info[name].get("params"),
-                      "meets_target": (tm - t_head) / t_head <= 0.25}
-        console.out.print(f"{name:16s} {b * t / tm:8.1f} frames/s  step {tm * 1e3:8.1f} ms  "
-                          f"cell +{100 * (tm - t_head) / t_head:5.1f} % over the head alone")
-    console.out.print(f"{'head alone':16s} {b * t / t_head:8.1f} frames/s  step {t_head * 1e3:8.1f} ms")
-    return {"input_size": [h, w], "input_source": source, "batch": b, "seq_len": t, "repeats": reps,
-            "threads": torch.get_num_threads(), "device": str(device), "head_path": head_policy.perf.describe(),
-            "head_step_s": t_head, "head_frames_per_s": b * t / t_head, "networks": rows, "target_cell_overhead": 0.25}
+        over = (tm - t_head) / t_head
+        rows[name] = {"step_s": tm, "frames_per_s": b * t / tm, "cell_overhead": over,
+                      "cell_share": (tm - t_head) / tm, "params": info[name].get("params"), "meets_target": meets(over)}
+        console.out.print(f"{h}x{w} {name:16s} {b * t / tm:8.1f} frames/s  step {tm * 1e3:8.1f} ms  "
+                          f"cell +{100 * over:5.1f} % over the head alone, {100 * (tm - t_head) / tm:5.1f} % of the step")
+    console.out.print(f"{h}x{w} {'head alone':16s} {b * t / t_head:8.1f} frames/s  step {t_head * 1e3:8.1f} ms")
+    return {"input_size": [h, w], "head_step_s": t_head, "head_frames_per_s": b * t / t_head, "networks": rows,
+            "head_path": head_policy.perf.describe()}
+
+
+def run(cfg: DictConfig) -> dict:
+    """The data's frame size first (its figures at the top level), then each of bench.train_sizes besides it
+    (under ``by_size``, keyed "HxW", the data's size included)."""
+    device = resolve_device(str(cfg.device))
+    (h, w), source = input_size(cfg)
+    sizes = [(h, w)] + [tuple(int(v) for v in s) for s in (cfg.bench.get("train_sizes") or [])]
+    by_size = {}
+    for sh, sw in dict.fromkeys(sizes):          # in order, without repeats
+        by_size[f"{sh}x{sw}"] = _time_size(cfg, sh, sw, device)
+    first = by_size[f"{h}x{w}"]
+    return {"input_size": [h, w], "input_source": source, "batch": int(cfg.train.batch_size),
+            "seq_len": int(cfg.train.seq_len), "repeats": int(cfg.bench.repeats), "threads": torch.get_num_threads(),
+            "device": str(device), "head_path": first["head_path"], "head_step_s": first["head_step_s"],
+            "head_frames_per_s": first["head_frames_per_s"], "networks": first["networks"],
+            "target_cell_overhead": TARGET, "by_size": by_size}
 
 
 def _group(group: str, name: str) -> dict:
