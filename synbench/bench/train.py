@@ -92,9 +92,9 @@ def _time_size(cfg: DictConfig, h: int, w: int, device) -> dict:
         over = (tm - t_head) / t_head
         rows[name] = {"step_s": tm, "frames_per_s": b * t / tm, "cell_overhead": over,
                       "cell_share": (tm - t_head) / tm, "params": info[name].get("params"), "meets_target": meets(over)}
-        console.out.print(f"{h}x{w} {name:16s} {b * t / tm:8.1f} frames/s  step {tm * 1e3:8.1f} ms  "
-                          f"cell +{100 * over:5.1f} % over the head alone, {100 * (tm - t_head) / tm:5.1f} % of the step")
-    console.out.print(f"{h}x{w} {'head alone':16s} {b * t / t_head:8.1f} frames/s  step {t_head * 1e3:8.1f} ms")
+        console.out.print(f"{h}x{w} {name:16s} {b * t / tm:7.1f} frames/s  step {tm * 1e3:7.1f} ms  "
+                          f"cell {100 * over:+5.1f} % of the head, {100 * (tm - t_head) / tm:+5.1f} % of the step")
+    console.out.print(f"{h}x{w} {'head alone':16s} {b * t / t_head:7.1f} frames/s  step {t_head * 1e3:7.1f} ms")
     return {"input_size": [h, w], "head_step_s": t_head, "head_frames_per_s": b * t / t_head, "networks": rows,
             "head_path": head_policy.perf.describe()}
 
