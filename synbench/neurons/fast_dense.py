@@ -15,9 +15,11 @@ Two kernel families:
   (q = 1 / (1/dt + D + eps): alpha = q / dt, c = q, f = identity).
 - ``_Gated``: one discrete update per frame from z = W^T x + p_t (4m rows): lstm (state [h, c]) and cfc.
 
-Recurrent weights are dense (m, m) / (m, 4m) rows = source, and the per-step products W^T x and W g are
-BLAS calls (np.dot): at m = 64 about 3x a numba loop with the batch innermost, and no slower than a loop
-that skips the NCP's zero entries at m = 19 (measured). CPU, float32 or float64.
+Recurrent weights are dense (m, m) / (m, 4m) rows = source; the per-step products W^T x and W g are numba
+loops over the batch that skip zero weights (the NCP's masked synapses). Not BLAS: np.dot is ~3x faster
+per call at m = 64, but past its threading threshold (B = 125 cars, 4m = 256 rows) OpenBLAS wakes threads
+that keep spinning and starve torch's (a closed-loop lstm step took 7.7 ms instead of 0.5, measured).
+CPU, float32 or float64.
 """
 from __future__ import annotations
 
@@ -28,6 +30,28 @@ from synbench.neurons import fast
 
 if fast.available():
     from numba import njit
+
+    @njit(cache=True, error_model="numpy")
+    def _wtx(W, x, z):
+        """z (k, B) += W^T x for W (m, k), x (m, B); zero weights (masked synapses) skipped."""
+        m, k = W.shape
+        for i in range(m):
+            for j in range(k):
+                w = W[i, j]
+                if w != 0.0:
+                    for b in range(x.shape[1]):
+                        z[j, b] += w * x[i, b]
+
+    @njit(cache=True, error_model="numpy")
+    def _wg(W, g, out):
+        """out (m, B) += W g for W (m, k), g (k, B); zero weights skipped."""
+        m, k = W.shape
+        for i in range(m):
+            for j in range(k):
+                w = W[i, j]
+                if w != 0.0:
+                    for b in range(g.shape[1]):
+                        out[i, b] += w * g[j, b]
 
     # tanh and the sigmoid from one branch-free expm1, so LLVM vectorises them over the batch: libm's scalar
     # tanh/exp calls were most of a step (5 ns against 18 ns per float64 value, measured). expm1(a), a in
@@ -63,8 +87,8 @@ if fast.available():
         return s if v >= 0 else (1.0 + y) * s
 
     @njit(cache=True, error_model="numpy")
-    def _affine_forward(P, x0, WT, alpha, c, clip, act, unfolds):
-        """P (T, m, B), x0 (m, B), WT = W^T (m, m) -> X (T, m, B) after each frame, XU (T, U, m, B) the state before each
+    def _affine_forward(P, x0, W, alpha, c, clip, act, unfolds):
+        """P (T, m, B), x0 (m, B), W (m, m) -> X (T, m, B) after each frame, XU (T, U, m, B) the state before each
         unfold and A (T, U, m, B) f(z), for the backward pass. act: 1 = tanh, 0 = identity; clip 0 = off."""
         T, m, B = P.shape
         X = np.empty((T, m, B), dtype=P.dtype)
@@ -75,7 +99,8 @@ if fast.available():
         for t in range(T):
             for q in range(unfolds):
                 XU[t, q] = x
-                z[:] = P[t] + np.dot(WT, x)     # BLAS: ~3x a numba loop at m = 64, and no slower at 19
+                z[:] = P[t]
+                _wtx(W, x, z)
                 for i in range(m):
                     for b in range(B):
                         a = _tanh(z[i, b]) if act == 1 else z[i, b]
@@ -112,13 +137,13 @@ if fast.available():
                         s_c[i, b] += g * a
                         GZ[t, q, i, b] = g * ci * (1.0 - a * a) if act == 1 else g * ci
                         gnew[i, b] = g * al
-                gnew += np.dot(W, GZ[t, q])
+                _wg(W, GZ[t, q], gnew)
                 gx[:] = gnew
         return gx, GZ, s_a.sum(axis=1), s_c.sum(axis=1)
 
     @njit(cache=True, error_model="numpy")
-    def _gated_forward(P, x0, WT, kind, elapsed):
-        """P (T, 4m, B), x0 (s, B), WT = W^T (4m, m) -> S (T, s, B) states after each frame and G (T, 4m, B) the activations.
+    def _gated_forward(P, x0, W, kind, elapsed):
+        """P (T, 4m, B), x0 (s, B), W (m, 4m) -> S (T, s, B) states after each frame and G (T, 4m, B) the activations.
         kind 0 = lstm (s = 2m, state [h, c]; G = S(i), S(f), T(g), S(o)); kind 1 = cfc (s = m;
         G = T(z1), T(z2), gate S(z_a elapsed + z_b), unused)."""
         T, k, B = P.shape
@@ -128,7 +153,8 @@ if fast.available():
         x = x0.copy()
         z = np.empty((k, B), dtype=P.dtype)
         for t in range(T):
-            z[:] = P[t] + np.dot(WT, np.ascontiguousarray(x[:m]))
+            z[:] = P[t]
+            _wtx(W, x[:m], z)
             for i in range(m):
                 for b in range(B):
                     if kind == 0:
@@ -175,7 +201,8 @@ if fast.available():
                         GZ[t, m + i, b] = gh * gate * (1.0 - t2 * t2)
                         GZ[t, 2 * m + i, b] = gp * elapsed
                         GZ[t, 3 * m + i, b] = gp
-            gx[:m] = np.dot(W, GZ[t])
+            gx[:m] = 0.0
+            _wg(W, GZ[t], gx[:m])
         return gx, GZ
 
 
@@ -201,7 +228,7 @@ class _Affine(torch.autograd.Function):
     @staticmethod
     def forward(ctx, P, x0, W, alpha, c, clip, act, unfolds):
         Wn, an, cn = _np(W), _np(alpha), _np(c)
-        X, XU, A = _affine_forward(_tmb(P), _np(x0.T), _np(W.T), an, cn, clip, act, unfolds)
+        X, XU, A = _affine_forward(_tmb(P), _np(x0.T), Wn, an, cn, clip, act, unfolds)
         ctx.saved = (XU, A, Wn, an, cn, clip, act)
         return torch.from_numpy(X).permute(2, 0, 1)
 
@@ -221,7 +248,7 @@ class _Gated(torch.autograd.Function):
     @staticmethod
     def forward(ctx, P, x0, W, kind, elapsed):
         Wn, x0n = _np(W), _np(x0.T)
-        S, G = _gated_forward(_tmb(P), x0n, _np(W.T), kind, elapsed)
+        S, G = _gated_forward(_tmb(P), x0n, Wn, kind, elapsed)
         ctx.saved = (S, G, x0n, Wn, kind, elapsed)
         return torch.from_numpy(S).permute(2, 0, 1)
 
