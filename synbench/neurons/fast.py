@@ -365,3 +365,5 @@ KERNELS[("ltc", "fused")] = ltc_sequence
 KERNELS[("mixed", "fused")] = ltc_sequence
 KERNELS[("sltc", "euler")] = sltc_sequence
 KERNELS[("sltc", "saturated_euler")] = lambda *a: sltc_sequence(*a, mode=SATURATED_EULER)
+
+from synbench.neurons import fast_dense  # noqa: E402,F401 - registers the electrical/dense cells' kernels
