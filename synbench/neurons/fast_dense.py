@@ -31,6 +31,8 @@ from synbench.neurons import fast
 if fast.available():
     from numba import njit
 
+    from synbench.neurons.fast import _sigmoid as _sig, _tanh
+
     @njit(cache=True, error_model="numpy")
     def _wtx(W, x, z):
         """z (k, B) += W^T x for W (m, k), x (m, B); zero weights (masked synapses) skipped."""
@@ -52,39 +54,6 @@ if fast.available():
                 if w != 0.0:
                     for b in range(g.shape[1]):
                         out[i, b] += w * g[j, b]
-
-    # tanh and the sigmoid from one branch-free expm1, so LLVM vectorises them over the batch: libm's scalar
-    # tanh/exp calls were most of a step (5 ns against 18 ns per float64 value, measured). expm1(a), a in
-    # [-40, 0]: Taylor series to degree 12 at a / 2^8, then e^(2b) - 1 = y (y + 2) eight times, which does not
-    # amplify relative error for y in [-1, 0]; max relative error of tanh 9e-16 over 1e6 N(0, 9) draws.
-    @njit(cache=True, error_model="numpy", inline="always")
-    def _expm1neg(a):
-        a = max(a, -40.0) * 0.00390625
-        p = ((((((((((a / 479001600.0 + 1.0 / 39916800.0) * a + 1.0 / 3628800.0) * a + 1.0 / 362880.0) * a
-                  + 1.0 / 40320.0) * a + 1.0 / 5040.0) * a + 1.0 / 720.0) * a + 1.0 / 120.0) * a + 1.0 / 24.0) * a
-              + 1.0 / 6.0) * a + 0.5) * a + 1.0
-        y = p * a
-        y = y * (y + 2.0)
-        y = y * (y + 2.0)
-        y = y * (y + 2.0)
-        y = y * (y + 2.0)
-        y = y * (y + 2.0)
-        y = y * (y + 2.0)
-        y = y * (y + 2.0)
-        y = y * (y + 2.0)
-        return y
-
-    @njit(cache=True, error_model="numpy", inline="always")
-    def _tanh(z):
-        y = _expm1neg(-2.0 * abs(z))
-        r = -y / (2.0 + y)
-        return r if z >= 0 else -r
-
-    @njit(cache=True, error_model="numpy", inline="always")
-    def _sig(v):
-        y = _expm1neg(-abs(v))          # e^-|v| - 1
-        s = 1.0 / (2.0 + y)             # S(|v|)
-        return s if v >= 0 else (1.0 + y) * s
 
     @njit(cache=True, error_model="numpy")
     def _affine_forward(P, x0, W, alpha, c, clip, act, unfolds):
