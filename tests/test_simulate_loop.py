@@ -15,6 +15,7 @@ import torch
 
 from synbench.config import compose
 from synbench.errors import UserError
+from synbench.perception.noise import StepNoise, add_noise, episode_generator
 from synbench.sim.closedloop import drive, episode_rows
 from synbench.sim.spec import WorldSpec
 from synbench.sim.worlds import WORLDS
@@ -76,7 +77,12 @@ class FakePolicy:
     def step(self, frames, noise_std=0.0, generators=None):
         f = np.asarray(frames, float).reshape(-1)
         assert f.size == self.b
-        eps = np.zeros_like(f) if noise_std == 0 else np.array([torch.randn(1, generator=g).item() for g in generators])
+        if noise_std == 0:
+            eps = np.zeros_like(f)
+        elif isinstance(generators, StepNoise):     # drive()'s: one draw per step, shared by the noise groups
+            eps = generators.draw(torch.zeros(f.size, 1)).numpy()[:, 0].astype(float)
+        else:
+            eps = np.array([torch.randn(1, generator=g).item() for g in generators])
         x = np.stack([f, np.full_like(f, 0.5), -2 * f], 1).astype(np.float32)
         return self.bias + self.follow * f + noise_std * eps, x
 
@@ -203,3 +209,17 @@ def test_lipschitz_warmup_drops_the_first_steps():
     assert e["lipschitz_warm"].tolist() == pytest.approx([1e-4 / DT] * 2)         # after the first step
     _, none = episode_rows(ro, "summer", [0.0], 2, 0)
     assert none["lipschitz_warm"].tolist() == none["lipschitz"].tolist()
+
+
+def test_shared_step_noise_equals_one_generator_per_group_and_episode():
+    """drive() draws each step's noise once for all groups: the numbers one stream per (group, episode),
+    seeded by (seed, episode), gives every group; each group scales it by its own std."""
+    x = torch.rand(3, 3, 4, 5)
+    shared = StepNoise(7, 3)
+    own = {std: [episode_generator(7, e) for e in range(3)] for std in (0.1, 0.2)}
+    for _ in range(3):
+        shared.next_step()
+        for std, gens in own.items():
+            assert torch.equal(add_noise(x.clone(), std, shared), add_noise(x.clone(), std, gens))
+    with pytest.raises(ValueError, match="same step"):
+        shared.draw(torch.zeros(2, 3, 4, 5))

@@ -28,7 +28,7 @@ from synbench import console
 from synbench.errors import UserError
 from synbench.metrics.activity import CONSTANT_POLICIES, activity_correlation
 from synbench.metrics.driving import crash_likelihood, lipschitz, mean_std, position_gap, trajectory_similarity
-from synbench.perception.noise import episode_generator, noise_std
+from synbench.perception.noise import StepNoise, noise_std
 
 #: per-step fields recorded from the world's state (before the action of that step)
 STATE_FIELDS = ("t", "x", "y", "yaw", "lateral_offset", "heading_error", "road_curvature")
@@ -78,7 +78,7 @@ def drive(world, policy, noise_stds, episodes: int, steps: int, dt: float, seed:
     n = len(stds) * episodes
     policies = [policy.for_group(world, g, episodes) if hasattr(policy, "for_group") else copy.deepcopy(policy)
                 for g in range(len(stds))]
-    gens = [[episode_generator(seed, e, device=device) for e in range(episodes)] for _ in stds]
+    noise = StepNoise(seed, episodes, device)     # one draw per step, shared by the noise groups
     for p in policies:
         p.reset(episodes)
     fields = {k: np.full((steps, n), np.nan) for k in STATE_FIELDS}
@@ -108,9 +108,10 @@ def drive(world, policy, noise_stds, episodes: int, steps: int, dt: float, seed:
             parts["render"] = parts.get("render", 0.0) + (t2 - t1)
         kappa = np.empty(n)
         xs = []
+        noise.next_step()
         for g, (p, std) in enumerate(zip(policies, stds)):
             sl = slice(g * episodes, (g + 1) * episodes)
-            k_g, x_g = p.step(frames[sl], noise_std=std, generators=gens[g] if std > 0 else None)
+            k_g, x_g = p.step(frames[sl], noise_std=std, generators=noise if std > 0 else None)
             kappa[sl] = k_g
             xs.append(np.asarray(x_g, dtype=np.float32))
         if timed and not split:
