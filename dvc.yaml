@@ -116,6 +116,30 @@ stages:
           y: condition
           title: "${item.net.model}-${item.net.wiring}${item.net.size}-s${item.seed}: crash likelihood per condition"
 
+  trace:       # reproduce.vista: roadsim's held-out (val) recording as VISTA traces; seasons=[] drops it
+    matrix:
+      season: ${reproduce.vista.seasons}
+    cmd: python -m synbench.stages.reproduce trace --params params.yaml
+    deps:
+      - data/${source}-${item.season}
+    outs:
+      - data/${source}-${item.season}-vista
+
+  vista:       # the same policies in VISTA on those traces (sim=vista, reproduce.vista's episodes); beside simulate/
+    matrix:
+      net: ${networks}
+      seed: ${reproduce.vista.seeds}
+      season: ${reproduce.vista.seasons}
+    cmd: >-
+      python -m synbench.stages.reproduce vista --params params.yaml
+      model=${item.net.model} wiring=${item.net.wiring} size=${item.net.size} seed=${item.seed}
+    deps:
+      - runs/${item.net.model}-${item.net.wiring}${item.net.size}-s${item.seed}/checkpoint.pt
+      - data/${source}-${item.season}-vista
+    params: [reproduce.vista, sim, roadsim]
+    outs:
+      - runs/${item.net.model}-${item.net.wiring}${item.net.size}-s${item.seed}/simulate-vista
+
   references:
     cmd: python -m synbench.stages.reproduce references --params params.yaml
     params: [simulate, sim, roadsim, seeds]

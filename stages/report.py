@@ -61,6 +61,16 @@ def _gaps(data) -> list[str]:
     return out
 
 
+def _no_vista_why(cfg: DictConfig) -> str:
+    """Why no run has a simulate-vista/ (one clause for the report, never a silent gap)."""
+    v = (cfg.get("reproduce") or {}).get("vista")
+    if v is None or str(v.run).lower() == "false" or not v.seeds or not v.seasons:
+        return "reproduce.vista is off (run=false, or no seeds / seasons)"
+    from synbench.sim.vista_adapter import vista_missing
+    why = vista_missing()
+    return f"VISTA cannot run here ({why})" if why else "reproduce's vista stage has not run for these runs"
+
+
 def run(cfg: DictConfig) -> dict:
     res = Path(cfg.paths.results)
     refuse_overwrite(res / "report.md", bool(cfg.overwrite))
@@ -207,8 +217,9 @@ def _document(cfg, st, data, seasons, levels, t1, t2, t3, t4l, t4s, t5, t6, t6ab
                          "\"VISTA's rule\" is VISTA's own, from the recorded path, over the same steps. Episodes "
                          "that reached the end of their trace early are counted apart (cut short), never as safe.")
         if tx is not None and len(tx[0]) else
-        ("p", "No VISTA runs were found (runs/<run>/simulate-vista/): the roadsim-VISTA comparison needs "
-              "`synbench export-trace` and `synbench simulate sim=vista 'sim.traces=[...]'` per network and seed."),
+        ("p", f"No VISTA runs were found (runs/<run>/simulate-vista/): {_no_vista_why(cfg)}. The roadsim-VISTA "
+              "comparison needs `synbench export-trace` and `synbench simulate sim=vista 'sim.traces=[...]'` per "
+              "network and seed (`synbench reproduce` runs them: reproduce.vista)."),
         ("h", 2, "Table IV — smoothness and trajectory similarity"),
         ("table", t4l[1], f"Lipschitz constant of the predicted curvature (1/m per s): mean ± std over episodes "
                           f"[95 % bootstrap interval of the mean], noise-free and at noise {st['noisy']:g}; over "

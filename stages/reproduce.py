@@ -29,7 +29,8 @@ from synbench.errors import UserError
 from synbench.jobs import Job, passthrough_overrides, plan, status
 
 MODULES = {"ingest": "ingest", "augment": "augment", "render": "render", "wiring": "wiring", "train": "train",
-           "evaluate": "evaluate", "simulate": "simulate", "references": "references", "saliency": "saliency", "ssim": "ssim", "report": "report"}
+           "evaluate": "evaluate", "simulate": "simulate", "trace": "export_trace",
+           "vista": "vista", "references": "references", "saliency": "saliency", "ssim": "ssim", "report": "report"}
 
 
 def experiment_of(cfg: DictConfig) -> str:
@@ -81,7 +82,9 @@ def run(cfg: DictConfig) -> dict:
                 if mode != "skip":
                     c.overwrite = mode == "rerun"
                     c.resume = mode == "resume"
-                    importlib.import_module(f"synbench.stages.{MODULES[job.stage]}").run(c)
+                    out = importlib.import_module(f"synbench.stages.{MODULES[job.stage]}").run(c)
+                    if isinstance(out, dict) and out.get("skipped"):   # e.g. vista with VISTA not importable
+                        mode, why = "skip", str(out.get("reason", "skipped by the stage"))
             except BaseException as e:  # noqa: BLE001 - summarised, then re-raised below
                 error = e
                 mode, why = "failed", f"{type(e).__name__}: {e}"
@@ -161,6 +164,14 @@ def dvc_job(argv: list[str]) -> int:
         exp = str(given.get("experiment_name", "default"))
         head = [f"experiment={exp}", *passthrough_overrides(OmegaConf.to_container(given, resolve=True),
                                                              compose([f"experiment={exp}"]))]
+    if stage in ("trace", "vista"):   # the job's own overrides, from params.yaml's reproduce.vista (as plan() makes them)
+        from synbench.jobs import vista_overrides, vista_step
+        full = OmegaConf.to_container(given if params is not None and params.exists() else compose(head), resolve=True)
+        mode, _, seasons = vista_step(full)
+        if not seasons:
+            raise UserError("reproduce.vista is off (run=false or seasons=[]): no trace / vista job to run")
+        head += ([f"season={seasons[0]}", "data.trace.split=val"] if stage == "trace"
+                 else list(vista_overrides(full, seasons[0], mode)))
     cfg = compose([*head, *rest, "overwrite=true"])
     set_threads(int(cfg.threads))
     importlib.import_module(f"synbench.stages.{MODULES[stage]}").run(cfg)

@@ -20,8 +20,9 @@ from synbench.errors import UserError
 from synbench.io import load_checkpoint, read_meta
 from synbench.networks import network_id, networks_of, run_name, seeds_of
 
-STAGE_ORDER = ("ingest", "augment", "render", "wiring", "train", "evaluate", "simulate", "references", "saliency",
-               "ssim", "report")
+STAGE_ORDER = ("ingest", "augment", "render", "wiring", "train", "evaluate", "simulate", "trace", "vista", "references",
+               "saliency", "ssim", "report")
+VISTA_RUN = ("auto", "true", "false")   # reproduce.vista.run
 SEASONS = ("summer", "winter")
 #: keys a job sets itself, or that never change what a stage writes: not passed through from reproduce
 JOB_KEYS = ("model", "wiring", "size", "seed", "season", "run_name", "checkpoint", "overwrite", "resume", "cli",
@@ -32,6 +33,7 @@ SHAPING = {
     "augment": ("source", "season", "seed", "roadsim", "data", "augment"),
     "train": ("model", "wiring", "size", "seed", "season", "source", "data", "train"),
     "simulate": ("model", "wiring", "size", "seed", "simulate", "sim", "roadsim"),
+    "vista": ("model", "wiring", "size", "seed", "simulate", "sim", "roadsim"),
     "references": ("seeds", "simulate", "sim", "roadsim"),
     "saliency": ("seed", "saliency"),
 }
@@ -126,13 +128,69 @@ def plan(cfg: DictConfig) -> list[Job]:
             outs = [runs / "references" / f"{k}-s{s}" / "simulate" for k in cfg.simulate.references for s in seeds]
             jobs.append(Job(stage, "references", (), tuple(o / f for o in outs for f in ("episodes.parquet", "summary.json")),
                             config_file=outs[-1] / "summary.json" if outs else None))
+        elif stage == "trace":
+            for season in vista_step(cfg)[2]:
+                d = trace_dir(cfg, season)
+                jobs.append(Job(stage, f"trace {d.name}", (f"season={season}", "data.trace.split=val"),
+                                (d / "export.json",), (data / f"{src}-{season}" / "frames.parquet",)))
+        elif stage == "vista":
+            mode, vseeds, vseasons = vista_step(cfg)
+            for season in vseasons:
+                for n in nets:
+                    for seed in vseeds:
+                        d = runs / run_name(**n, seed=seed)
+                        s = d / "simulate-vista"
+                        jobs.append(Job(stage, f"vista {d.name}", _net(n, seed) + vista_overrides(cfg, season, mode),
+                                        (s / "episodes.parquet", s / "conditions.parquet", s / "summary.json"),
+                                        (d / "checkpoint.pt", trace_dir(cfg, season) / "export.json"),
+                                        config_file=s / "summary.json"))
         elif stage == "report":
-            jobs.append(Job("report", "report", (), (res / "report.md",), always=True))
+            v = cfg.reproduce.get("vista")   # the report says why the cross-simulator table is empty
+            ov = () if v is None else (f"reproduce.vista.run={vista_step(cfg)[0]}",
+                                       f"reproduce.vista.seasons={format_value([str(x) for x in v.seasons])}")
+            jobs.append(Job("report", "report", ov, (res / "report.md",), always=True))
         else:
             for n in nets:
                 for seed in seeds:
                     jobs.append(_run_job(stage, n, seed, runs / run_name(**n, seed=seed), train_inputs))
     return jobs
+
+
+def vista_step(cfg: DictConfig | dict) -> tuple[str, list[int], list[str]]:
+    """(run mode, training seeds, seasons) of the cross-simulator step (reproduce.vista); no seeds and no
+    seasons when it is off (run=false, or an empty list) or the config has no reproduce.vista block."""
+    v = (cfg.get("reproduce") or {}).get("vista")
+    if v is None:
+        return "false", [], []
+    mode = str(v["run"]).lower()
+    if mode not in VISTA_RUN:
+        raise UserError(f"config key reproduce.vista.run={v['run']!r}; valid: {', '.join(VISTA_RUN)}")
+    seeds, seasons = [int(x) for x in v["seeds"]], [str(x) for x in v["seasons"]]
+    if mode == "false" or not seeds or not seasons:
+        return mode, [], []
+    if len(seasons) > 1 or seasons[0] not in SEASONS:
+        raise UserError(f"config key reproduce.vista.seasons={seasons}: give one of {', '.join(SEASONS)} "
+                        "(one VISTA run per network and seed holds one season), or [] for none")
+    bad = sorted(set(seeds) - set(int(x) for x in cfg["seeds"]))
+    if bad:
+        raise UserError(f"config key reproduce.vista.seeds: seed {bad[0]} is not among seeds={list(cfg['seeds'])} "
+                        "(VISTA drives trained networks)")
+    return mode, seeds, seasons
+
+
+def trace_dir(cfg: DictConfig | dict, season: str) -> Path:
+    """Folder of the VISTA traces exported from the ``season`` recording (export-trace's default out)."""
+    return Path(cfg["paths"]["data"]) / f"{cfg['source']}-{season}-vista"
+
+
+def vista_overrides(cfg: DictConfig | dict, season: str, mode: str) -> tuple[str, ...]:
+    """The overrides that make ``simulate`` the cross-simulator run: sim=vista on the exported traces, with
+    reproduce.vista's episode count, length and noise levels (a run writes runs/<run>/simulate-vista/)."""
+    v = cfg["reproduce"]["vista"]
+    return ("sim=vista", f"sim.traces={format_value([str(trace_dir(cfg, season))])}", f"sim.season={season}",
+            f"simulate.episodes={int(v['episodes'])}", f"simulate.seconds={float(v['seconds'])!r}", "simulate.steps=null",
+            f"simulate.noise_levels={format_value([float(x) for x in v['noise_levels']])}",
+            f"reproduce.vista.run={mode}")
 
 
 def _net(n: dict, seed: int) -> tuple[str, ...]:

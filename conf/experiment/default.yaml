@@ -14,6 +14,13 @@ networks:                   # the paper's five networks (Table I)
   - {model: ctrnn, wiring: ncp, size: 64}
   - {model: ctrnn, wiring: fully, size: 64}
 reproduce:                  # `synbench reproduce`
-  stages: [ingest, augment, render, wiring, train, evaluate, simulate, references, saliency, ssim, report]   # stages run, in this order
+  stages: [ingest, augment, render, wiring, train, evaluate, simulate, trace, vista, references, saliency, ssim, report]   # stages run, in this order
   dry_run: false            # list each job and whether it would run or be skipped; run nothing
   progress: true            # one rich progress display on stderr for the whole run
+  vista:                    # the cross-simulator step (stages trace, vista): the same policies in VISTA on roadsim's held-out recording
+    run: auto                # auto: when `import vista` works (else the report says why) | true: VISTA required | false: never
+    seeds: [0]               # training seeds driven in VISTA (a subset of seeds); [] drops the step (dvc.yaml too)
+    seasons: [summer]        # recording exported: data/<source>-<season>, its val episodes (roads training never saw); one season, or [] for none
+    episodes: 4              # VISTA episodes per noise level and seed (cars spread over the traces)
+    seconds: 10.0            # VISTA episode length, s (start frames are chosen so it fits in its trace)
+    noise_levels: [0.0]      # camera noise levels driven in VISTA (the table sets them beside roadsim's)

@@ -1,5 +1,5 @@
 name: vista          # closed-loop backend: MIT VISTA 2 (optional extra `vista`; skips if not importable)
-traces: []           # VISTA trace folders (e.g. written by `synbench export-trace`)
+traces: []           # VISTA trace folders, or folders of them (e.g. `synbench export-trace`'s output)
 road_width: ${platform.lane_width_m}   # crash if |lateral offset| > road_width / 2, m (VISTA trace_config road_width; platform.lane_width_m)
 max_heading_rad: 0.3141592653589793  # crash if |heading error| > this, rad (pi/10)
 wheel_base: ${platform.wheelbase_m}   # m, VISTA car config (platform.wheelbase_m)

@@ -281,6 +281,16 @@ def _offset_fn(lateral: float, yaw: float):
     return fn
 
 
+def _expand(p: Path) -> list[Path]:
+    """A trace folder as given, or a folder of them (export-trace's output: episode_NNNN/ each with
+    params.xml) as its trace folders in name order."""
+    if p.is_dir() and not (p / "params.xml").exists() and not (p / "camera_front.csv").exists():
+        inner = sorted(q for q in p.iterdir() if (q / "params.xml").is_file())
+        if inner:
+            return inner
+    return [p]
+
+
 def vista_worlds(cfg, input_size, noise_levels, contract: dict | None = None):
     """sim=vista backend: one VistaWorld over cfg.sim.traces (their season label: sim.season).
     contract: the checkpoint's world contract (its crop and resize are applied to VISTA's frames)."""
@@ -290,7 +300,7 @@ def vista_worlds(cfg, input_size, noise_levels, contract: dict | None = None):
 
     if bool(cfg.sim.get("fast_logging", True)):
         patch_logging()
-    traces = [Path(p) for p in cfg.sim.traces]
+    traces = [t for p in cfg.sim.traces for t in _expand(Path(p))]
     if not traces:
         raise UserError("config key sim.traces is empty: give VISTA trace folders, e.g. sim.traces=[data/trace]")
     for p in traces:
