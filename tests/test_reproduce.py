@@ -31,7 +31,7 @@ def test_plan_has_every_stage_in_order(root):
     assert stages == sorted(stages, key=STAGE_ORDER.index)
     count = {s: stages.count(s) for s in STAGE_ORDER}
     assert count == {"ingest": 2, "augment": 2, "render": 1, "wiring": 2, "train": 4, "evaluate": 4,
-                     "simulate": 4, "references": 1, "saliency": 4, "ssim": 4, "report": 1}
+                     "simulate": 4, "trace": 0, "vista": 0, "references": 1, "saliency": 4, "ssim": 4, "report": 1}
     train = [j for j in jobs if j.stage == "train"]
     assert {j.name for j in train} == {f"train {n}-s{s}" for n in ("ltc-ncp19", "ctrnn-fully64") for s in (0, 1)}
     assert "season=all" in train[0].overrides
@@ -86,7 +86,9 @@ def _fake(stage: str):
 def _job_overrides(job, cfg):
     if job.stage in ("ingest", "augment"):
         return (f"season={cfg.season}",)
-    if job.stage in ("render", "references", "report"):
+    if job.stage == "report":
+        return job.overrides      # reproduce.vista's switch, for the report's one line on an empty VISTA table
+    if job.stage in ("render", "references"):
         return ()
     ov = (f"model={cfg.model.name}", f"wiring={cfg.wiring.name}", f"size={cfg.size}", f"seed={cfg.seed}")
     return ov if job.stage == "wiring" else ov + ("season=all",)

@@ -1,0 +1,126 @@
+"""reproduce's cross-simulator step (reproduce.vista): the trace and vista jobs it plans with the step on and
+off (no VISTA needed), and one real run of it on a tiny preset against VISTA itself (skipped with the
+reason where VISTA or ffmpeg cannot be had; under CI=true that fails instead, as in test_vista_real.py)."""
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+import yaml
+
+from synbench.config import compose
+from synbench.errors import UserError
+from synbench.jobs import plan, status
+from synbench.stages import reproduce
+
+REPO = Path(__file__).resolve().parents[1]
+TWO_NETS = "networks=[{model:ltc,wiring:ncp,size:19},{model:ctrnn,wiring:fully,size:64}]"
+ON = ["reproduce.vista.run=auto", "reproduce.vista.seasons=[summer]"]
+
+
+def _cfg(root: Path, *extra: str, exp: str = "smoke"):
+    return compose([f"experiment={exp}", f"root={root}", TWO_NETS, "seeds=[0,1]", "reproduce.progress=false", *extra])
+
+
+def _jobs(cfg, stage):
+    return [j for j in plan(cfg) if j.stage == stage]
+
+
+def test_smoke_plans_no_vista_step_and_default_plans_one_per_network(root):
+    assert not _jobs(_cfg(root), "trace") and not _jobs(_cfg(root), "vista")        # smoke: off
+    default = compose(["experiment=default", f"root={root}"])
+    assert [j.name for j in _jobs(default, "trace")] == ["trace sim-summer-vista"]
+    vista = _jobs(default, "vista")
+    assert [j.name for j in vista] == [f"vista {n}-s0" for n in
+                                       ("ltc-ncp19", "ltc-fully19", "ctrnn-ncp19", "ctrnn-ncp64", "ctrnn-fully64")]
+    stages = [j.stage for j in plan(default)]
+    assert stages.index("trace") > max(i for i, s in enumerate(stages) if s == "train")   # after every checkpoint
+    assert stages.index("report") > max(i for i, s in enumerate(stages) if s == "vista")
+
+
+def test_vista_jobs_drive_the_exported_val_traces_with_reproduce_vistas_settings(root):
+    cfg = _cfg(root, *ON, "reproduce.vista.seeds=[1]", "reproduce.vista.episodes=3", "reproduce.vista.seconds=6",
+               "reproduce.vista.noise_levels=[0.0,0.2]")
+    (tr,) = _jobs(cfg, "trace")
+    assert tr.overrides == ("season=summer", "data.trace.split=val")
+    assert tr.outputs == (root / "data" / "sim-summer-vista" / "export.json",)
+    assert tr.inputs == (root / "data" / "sim-summer" / "frames.parquet",)
+    vista = _jobs(cfg, "vista")
+    assert [j.name for j in vista] == ["vista ltc-ncp19-s1", "vista ctrnn-fully64-s1"]
+    job = vista[0]
+    assert job.outputs[0] == root / "runs" / "ltc-ncp19-s1" / "simulate-vista" / "episodes.parquet"
+    assert set(job.inputs) == {root / "runs" / "ltc-ncp19-s1" / "checkpoint.pt", tr.outputs[0]}
+    c = compose(["experiment=smoke", f"root={root}", *job.overrides])   # what the job runs with
+    assert c.sim.name == "vista" and [str(p) for p in c.sim.traces] == [str(root / "data" / "sim-summer-vista")]
+    assert (c.simulate.episodes, c.simulate.seconds, list(c.simulate.noise_levels), c.seed) == (3, 6.0, [0.0, 0.2], 1)
+    assert c.sim.season == "summer" and c.simulate.steps is None
+    # roadsim's own simulate jobs are untouched by the step
+    assert all("sim=vista" not in j.overrides for j in _jobs(cfg, "simulate"))
+
+
+@pytest.mark.parametrize("off", [["reproduce.vista.run=false", "reproduce.vista.seasons=[summer]"],
+                                 ["reproduce.vista.run=true", "reproduce.vista.seasons=[]"],
+                                 ["reproduce.vista.run=auto", "reproduce.vista.seasons=[summer]",
+                                  "reproduce.vista.seeds=[]"]])
+def test_the_step_is_off_with_run_false_or_an_empty_list(root, off):
+    cfg = _cfg(root, *off)
+    assert not _jobs(cfg, "trace") and not _jobs(cfg, "vista")
+    (rep,) = _jobs(cfg, "report")
+    assert any(o.startswith("reproduce.vista.run=") for o in rep.overrides)
+
+
+@pytest.mark.parametrize("bad, match", [(["reproduce.vista.run=maybe"], "reproduce.vista.run"),
+                                        (["reproduce.vista.seeds=[7]"], "seed 7 is not among"),
+                                        (["reproduce.vista.seasons=[summer,winter]"], "one of summer"),
+                                        (["reproduce.vista.seasons=[autumn]"], "one of summer")])
+def test_bad_vista_settings_are_one_line_errors(root, bad, match):
+    with pytest.raises(UserError, match=match):
+        plan(_cfg(root, *ON, *bad))
+
+
+def test_dvc_yaml_drops_the_step_with_empty_lists():
+    st = yaml.safe_load((REPO / "dvc.yaml").read_text())["stages"]
+    assert st["trace"]["matrix"] == {"season": "${reproduce.vista.seasons}"}
+    assert st["vista"]["matrix"] == {"net": "${networks}", "seed": "${reproduce.vista.seeds}",
+                                     "season": "${reproduce.vista.seasons}"}
+    smoke = compose(["experiment=smoke"])   # smoke's dvc matrices are empty, as its plan has no such job
+    assert list(smoke.reproduce.vista.seasons) == [] and not _jobs(smoke, "vista")
+
+
+def test_report_says_why_the_vista_table_is_empty(root):
+    from synbench.stages.report import _no_vista_why
+    from synbench.sim.vista_adapter import vista_missing
+
+    assert "run=false" in _no_vista_why(_cfg(root))
+    why = _no_vista_why(_cfg(root, *ON))
+    assert (vista_missing() or "has not run") in why
+
+
+# ------------------------------------------------------------------------------ for real
+TINY = ["roadsim.dataset.train_episodes=2", "roadsim.dataset.val_episodes=1", "roadsim.dataset.frames=80",
+        "networks=[{model:ctrnn,wiring:ncp,size:19}]", "seeds=[0]", "threads=1", "device=cpu",
+        "train.epochs=1", "train.max_steps_per_epoch=2", "train.batch_size=4", "train.seq_len=8",
+        "train.val_batch=8", "train.progress=false", "reproduce.progress=false",
+        "reproduce.stages=[ingest,train,trace,vista]", "reproduce.vista.run=true",
+        "reproduce.vista.seasons=[summer]", "reproduce.vista.episodes=2", "reproduce.vista.seconds=3"]
+
+
+def test_reproduce_runs_the_vista_step_for_real_then_skips_it(root):
+    from tests.test_vista_real import _vista
+
+    _vista()    # skip (fail under CI) with the reason where VISTA or ffmpeg is missing
+    from synbench.io import read_parquet
+
+    cfg = compose(["experiment=smoke", f"root={root}", *TINY])
+    out = reproduce.run(cfg)
+    got = {r["job"]: r["status"] for r in out["jobs"]}
+    assert got["trace sim-summer-vista"] == "ran" and got["vista ctrnn-ncp19-s0"] == "ran", out["jobs"]
+    traces = sorted((root / "data" / "sim-summer-vista").glob("episode_*"))
+    assert [p.name for p in traces] == ["episode_0002"]       # the val episode only (train: 0 and 1)
+    eps = read_parquet(root / "runs" / "ctrnn-ncp19-s0" / "simulate-vista" / "episodes.parquet")
+    assert len(eps) == 2 and set(eps["noise"]) == {0.0} and set(eps["season"].astype(str)) == {"summer"}
+    again = reproduce.run(cfg)       # the stored config equals the job's: nothing reruns
+    assert {r["status"] for r in again["jobs"]} == {"skipped"}, again["jobs"]
+    job = [j for j in plan(cfg) if j.stage == "vista"][0]
+    assert status(job, reproduce.Composer("smoke", reproduce.passthrough_overrides(
+        cfg, compose(["experiment=smoke"])))(job))[0] == "skip"
