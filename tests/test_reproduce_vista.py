@@ -124,3 +124,28 @@ def test_reproduce_runs_the_vista_step_for_real_then_skips_it(root):
     job = [j for j in plan(cfg) if j.stage == "vista"][0]
     assert status(job, reproduce.Composer("smoke", reproduce.passthrough_overrides(
         cfg, compose(["experiment=smoke"])))(job))[0] == "skip"
+
+
+def test_dvc_jobs_of_the_step_run_as_reproduce_plans_them(root, monkeypatch, tmp_path):
+    import types
+
+    seen = {}
+    for stage in ("trace", "vista"):
+        m = types.ModuleType(f"synbench.stages.fake_{stage}")
+        m.run = lambda cfg, s=stage: seen.__setitem__(s, cfg)
+        monkeypatch.setitem(__import__("sys").modules, m.__name__, m)
+    monkeypatch.setattr(reproduce, "MODULES", {**reproduce.MODULES, "trace": "fake_trace", "vista": "fake_vista"})
+    monkeypatch.chdir(tmp_path)
+    reproduce.dvc_job(["params", "experiment=smoke", f"root={root}", *ON, "reproduce.vista.episodes=3"])
+    assert reproduce.dvc_job(["trace", "--params", "params.yaml"]) == 0
+    assert (seen["trace"].season, seen["trace"].data.trace.split) == ("summer", "val")
+    assert reproduce.dvc_job(["vista", "--params", "params.yaml", "model=ltc", "wiring=ncp", "size=19", "seed=0"]) == 0
+    c = seen["vista"]
+    (job,) = [j for j in plan(compose(["experiment=smoke", f"root={root}", *ON, "reproduce.vista.episodes=3",
+                                       "networks=[{model:ltc,wiring:ncp,size:19}]", "seeds=[0]"])) if j.stage == "vista"]
+    want = compose(["experiment=smoke", f"root={root}", *job.overrides])
+    assert (c.sim.name, list(c.sim.traces), c.simulate.episodes, c.overwrite) == \
+        ("vista", list(want.sim.traces), 3, True)
+    reproduce.dvc_job(["params", "experiment=smoke", f"root={root}"])     # smoke as it is: the step is off
+    with pytest.raises(UserError, match="reproduce.vista is off"):
+        reproduce.dvc_job(["vista", "--params", "params.yaml", "model=ltc", "wiring=ncp", "size=19", "seed=0"])

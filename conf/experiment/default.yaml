@@ -23,4 +23,4 @@ reproduce:                  # `synbench reproduce`
     seasons: [summer]        # recording exported: data/<source>-<season>, its val episodes (roads training never saw); one season, or [] for none
     episodes: 4              # VISTA episodes per noise level and seed (cars spread over the traces)
     seconds: 10.0            # VISTA episode length, s (start frames are chosen so it fits in its trace)
-    noise_levels: [0.0]      # camera noise levels driven in VISTA (the table sets them beside roadsim's)
+    noise_levels: [0.0, 0.2] # camera noise levels driven in VISTA (the table sets them beside roadsim's)
