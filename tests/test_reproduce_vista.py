@@ -149,3 +149,21 @@ def test_dvc_jobs_of_the_step_run_as_reproduce_plans_them(root, monkeypatch, tmp
     reproduce.dvc_job(["params", "experiment=smoke", f"root={root}"])     # smoke as it is: the step is off
     with pytest.raises(UserError, match="reproduce.vista is off"):
         reproduce.dvc_job(["vista", "--params", "params.yaml", "model=ltc", "wiring=ncp", "size=19", "seed=0"])
+
+
+@pytest.mark.parametrize("mode", ["auto", "true"])
+def test_without_vista_auto_skips_with_the_reason_and_true_refuses(root, monkeypatch, mode):
+    from synbench.sim import vista_adapter
+    from synbench.stages import vista as vista_stage
+
+    monkeypatch.setattr(vista_adapter, "vista_missing", lambda: "no module named 'vista' (test)")
+    cfg = _cfg(root, f"reproduce.vista.run={mode}", "reproduce.vista.seasons=[summer]")
+    job = _jobs(cfg, "vista")[0]
+    c = compose(["experiment=smoke", f"root={root}", *job.overrides])
+    if mode == "true":
+        with pytest.raises(UserError, match="reproduce.vista.run=true but VISTA cannot run: no module"):
+            vista_stage.run(c)
+    else:
+        assert vista_stage.run(c) == {"skipped": True, "reason": "no module named 'vista' (test)", "sim": "vista"}
+        assert not (root / "runs" / job.name.split()[1] / "simulate-vista").exists()
+    assert "no module named 'vista' (test)" in __import__("synbench.stages.report", fromlist=["x"])._no_vista_why(cfg)
