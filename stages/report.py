@@ -209,13 +209,15 @@ def _document(cfg, st, data, seasons, levels, t1, t2, t3, t4l, t4s, t5, t6, t6ab
                          "same roads from the same spawns with privileged state (no camera, so noise does not "
                          "reach them): the noise-free expert, the road's curvature ahead alone, and a zero command."),
         ("h", 2, "roadsim beside VISTA — the same policies in both worlds"),
-        ("table", tx[1], "Crash likelihood, crashed episodes / episodes pooled over seeds [95 % Wilson interval], and "
-                         "crashes per km driven (the metric of VISTA's benchmarks), per network and noise level: "
-                         "roadsim's test roads (in the season the traces are labelled with) beside VISTA driving "
-                         "traces exported from roadsim recordings (`synbench export-trace`, then `synbench simulate "
-                         "sim=vista`). VISTA's columns use synbench's rule on the lane-centre offsets, as roadsim; "
-                         "\"VISTA's rule\" is VISTA's own, from the recorded path, over the same steps. Episodes "
-                         "that reached the end of their trace early are counted apart (cut short), never as safe.")
+        ("table", tx[1], "Crash likelihood, crashed episodes / episodes pooled over the seeds that drove in VISTA "
+                         "(both worlds: the same policies) [95 % Wilson interval], and crashes per km driven (the "
+                         "metric of VISTA's benchmarks), per network and noise level: roadsim's test roads (in the "
+                         "season the traces are labelled with) beside VISTA driving traces exported from roadsim's "
+                         "held-out recording (`synbench export-trace`, then `synbench simulate sim=vista`). The two "
+                         "worlds' episodes differ in length (km/episode), so crashes per km is the comparable figure. "
+                         "VISTA's columns use synbench's rule on the lane-centre offsets, as roadsim; \"VISTA's rule\" "
+                         "is VISTA's own, from the recorded path, up to synbench's crash (where the car stops). "
+                         "Episodes that reached the end of their trace early are counted apart (cut short), never as safe.")
         if tx is not None and len(tx[0]) else
         ("p", f"No VISTA runs were found (runs/<run>/simulate-vista/): {_no_vista_why(cfg)}. The roadsim-VISTA "
               "comparison needs `synbench export-trace` and `synbench simulate sim=vista 'sim.traces=[...]'` per "

@@ -1,9 +1,10 @@
 """simulate stage: drive a checkpoint in closed loop over seasons x noise levels (docs/science.md §5).
 
-Reads runs/<run>/checkpoint.pt (or checkpoint=...), writes runs/<run>/simulate/ (sim=vista:
-runs/<run>/simulate-vista/, so the report can set both worlds side by side) with steps.parquet,
-episodes.parquet, conditions.parquet, summary.json and the figures, all at once (atomic folder); then,
-for DVC, runs/<run>/conditions.json and crash.csv beside that folder (synbench.dvc_files; not for sim=vista).
+Reads runs/<run>/checkpoint.pt (or checkpoint=...), writes runs/<run>/simulate/ for the run's own world
+(roadsim, or the replay of its recording), else runs/<run>/simulate-<sim.name>/ (vista, external: another
+world, which the report sets beside roadsim and never reads as it) with steps.parquet, episodes.parquet,
+conditions.parquet, summary.json and the figures, all at once (atomic folder); then, for the run's own
+world only, DVC's runs/<run>/conditions.json and crash.csv beside that folder (synbench.dvc_files).
 Returns one summary row per condition (crash rate and Wilson interval, metric means).
 """
 from __future__ import annotations
@@ -23,12 +24,14 @@ from synbench.seeding import resolve_device, seed_everything
 from synbench.sim.closedloop import simulate_policy
 from synbench.sim.worlds import world_contract
 
+OWN_WORLDS = ("roadsim", "replay")   # the worlds whose results are the run's simulate/ (see the docstring)
 SUMMARY_KEYS = ("season", "noise", "episodes", "crashes", "crash_rate", "wilson_lo", "wilson_hi",
                 "lipschitz_mean", "lipschitz_warm_mean", "similarity_mean", "activity_corr_mean")
 
 
 def run(cfg: DictConfig) -> dict:
-    out = run_dir(cfg) / ("simulate-vista" if str(cfg.sim.name) == "vista" else "simulate")
+    own = str(cfg.sim.name) in OWN_WORLDS
+    out = run_dir(cfg) / ("simulate" if own else f"simulate-{cfg.sim.name}")
     refuse_overwrite(out, bool(cfg.overwrite))
     if str(cfg.sim.name) == "vista":
         from synbench.sim.vista_adapter import vista_missing
@@ -60,7 +63,7 @@ def run(cfg: DictConfig) -> dict:
                    "figures": [str(out / f) for f in figures],
                    "conditions": [{k: _plain(r[k]) for k in SUMMARY_KEYS} for r in conds.to_dict("records")]}
         write_json({**summary, "config": OmegaConf.to_container(cfg, resolve=True)}, tmp / "summary.json")
-    if str(cfg.sim.name) != "vista":      # DVC's metrics are roadsim's (or the replay's)
+    if own:      # DVC's metrics are the run's own world's
         write_simulate_files(out.parent, conds)
     for c in summary["conditions"]:
         console.out.print(f"{c['season']:>7} noise {c['noise']:<4g} crashes {c['crashes']}/{c['episodes']} "

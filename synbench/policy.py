@@ -83,10 +83,6 @@ class Policy(nn.Module):
         self.compiled = CompiledHead(self.head, self.perf, kind, strict, cfg)
         return self.compiled
 
-    def eager_head(self) -> None:
-        """Back to the eager head (e.g. after training, before a frozen inference compile)."""
-        self.compiled = None
-
     def for_group(self, world, group: int, episodes: int) -> "Policy":
         """A view for one noise group of the closed loop: the same modules (and compiled head),
         its own recurrent state. (A shallow copy: reset() gives it its own state tensor.)"""

@@ -245,17 +245,14 @@ def test_auto_rule_and_mode_parsing():
 def test_smoke_preset_never_compiles_unless_asked():
     assert comp.compile_mode(compose(["experiment=smoke"])) == "false"
     assert comp.compile_mode(compose(["experiment=smoke", "perf.compile=true"])) == "true"
-    assert comp.compile_mode(compose(["experiment=default"])) in ("auto", "true", "false")
 
 
-def test_closed_loop_frames_and_default_preset_compiles():
+def test_closed_loop_frames_and_default_preset_compiles(monkeypatch):
     from synbench.sim.closedloop import closed_loop_frames
+    monkeypatch.delenv("SYNBENCH_COMPILE", raising=False)
     cfg = compose(["experiment=default"])
-    sc = cfg.simulate
-    want = len(sc.seasons) * len(sc.noise_levels) * int(sc.episodes) * round(float(sc.seconds) / float(cfg.roadsim.dt))
-    assert closed_loop_frames(cfg) == want
-    if comp.compile_mode(cfg) == "auto":
-        assert comp.decide(cfg, closed_loop_frames(cfg))[0]
+    assert closed_loop_frames(cfg) == 2 * 3 * 20 * 200     # seasons x noise levels x episodes x (20 s / 0.1 s)
+    assert comp.compile_mode(cfg) == "auto" and comp.decide(cfg, closed_loop_frames(cfg))[0]
 
 
 def _broken_compile(monkeypatch):

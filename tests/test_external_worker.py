@@ -196,4 +196,6 @@ def test_the_cli_exits_2_with_one_line_and_writes_nothing(checkpoint, root, cls,
 def test_the_cli_drives_the_reference_worker(checkpoint, root):
     r = _simulate(root, checkpoint, "sim.worker=synbench.sim.worker_roadsim", "+sim.config.experiment=smoke")
     assert r.returncode == 0, r.stderr
-    assert (root / "runs").exists() and list(root.rglob("episodes.parquet"))
+    # another world's results go beside roadsim's, never in its place (nor into DVC's roadsim metrics)
+    assert [p.parent.name for p in root.rglob("episodes.parquet")] == ["simulate-external"]
+    assert not list(root.rglob("conditions.json"))

@@ -150,3 +150,12 @@ def test_inference_reuses_parameters_only_while_they_are_unchanged(name, solver)
         got = net(u)[1]
         net.fast = False
         torch.testing.assert_close(got, net(u)[1], rtol=1e-10, atol=1e-12)
+    # writes that bump no version counter: through .data, and parameters replaced by load(assign=True)
+    for change in (lambda: [p.data.mul_(0.97) for p in net.cell.parameters()],
+                   lambda: net.load_state_dict({k: v * 1.02 for k, v in net.state_dict().items()}, assign=True)):
+        change()
+        with torch.no_grad():
+            got = net(u)[1]
+            net.fast = False
+            torch.testing.assert_close(got, net(u)[1], rtol=1e-10, atol=1e-12)
+            net.fast = True

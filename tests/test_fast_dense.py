@@ -108,7 +108,7 @@ def test_batch_lanes_never_mix(case):
         assert torch.equal(a[k][keep], b[k][keep]), k
 
 
-@pytest.mark.parametrize("act,clip", [(1, 0.0), (0, 0.0)])
+@pytest.mark.parametrize("act,clip", [(1, 0.0), (0, 0.0), (1, 0.3), (0, 0.3)])   # 0.3: the clip binds
 def test_affine_kernel_gradcheck(act, clip):
     g = torch.Generator().manual_seed(0)
     B, T, m = 3, 4, 5

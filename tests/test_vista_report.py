@@ -16,18 +16,20 @@ def _eps(crashed, distance, noise=0.0, season="summer", **flags):
     return pd.DataFrame({"season": season, "noise": noise, "crashed": crashed, "distance_m": distance, **flags})
 
 
-def test_cross_sim_table_pools_seeds_and_leaves_cut_short_episodes_out():
+def test_cross_sim_table_pools_the_same_seeds_and_leaves_cut_short_episodes_out():
     a = RunData("ltc-ncp19", 0, Path("a"), episodes=pd.concat([_eps([True, False], [100.0, 400.0]),
                                                                _eps([False], [50.0], season="winter")]),
                 vista_episodes=_eps([True, False, False], [200.0, 300.0, 10.0], crashed_vista=[True, True, False],
                                     cut_short=[False, False, True]))
     b = RunData("ltc-ncp19", 1, Path("b"), episodes=_eps([False, False], [250.0, 250.0]),
                 vista_episodes=_eps([False], [500.0], crashed_vista=[False], cut_short=[False]))
-    num, disp = T.table_cross_sim({"ltc-ncp19": [a, b], "ctrnn-ncp19": [RunData("ctrnn-ncp19", 0, Path("c"))]})
+    c = RunData("ltc-ncp19", 2, Path("c"), episodes=_eps([True, True], [10.0, 10.0]))   # never drove in VISTA
+    num, disp = T.table_cross_sim({"ltc-ncp19": [a, b, c], "ctrnn-ncp19": [RunData("ctrnn-ncp19", 0, Path("c"))]})
     assert len(num) == 1                       # the network without a VISTA run has no row
     r = num.iloc[0]
-    # roadsim, summer only (the traces' season): 1 crash in 4 episodes over 1.0 km
-    assert (r.roadsim_crashes, r.roadsim_episodes) == (1, 4) and r.roadsim_per_km == pytest.approx(1.0)
+    # roadsim, summer only (the traces' season), seeds 0 and 1 (seed 2 has no VISTA run): 1 crash in 4 episodes, 1.0 km
+    assert (r.roadsim_crashes, r.roadsim_episodes, r.seeds) == (1, 4, 2) and r.roadsim_per_km == pytest.approx(1.0)
+    assert disp.iloc[0]["roadsim km/episode"] == "0.25" and disp.iloc[0]["VISTA km/episode"] == "0.33"
     # VISTA: the cut-short episode is left out (3 episodes, 1.0 km) and counted apart
     assert (r.vista_crashes, r.vista_episodes, r.vista_cut_short) == (1, 3, 1)
     assert r.vista_per_km == pytest.approx(1.0) and r.vista_rule_crashes == 2 and r.vista_rule_per_km == pytest.approx(2.0)
@@ -59,4 +61,4 @@ def test_report_shows_the_table_or_says_there_is_no_vista_run(root):
     assert num["network"].tolist() == ["ltc-ncp19"]
     r = num.iloc[0]
     assert (r.vista_crashes, r.vista_episodes, r.vista_rule_crashes) == (1, 4, 2) and r.vista_per_km == 1.0
-    assert (r.roadsim_crashes, r.roadsim_episodes) == (0, 2 * N_EP)      # summer, noise 0, both seeds: no crash
+    assert (r.roadsim_crashes, r.roadsim_episodes) == (0, N_EP)      # summer, noise 0, seed 0 (the VISTA run's): no crash

@@ -57,7 +57,7 @@ if numba is not None:
         for c in (1.0 / 479001600.0, 1.0 / 39916800.0, 1.0 / 3628800.0, 1.0 / 362880.0, 1.0 / 40320.0,
                   1.0 / 5040.0, 1.0 / 720.0, 1.0 / 120.0, 1.0 / 24.0, 1.0 / 6.0, 0.5, 1.0, 1.0):
             p = p * r + c
-        return p * _POW2[np.int64(k)]
+        return p * _POW2[np.int64(k) & 127]      # & 127: a NaN input stays NaN, never reads past the table
 
     @njit(inline="always", **_JIT)
     def _sigmoid(z):
@@ -305,19 +305,20 @@ def _synapses(cell) -> tuple:
 def _gathered(cell, build, dtype) -> tuple:
     """``build(cell)`` -> dense (sensory alpha, beta, sigma, mu), (recurrent ditto), gap, sensory gap, n0, d0, p;
     returned gathered at the wiring's synapses in ``dtype``. Without autograd (the closed-loop step) the result
-    is kept on the cell and reused until a parameter changes (its version counter or identity)."""
-    key = None
+    is kept on the cell with a copy of every parameter's values, and reused while they are all equal to it:
+    any change (an optimiser step, load_state_dict, a write through ``.data``) rebuilds it."""
+    params = list(cell.parameters())
     if not torch.is_grad_enabled():
-        key = (build, dtype, *((id(q), q._version) for q in cell.parameters()))
         hit = cell.__dict__.get("_fast_params")
-        if hit is not None and hit[0] == key:
-            return hit[1]
+        if (hit is not None and hit[0] == (build, dtype) and len(hit[1]) == len(params)
+                and all(q.shape == c.shape and torch.equal(q, c) for q, c in zip(params, hit[1]))):
+            return hit[2]
     _, R, S = _synapses(cell)
     sens, rec, gap, sg, *per_neuron = build(cell)
     out = ([t[S].to(dtype) for t in sens], [t[R].to(dtype) for t in rec], None if gap is None else gap[R].to(dtype),
            None if sg is None else sg.to(dtype), *(t.to(dtype) for t in per_neuron))
-    if key is not None:
-        cell.__dict__["_fast_params"] = (key, out)
+    if not torch.is_grad_enabled():
+        cell.__dict__["_fast_params"] = ((build, dtype), [q.detach().clone() for q in params], out)
     return out
 
 

@@ -248,26 +248,27 @@ def _crash_cells(eps: list[pd.DataFrame], noise: float, season: str | None, flag
 
 def table_cross_sim(data) -> tuple[pd.DataFrame, pd.DataFrame]:
     """The same trained policies in roadsim (simulate/) and in VISTA on exported traces (simulate-vista/):
-    crash likelihood [95 % Wilson] and crashes per km side by side, per network and noise level, roadsim
-    restricted to the season(s) the VISTA traces are labelled with. VISTA's columns count synbench's rule
-    (lane centre, as roadsim) and, beside it, VISTA's own (recorded path). Empty when no VISTA run exists."""
+    crash likelihood [95 % Wilson] and crashes per km side by side, per network and noise level. Both sides
+    pool the same runs (the seeds that drove in VISTA), roadsim in the season(s) the VISTA traces are
+    labelled with (no roadsim cells when it never drove them). The two worlds' episodes differ in length
+    (km per episode is shown): crashes per km is the comparable figure. VISTA's columns count synbench's
+    rule (lane centre, as roadsim) and, beside it, VISTA's own (recorded path) up to synbench's crash,
+    where a car stops driving. Empty when no VISTA run exists."""
     rows = []
     for net, runs in data.items():
-        veps = [r.vista_episodes for r in runs if r.vista_episodes is not None]
-        if not veps:
+        both = [r for r in runs if r.vista_episodes is not None]
+        if not both:
             continue
+        veps = [r.vista_episodes for r in both]
         seasons = sorted({str(s) for d in veps for s in d["season"].unique()})
         levels = sorted({float(v) for d in veps for v in d["noise"].unique()})
+        reps = [None if r.episodes is None else r.episodes[r.episodes["season"].astype(str).isin(seasons)]
+                for r in both]
         for lv in levels:
-            road = {f"roadsim_{k}": v for k, v in _crash_cells([r.episodes for r in runs], lv, None).items()
-                    if k != "cut_short"}
-            for s in seasons:     # roadsim in the traces' season when it drove that season
-                if any(r.episodes is not None and (r.episodes["season"].astype(str) == s).any() for r in runs):
-                    road = {f"roadsim_{k}": v for k, v in _crash_cells([r.episodes for r in runs], lv, s).items()
-                            if k != "cut_short"}
+            road = {f"roadsim_{k}": v for k, v in _crash_cells(reps, lv, None).items() if k != "cut_short"}
             vis = _crash_cells(veps, lv, None)
             vrule = _crash_cells(veps, lv, None, "crashed_vista")
-            rows.append({"network": net, "season": ",".join(seasons), "noise": lv, **road,
+            rows.append({"network": net, "season": ",".join(seasons), "noise": lv, "seeds": len(both), **road,
                          **{f"vista_{k}": v for k, v in vis.items()},
                          **{f"vista_rule_{k}": v for k, v in vrule.items() if k != "cut_short"}})
     num = pd.DataFrame(rows)
@@ -278,9 +279,14 @@ def table_cross_sim(data) -> tuple[pd.DataFrame, pd.DataFrame]:
         return (f"{r[f'{p}_rate']:.2f} ({r[f'{p}_crashes']}/{r[f'{p}_episodes']}) "
                 f"[{r[f'{p}_wilson_lo']:.2f}, {r[f'{p}_wilson_hi']:.2f}]")
 
-    disp = pd.DataFrame([{"network": label(r["network"]), "noise": f"{r['noise']:g}",
-                          "roadsim crash likelihood": rate(r, "roadsim"), "roadsim crashes/km": _f(r["roadsim_per_km"], 2),
-                          "VISTA crash likelihood": rate(r, "vista"), "VISTA crashes/km": _f(r["vista_per_km"], 2),
+    def km_per_episode(r, p):
+        return _f(r[f"{p}_km"] / r[f"{p}_episodes"], 2) if r[f"{p}_episodes"] else DASH
+
+    disp = pd.DataFrame([{"network": label(r["network"]), "noise": f"{r['noise']:g}", "seeds": str(int(r["seeds"])),
+                          "roadsim crash likelihood": rate(r, "roadsim"), "roadsim km/episode": km_per_episode(r, "roadsim"),
+                          "roadsim crashes/km": _f(r["roadsim_per_km"], 2),
+                          "VISTA crash likelihood": rate(r, "vista"), "VISTA km/episode": km_per_episode(r, "vista"),
+                          "VISTA crashes/km": _f(r["vista_per_km"], 2),
                           "VISTA, VISTA's rule": rate(r, "vista_rule"),
                           "crashes/km, VISTA's rule": _f(r["vista_rule_per_km"], 2),
                           "VISTA cut short": str(int(r["vista_cut_short"]))} for _, r in num.iterrows()])

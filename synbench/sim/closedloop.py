@@ -204,7 +204,8 @@ def conditions_table(episodes: pd.DataFrame) -> pd.DataFrame:
     """One row per (season, noise): crash likelihood with Wilson interval and metric means/stds. With the
     flags of sim=vista: episodes flagged ``cut_short`` (the recording ended first) are left out of the crash
     counts and counted apart, km and crashes_per_km are added, and ``crashed_vista`` adds VISTA's own rule
-    as crashes_vista, crash_rate_vista, wilson_lo/hi_vista and crashes_per_km_vista."""
+    as crashes_vista, crash_rate_vista, wilson_lo/hi_vista and crashes_per_km_vista. The metric means use every
+    episode: a cut-short episode's steps are valid driving, only its crash outcome is censored."""
     out = []
     for (season, noise), d in episodes.groupby(["season", "noise"], sort=False):
         cut = d["cut_short"].to_numpy(bool) if "cut_short" in d else np.zeros(len(d), bool)

@@ -134,7 +134,7 @@ class Worker:
         body = self._read(hl + pl, deadline, op)      # header and payload in as few reads as the pipe allows
         try:
             head, arr = wp.decode(bytes(body[:hl]), memoryview(body)[hl:])
-        except wp.ProtocolError as e:
+        except (wp.ProtocolError, ValueError, OverflowError, KeyError, TypeError) as e:   # anything a bad header gives
             self.fail(f"malformed reply to {op}: {e}")
         if head["op"] == "error":
             self.fail(f"failed in {op}: {head.get('message', '?')}")
@@ -303,8 +303,9 @@ def external_worlds(cfg, input_size, noise_levels):
         _LAST.clear()
         _LAST.update({"worker": w.spec, "steps": int(rtt.size), "cars": e * g, "start_s": w.start_s,
                       "rtt_median_s": float(np.median(rtt)) if rtt.size else math.nan,
-                      "work_median_s": float(np.median(work)) if work.size else math.nan,
-                      "overhead_median_s": float(np.median(rtt - work)) if rtt.size else math.nan})
+                      "work_median_s": float(np.nanmedian(work)) if work.size else math.nan,
+                      # NaN where the worker reports no work_s: its overhead is then unknown, not zero
+                      "overhead_median_s": float(np.nanmedian(rtt - work)) if rtt.size else math.nan})
         w.close()
     finally:
         _OPEN.pop(key, None)

@@ -185,7 +185,7 @@ class VistaWorld:
             raise UserError(f"sim.traces: the traces' cameras differ in size ({sorted(sizes)}); VISTA renders one size")
         raw_hw = sizes.pop() if sizes else self.input_size
         self.render, self.box, self.interp = frame_geometry(raw_hw, self.input_size, contract,
-                                                            int(sc.get("render_scale", 1)), sc.get("camera_size"))
+                                                            int(sc.render_scale), sc.get("camera_size"))
         self.world = vista.World([str(p) for p in traces], trace_config={"road_width": float(sc.road_width)})
         self.lanes = [read_lane(Path(p)) for p in traces]
         car_cfg = {"length": float(sc.car_length), "width": float(sc.car_width), "wheel_base": float(sc.wheel_base),
