@@ -197,3 +197,29 @@ def test_the_cli_drives_the_reference_worker(checkpoint, root):
     r = _simulate(root, checkpoint, "sim.worker=synbench.sim.worker_roadsim", "+sim.config.experiment=smoke")
     assert r.returncode == 0, r.stderr
     assert (root / "runs").exists() and list(root.rglob("episodes.parquet"))
+
+
+def test_episode_flags_cross_the_wire_and_a_cut_short_episode_never_counts_as_safe():
+    from synbench.sim.closedloop import EPISODE_FLAGS, conditions_table, drive, episode_rows
+
+    assert wp.EPISODE_FLAGS == EPISODE_FLAGS          # the stdlib-only helper keeps its own copy of the names
+
+    class Straight:                                   # a policy that steers 0 (frames unused)
+        def reset(self, n):
+            pass
+
+        def step(self, frames, noise_std=0.0, generators=None):
+            return np.zeros(len(frames)), np.zeros((len(frames), 1), np.float32)
+
+    gen = external_worlds(_faulty("EndsEarly", "simulate.steps=6"), (8, 12), [0.0])
+    spec = next(gen)
+    ro = drive(spec.world, Straight(), [0.0], 2, spec.steps, spec.dt, 0)
+    assert list(gen) == []
+    # car 1 ended at step 2 = spawn_steps 6 - 4; its later crashed_vista came after it had stopped driving
+    assert ro.flags["cut_short"].tolist() == [False, True] and ro.flags["crashed_vista"].tolist() == [True, False]
+    assert ro.alive.sum(0).tolist() == [6, 2] and (ro.crash_step == -1).all()
+    _, eps = episode_rows(ro, "summer", [0.0], 2, 0)
+    assert eps["cut_short"].tolist() == [False, True]
+    (c,) = conditions_table(eps).to_dict("records")
+    # the cut-short episode is counted apart, not as a safe one: 1 full episode, no synbench crash, 1 by the other rule
+    assert (c["episodes"], c["crashes"], c["cut_short"], c["crashes_vista"]) == (1, 0, 1, 1)

@@ -156,20 +156,28 @@ class Worker:
 
 
 class ExternalWorld:
-    """The Fleet protocol (synbench.sim.closedloop) over a worker: N cars, one message per reset / step."""
+    """The Fleet protocol (synbench.sim.closedloop) over a worker: N cars, one message per reset / step.
 
-    def __init__(self, worker: Worker, season: str, episode, s0, lateral, yaw, road_width: float, max_heading: float):
+    ``steps`` (the most steps the loop drives) goes to the worker as spawn_steps. Episode flags the worker
+    reports (worker_protocol.EPISODE_FLAGS: cut_short, crashed_vista) are kept per car, sticky, from replies
+    while that car still drives, and appear in state() as sim=vista's do (closedloop.EPISODE_FLAGS)."""
+
+    def __init__(self, worker: Worker, season: str, episode, s0, lateral, yaw, road_width: float, max_heading: float,
+                 steps: int = 0):
         self.w, self.n = worker, len(episode)
         self.slots = None
         self.road_width, self.max_heading = float(road_width), float(max_heading)
         self.crashed = np.zeros(self.n, bool)
         self.done = np.zeros(self.n, bool)
         self.reasons: list[str | None] = [None] * self.n
+        self.flags: dict[str, np.ndarray] = {}     # wp.EPISODE_FLAGS the worker reports, sticky while a car drives
         arrays = {"episode": np.asarray(episode, "<i8"), "spawn_s": np.asarray(s0, "<f8"),
-                  "spawn_lateral": np.asarray(lateral, "<f8"), "spawn_yaw": np.asarray(yaw, "<f8")}
+                  "spawn_lateral": np.asarray(lateral, "<f8"), "spawn_yaw": np.asarray(yaw, "<f8"),
+                  "spawn_steps": np.full(self.n, int(steps), "<i8")}
         head = {"season": str(season)}
         shape = (self.n, *worker.frame, 3)
-        worker.max_payload = int(np.prod(shape)) + self.n * (8 * len(wp.STATE_FIELDS) + len(wp.FLAGS)) + (1 << 16)
+        worker.max_payload = (int(np.prod(shape)) + self.n * (8 * len(wp.STATE_FIELDS) + len(wp.FLAGS) + len(wp.EPISODE_FLAGS))
+                              + (1 << 16))
         if worker.shared_memory and worker.hello.get("shm") is True and self.n:
             # frames through a file both processes map (one copy, in the worker) instead of the pipe (two
             # copies and a wake-up per pipe-full); unlinked once the worker has it open, so nothing is left behind
@@ -202,7 +210,14 @@ class ExternalWorld:
             if a.shape != shape or a.dtype != dt:
                 self.w.fail(f"malformed reply to {op}: {k} is {a.dtype}{list(a.shape)}, expected "
                             f"{np.dtype(dt)}{list(shape)} (frame {h}x{w} declared in hello, {self.n} cars)")
+        for k in wp.EPISODE_FLAGS:
+            a = arr.get(k)
+            if a is not None and (a.shape != (self.n,) or a.dtype != np.bool_):
+                self.w.fail(f"malformed reply to {op}: {k} is {a.dtype}{list(a.shape)}, expected bool[{self.n}]")
         live = ~(self.crashed | self.done)
+        for k in wp.EPISODE_FLAGS:       # e.g. cut_short: the master must never count that episode as safe
+            if k in arr:
+                self.flags[k] = self.flags.get(k, np.zeros(self.n, bool)) | (live & arr[k])
         for k in ("t", "x", "y", "yaw", "lateral_offset", "heading_error", "distance"):
             if not np.isfinite(arr[k][live]).all():
                 self.w.fail(f"malformed reply to {op}: {k} has NaN or inf for a car still driving")
@@ -235,7 +250,8 @@ class ExternalWorld:
         self.w.work.append(float(work) if isinstance(work, (int, float)) else math.nan)
 
     def state(self) -> dict:
-        return {**{k: v.copy() for k, v in self.st.items()}, "crashed": self.crashed.copy(), "done": self.done.copy()}
+        return {**{k: v.copy() for k, v in self.st.items()}, "crashed": self.crashed.copy(), "done": self.done.copy(),
+                **{k: v.copy() for k, v in self.flags.items()}}
 
 
 def _key(cfg) -> str:
@@ -295,9 +311,10 @@ def external_worlds(cfg, input_size, noise_levels):
         lat, yaw = spawn_offsets(int(cfg.seed), e, float(sc.spawn_lateral_m), float(sc.spawn_yaw_rad))
         s0 = np.full(e * g, math.nan if sc.spawn_s_m is None else float(sc.spawn_s_m))
         for season in sc.seasons:
+            steps = episode_steps(sc, w.dt)
             world = ExternalWorld(w, str(season), np.tile(np.arange(e), g), s0, np.tile(lat, g), np.tile(yaw, g),
-                                  float(cfg.sim.road_width), float(cfg.sim.max_heading_rad))
-            yield WorldSpec(str(season), world, e, episode_steps(sc, w.dt), w.dt,
+                                  float(cfg.sim.road_width), float(cfg.sim.max_heading_rad), steps)
+            yield WorldSpec(str(season), world, e, steps, w.dt,
                             {"worker": w.spec, "worker_name": w.hello.get("name")})
         rtt, work = np.array(w.rtt), np.array(w.work)
         _LAST.clear()

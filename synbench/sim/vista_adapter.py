@@ -291,6 +291,22 @@ def _expand(p: Path) -> list[Path]:
     return [p]
 
 
+def trace_folders(sc) -> list[Path]:
+    """The trace folders of a sim=vista config node (``sc.traces`` expanded by :func:`_expand`), each checked to
+    be a VISTA trace (params.xml refused if it has a DTD), and sc.render_scale checked; bad input: UserError."""
+    traces = [t for p in sc.traces for t in _expand(Path(p))]
+    if not traces:
+        raise UserError("config key sim.traces is empty: give VISTA trace folders, e.g. sim.traces=[data/trace]")
+    for p in traces:
+        if not (p / "camera_front.csv").exists() and not (p / "params.xml").exists():
+            raise UserError(f"{p}: not a VISTA trace folder (no params.xml / camera_front.csv)")
+        if (p / "params.xml").is_file():
+            read_params(p / "params.xml")  # refuses a DTD before VISTA's own parser reads the file
+    if int(sc.render_scale) < 1:
+        raise UserError(f"config key sim.render_scale={sc.render_scale}: must be an integer >= 1")
+    return traces
+
+
 def vista_worlds(cfg, input_size, noise_levels, contract: dict | None = None):
     """sim=vista backend: one VistaWorld over cfg.sim.traces (their season label: sim.season).
     contract: the checkpoint's world contract (its crop and resize are applied to VISTA's frames)."""
@@ -300,16 +316,7 @@ def vista_worlds(cfg, input_size, noise_levels, contract: dict | None = None):
 
     if bool(cfg.sim.get("fast_logging", True)):
         patch_logging()
-    traces = [t for p in cfg.sim.traces for t in _expand(Path(p))]
-    if not traces:
-        raise UserError("config key sim.traces is empty: give VISTA trace folders, e.g. sim.traces=[data/trace]")
-    for p in traces:
-        if not (p / "camera_front.csv").exists() and not (p / "params.xml").exists():
-            raise UserError(f"{p}: not a VISTA trace folder (no params.xml / camera_front.csv)")
-        if (p / "params.xml").is_file():
-            read_params(p / "params.xml")  # refuses a DTD before VISTA's own parser reads the file
-    if int(cfg.sim.render_scale) < 1:
-        raise UserError(f"config key sim.render_scale={cfg.sim.render_scale}: must be an integer >= 1")
+    traces = trace_folders(cfg.sim)
     e, g = int(cfg.simulate.episodes), len(noise_levels)
     lat, yaw = spawn_offsets(int(cfg.seed), e, float(cfg.simulate.spawn_lateral_m), float(cfg.simulate.spawn_yaw_rad))
     steps = episode_steps(cfg.simulate, float(cfg.sim.dt))

@@ -11,11 +11,13 @@ the payload, the raw bytes of the arrays the header lists in ``"arrays": [[name,
 (dtypes ``u1 b1 i8 f8``, little-endian, C order, concatenated in that order). Nothing is pickled.
 
 Master -> worker ``op``: ``hello`` {protocol, config, seed, frame [H, W], dt} · ``reset`` {season} +
-arrays episode i8 (N,), spawn_s / spawn_lateral / spawn_yaw f8 (N,) (spawn_s NaN: the world's default) ·
+arrays episode i8 (N,), spawn_s / spawn_lateral / spawn_yaw f8 (N,) (spawn_s NaN: the world's default),
+spawn_steps i8 (N,) (the most steps synbench drives the car, for a world that picks start points that fit) ·
 ``step`` + arrays kappa f8 (N,) (curvature, 1/m), live b1 (N,) (cars synbench still drives) · ``close``.
 Worker -> master: ``hello`` {protocol, name, batched, shm, frame [H, W], dt, (camera, crop, resize)} ·
 ``frame`` {work_s, crash: {car: reason}, (frames_slot)} + arrays frames u1 (N, H, W, 3) and STATE_FIELDS
-f8 (N,), crashed / done b1 (N,) (after a reset and after every step) · ``bye`` · ``error`` {message}
+f8 (N,), crashed / done b1 (N,), optionally EPISODE_FLAGS b1 (N,) (after a reset and after every step) ·
+``bye`` · ``error`` {message}
 (then the worker exits). Large frame batches may travel through a shared-memory file instead of the
 pipe: ``reset`` may carry {"shm": {path, slots, shape}} (offered only to a worker whose hello says
 shm: true); the reply then has ``frames_slot`` k instead of the frames array, the frames lying in
@@ -31,7 +33,7 @@ The worker class (batched, the default)::
         def close(self) -> None
 
 ``frames`` uint8 (N, H, W, 3) RGB; ``state`` a dict of (N,) arrays with every STATE_FIELDS key, optional
-``crashed``, ``done`` (bool) and ``crash`` (list of N reasons or None). A class with ``batched = False``
+``crashed``, ``done``, EPISODE_FLAGS (bool) and ``crash`` (list of N reasons or None). A class with ``batched = False``
 drives one car per instance: ``reset(season, episode: int, spawn: dict of floats) -> (frame, state of
 scalars)``, ``step(kappa: float) -> (frame, state)``; this module makes N of them and stacks their replies.
 """
@@ -57,6 +59,10 @@ DTYPES = {"u1": np.dtype("u1"), "b1": np.dtype("?"), "i8": np.dtype("<i8"), "f8"
 #: per-car pose fields of every frame reply (closedloop.STATE_FIELDS, plus the distance driven)
 STATE_FIELDS = ("t", "x", "y", "yaw", "lateral_offset", "heading_error", "road_curvature", "distance")
 FLAGS = ("crashed", "done")
+#: optional per-car flags a frame reply may carry (synbench.sim.closedloop.EPISODE_FLAGS): ``cut_short``, the world
+#: ended the episode early without a crash (its recording ran out: never counted as a safe episode);
+#: ``crashed_vista``, a crash rule of the world's own, reported beside synbench's (sticky on the master)
+EPISODE_FLAGS = ("crashed_vista", "cut_short")
 OUT_FD: int | None = None         #: the protocol's output descriptor while serving (the real stdout; fd 1 is stderr)
 
 
@@ -216,6 +222,9 @@ def reply_arrays(frames, state, n: int) -> tuple[dict, dict]:
         arrays[k] = np.asarray(state[k], dtype="<f8").reshape(-1)
     for k in FLAGS:
         arrays[k] = np.asarray(state.get(k, np.zeros(n, bool)), dtype="?").reshape(-1)
+    for k in EPISODE_FLAGS:
+        if k in state:
+            arrays[k] = np.asarray(state[k], dtype="?").reshape(-1)
     crash = state.get("crash")
     reasons = {} if crash is None else {str(i): str(r) for i, r in enumerate(crash) if r}
     return {"crash": reasons}, arrays

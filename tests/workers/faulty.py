@@ -131,3 +131,21 @@ class Isolated(Good):
 
     def info(self):
         return {**super().info(), "name": ",".join(sorted(m for m in sys.modules if m.split(".")[0] == "synbench"))}
+
+
+class EndsEarly(Good):
+    """Reports the optional episode flags (worker_protocol.EPISODE_FLAGS): car 1's recording runs out 4 steps before
+    the spawn_steps synbench sent (done + cut_short); car 0's own crash rule (crashed_vista) fires at step 3 while it
+    drives on; a crashed_vista reported for car 1 after it ended must not count."""
+
+    def reset(self, season, episode, spawn):
+        self.end = int(spawn["steps"][1]) - 4
+        return super().reset(season, episode, spawn)
+
+    def _reply(self):
+        f, st = super()._reply()
+        car = np.arange(self.n)
+        st["done"] = (car == 1) & (self.k >= self.end)
+        st["cut_short"] = st["done"].copy()
+        st["crashed_vista"] = ((car == 0) & (self.k >= 3)) | ((car == 1) & (self.k >= self.end + 1))
+        return f, st
