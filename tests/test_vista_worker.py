@@ -99,3 +99,16 @@ def test_the_worker_refuses_a_season_or_key_it_does_not_have(rec):
     assert w.info()["frame"] == [32, 80] and w.info()["crop"] is None      # the trace's size, no crop, no resize
     with pytest.raises(UserError, match=r"season 'summer' .sim.config.season., not 'winter'.*simulate.seasons=\[summer\]"):
         w.reset("winter", np.zeros(1, np.int64), {"lateral": np.zeros(1), "yaw": np.zeros(1), "steps": np.ones(1)})
+
+
+def test_a_worker_error_reaches_the_master_as_one_line(rec):
+    """Through the wire: the worker's UserError is the master's one line, naming the worker, said once."""
+    _, traces, _, _ = rec
+    from synbench.sim.external import external_worlds
+    _, ext = _cfgs(traces[:1])
+    ext.simulate.seasons = ["winter"]
+    with pytest.raises(UserError) as e:
+        next(external_worlds(ext, (32, 80), [0.0]))
+    msg = str(e.value)
+    assert msg.startswith(f"sim.worker={WORKER} (pid ") and "\n" not in msg
+    assert msg.count("drive them once, with simulate.seasons=[summer]") == 1, msg

@@ -97,7 +97,8 @@ class Worker:
         self.kill()
         self._err.join(timeout=1.0)
         last = next((ln for ln in reversed(self.stderr) if ln.strip()), None)
-        last = None if last is None or last.strip() in what else last
+        # drop it when it repeats the error (a traceback's last line names the exception's module: a.b.UserError: ...)
+        last = None if last is None or last.strip() in what or last.split(": ", 1)[-1].strip() in what else last
         raise UserError(f"{self.name}: {what}" + (f"; its last stderr line: {last.strip()[:300]}" if last else ""))
 
     def _read(self, n: int, deadline: float, op: str) -> bytearray:
