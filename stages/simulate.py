@@ -1,10 +1,11 @@
 """simulate stage: drive a checkpoint in closed loop over seasons x noise levels (docs/science.md §5).
 
 Reads runs/<run>/checkpoint.pt (or checkpoint=...), writes runs/<run>/simulate/ for the run's own world
-(roadsim, or the replay of its recording), else runs/<run>/simulate-<sim.name>/ (vista, external: another
-world, which the report sets beside roadsim and never reads as it) with steps.parquet, episodes.parquet,
-conditions.parquet, summary.json and the figures, all at once (atomic folder); then, for the run's own
-world only, DVC's runs/<run>/conditions.json and crash.csv beside that folder (synbench.dvc_files).
+(roadsim, the replay of its recording, an in-process world of one's own), runs/<run>/simulate-<sim.name>/
+for another (vista, external: the report sets it beside roadsim and never reads it as roadsim), with
+steps.parquet, episodes.parquet, conditions.parquet, summary.json and the figures, all at once (atomic
+folder); then, for the run's own world only, DVC's runs/<run>/conditions.json and crash.csv beside that
+folder (synbench.dvc_files).
 Returns one summary row per condition (crash rate and Wilson interval, metric means).
 """
 from __future__ import annotations
@@ -24,13 +25,13 @@ from synbench.seeding import resolve_device, seed_everything
 from synbench.sim.closedloop import simulate_policy
 from synbench.sim.worlds import world_contract
 
-OWN_WORLDS = ("roadsim", "replay")   # the worlds whose results are the run's simulate/ (see the docstring)
+OTHER_WORLDS = ("vista", "external")   # worlds beside the run's own: simulate-<name>/ (see the docstring)
 SUMMARY_KEYS = ("season", "noise", "episodes", "crashes", "crash_rate", "wilson_lo", "wilson_hi",
                 "lipschitz_mean", "lipschitz_warm_mean", "similarity_mean", "activity_corr_mean")
 
 
 def run(cfg: DictConfig) -> dict:
-    own = str(cfg.sim.name) in OWN_WORLDS
+    own = str(cfg.sim.name) not in OTHER_WORLDS
     out = run_dir(cfg) / ("simulate" if own else f"simulate-{cfg.sim.name}")
     refuse_overwrite(out, bool(cfg.overwrite))
     if str(cfg.sim.name) == "vista":
