@@ -278,7 +278,9 @@ saliency:
   plot_frames: 3
 report:
   alpha: 0.05
-  crash_test: barnard
+  crash_test: bootstrap
+  converge_tol: 0.02
+  outlier_factor: 1.5
   n_boot: 2000
   boot_seed: 0
   noisy_level: 0.1

@@ -20,11 +20,10 @@ import synbench
 from synbench import console
 from synbench.errors import UserError
 from synbench.io import atomic_path, git_revision, refuse_overwrite, write_parquet
-from synbench.metrics.stats import CRASH_TESTS
 from synbench.networks import label, network_id, networks_of
 from synbench.report import figures as figs
 from synbench.report import tables as T
-from synbench.report.claims import describe_test, evaluate_claims
+from synbench.report.claims import CRASH_MODES, MIN_SEEDS, WITHIN, describe_test, evaluate_claims
 from synbench.report.collect import built_counts, load_experiment, load_references
 from synbench.report.html import to_html, to_markdown
 
@@ -33,14 +32,19 @@ ARTIFACTS = ("counts", "history", "evaluate", "episodes", "ssim")
 
 def _settings(cfg: DictConfig) -> dict:
     rc = cfg.report
-    if str(rc.crash_test) not in CRASH_TESTS:
-        raise UserError(f"config key report.crash_test={rc.crash_test!r}; valid: {', '.join(CRASH_TESTS)}")
+    if str(rc.crash_test) not in CRASH_MODES:
+        raise UserError(f"config key report.crash_test={rc.crash_test!r}; valid: {', '.join(CRASH_MODES)}")
     if not 0 < float(rc.alpha) < 1:
         raise UserError(f"config key report.alpha={rc.alpha}: must lie in (0, 1)")
     if int(rc.n_boot) < 100:
         raise UserError(f"config key report.n_boot={rc.n_boot}: need at least 100 replicates")
+    tol, factor = float(rc.get("converge_tol", 0.02)), float(rc.get("outlier_factor", 1.5))
+    if not tol >= 0:
+        raise UserError(f"config key report.converge_tol={tol}: must be >= 0 (a relative improvement)")
+    if not factor >= 1:
+        raise UserError(f"config key report.outlier_factor={factor}: must be >= 1 (times the network's median)")
     return {"alpha": float(rc.alpha), "crash_test": str(rc.crash_test), "n_boot": int(rc.n_boot),
-            "seed": int(rc.boot_seed), "noisy": float(rc.noisy_level)}
+            "seed": int(rc.boot_seed), "noisy": float(rc.noisy_level), "converge_tol": tol, "outlier_factor": factor}
 
 
 def _ssim_levels(data) -> list[float]:
@@ -86,6 +90,7 @@ def run(cfg: DictConfig) -> dict:
 
     t1 = T.table1(data, built)
     t2 = T.table2(data)
+    tc = T.table_convergence(data, st["converge_tol"], st["outlier_factor"])
     refs = load_references(cfg)            # reference drivers: extra rows of Tables III and IV, no claims
     t3 = T.table3({**data, **refs}, seasons, levels)
     t4l, t4s = T.table4({**data, **refs}, seasons, st["noisy"], st["n_boot"], st["seed"])
@@ -94,7 +99,7 @@ def run(cfg: DictConfig) -> dict:
     t6abs = T.table_ssim_abs(data, _ssim_levels(data), st["n_boot"], st["seed"])
     tx = T.table_cross_sim(data)
     tests, claims = evaluate_claims(data, st["alpha"], st["crash_test"], st["n_boot"], st["seed"])
-    tables = {"table1": t1[0], "table2": t2[0], "table3": t3[0], "table4_lipschitz": t4l[0],
+    tables = {"table1": t1[0], "table2": t2[0], "convergence": tc[0], "table3": t3[0], "table4_lipschitz": t4l[0],
               "table4_similarity": t4s[0], "table5": t5[0], "ssim": t6[0], "ssim_abs": t6abs[0],
               "cross_sim": tx[0], "claim_tests": tests, "claims": claims}
     for name, df in tables.items():
@@ -115,7 +120,7 @@ def run(cfg: DictConfig) -> dict:
         shown += [(p, f"{p.stem} (from another stage)") for p in sorted(fig_dir.glob("*.png")) if p.name not in mine]
 
     blocks = _document(cfg, st, data, seasons, levels, t1, t2, t3, t4l, t4s, t5, t6, t6abs, tests, claims, shown,
-                       res, tx)
+                       res, tx, tc)
     shot = None
     if bool(cfg.report.html):
         with atomic_path(res / "report.html") as tmp:
@@ -157,8 +162,36 @@ def _screenshot(cfg: DictConfig, page: Path, png: Path) -> Path | None:
         return None
 
 
+def _crash_rule(st: dict) -> str:
+    """The rule line's clause on crash tests, for ``report.crash_test``."""
+    if st["crash_test"] == "bootstrap":
+        return (f"Crash likelihood is tested like every other closed-loop metric, with the trained instance as the "
+                f"unit of evidence: the two-level bootstrap (seeds, then episodes) of the 0/1 crash indicator gives "
+                f"the {1 - st['alpha']:.0%} interval of the difference; {WITHIN.capitalize()}'s exact p on the "
+                f"episodes pooled over seeds, which counts one instance's episodes as independent evidence, is "
+                f"shown in the note as the within-instance figure and decides only where a side has fewer than "
+                f"{MIN_SEEDS} seeds (the row says so). ")
+    return (f"Crash likelihood is tested by {st['crash_test'].capitalize()}'s one-sided exact test on the episodes "
+            f"pooled over seeds (report.crash_test={st['crash_test']}): supports when p < {st['alpha']:g}, "
+            "contradicts when the opposite test's p is; it counts one trained instance's episodes as independent "
+            "evidence about the network type. ")
+
+
+def _flag_block(st: dict, tc) -> tuple:
+    """The line above the claims table naming the flagged trained instances (table_convergence)."""
+    if tc is None or not len(tc[0]) or tc[0]["epochs"].max() == 0:
+        return ("p", "Training convergence: no run has a history.parquet, so no instance could be checked.")
+    lines = T.flagged_instances(tc[0])
+    if not lines:
+        return ("p", f"Training convergence: no trained instance is flagged (still falling by more than "
+                     f"{st['converge_tol']:.0%} at its last epoch, or best val MSE above {st['outlier_factor']:g}× "
+                     "its network's median); see the convergence table.")
+    return ("p", "Training convergence — flagged trained instances (read the verdicts on their networks with them "
+                 "in mind): " + "; ".join(lines) + ". See the convergence table.")
+
+
 def _document(cfg, st, data, seasons, levels, t1, t2, t3, t4l, t4s, t5, t6, t6abs, tests, claims, shown,
-              res, tx=None) -> list:
+              res, tx=None, tc=None) -> list:
     alpha = st["alpha"]
     seeds = sorted({r.seed for rs in data.values() for r in rs})
     noise_note = ("the level is the standard deviation of Gaussian noise on [0, 1] pixels (lineage code)"
@@ -175,12 +208,14 @@ def _document(cfg, st, data, seasons, levels, t1, t2, t3, t4l, t4s, t5, t6, t6ab
               "paper's (VISTA on real recordings), so absolute values differ; the claims section tests the "
               "paper's orderings on our data."),
         ("h", 2, "Claims"),
-        ("p", f"Rule: a test supports a claim when its one-sided exact p-value (crashes) is below {alpha:g} or its "
-              f"{1 - alpha:.0%} interval of the difference excludes 0 on the claimed side; it contradicts when the "
-              "same holds in the opposite direction; otherwise we cannot tell. A claim is supported when some test "
-              "supports it and none contradicts (mixed: both). No correction for multiple comparisons."
+        ("p", f"Rule: a test supports a claim when its {1 - alpha:.0%} interval of the difference A − B excludes 0 on "
+              "the claimed side (closed-loop metrics: two-level bootstrap over seeds, then episodes or frames; "
+              "open-loop MSE: Welch t over seeds); it contradicts when it excludes 0 on the other side; otherwise we "
+              "cannot tell. " + _crash_rule(st) + "A claim is supported when some test supports it and none "
+              "contradicts (mixed: both). No correction for multiple comparisons."
               + (" With one seed per network the tests compare trained instances: seed-to-seed variation is not "
                  "captured and open-loop claims cannot be tested." if len(seeds) < 2 else "")),
+        _flag_block(st, tc),
         ("table", claims[["claim", "text", "where", "verdict", "supports", "contradicts", "cannot_tell"]].astype(str), ""),
     ]
     rows = []
@@ -191,7 +226,8 @@ def _document(cfg, st, data, seasons, levels, t1, t2, t3, t4l, t4s, t5, t6, t6ab
                      "p": T.DASH if pd.isna(r["p"]) else f"{r['p']:.3g}", "n A/B": f"{r['n_a']}/{r['n_b']}",
                      "test": r["test"], "verdict": r["verdict"], "note": r["note"]})
     b.append(("table", pd.DataFrame(rows), "Each test of each claim. Crash differences are in likelihood; "
-              "p for bootstrap rows is the bootstrap share of replicates on the wrong side."))
+              "p for bootstrap rows is the bootstrap share of replicates on the wrong side; a crash row's note gives "
+              "how its crashes spread over seeds and the one-sided exact p on the episodes pooled over seeds."))
     b += [
         ("h", 2, "Table I — network sizes"),
         ("table", t1[1], "Neurons, synapses and trainable cell parameters counted from the wiring (input and output "
@@ -203,6 +239,14 @@ def _document(cfg, st, data, seasons, levels, t1, t2, t3, t4l, t4s, t5, t6, t6ab
                          "sit beside its own (commented-out) formula, which divides by the |V| frames once more. Slope: least-squares slope of predicted on "
                          "true curvature over the held-out frames (1: the output follows the road's curvature over "
                          "its whole range)."),
+        ("h", 2, "Training convergence — one row per trained instance"),
+        ("table", tc[1] if tc is not None else pd.DataFrame(), "From each run's history.parquet: epochs trained, the "
+                  "best epoch (its weights are the checkpoint every other stage uses) and its validation MSE (scaled "
+                  "labels), the last epoch's relative improvement over the best of the epochs before it, and that best "
+                  "val MSE over the median of the network's seeds. Flags: still falling = the best epoch is the last "
+                  f"and improved on the best before it by more than {st['converge_tol']:.0%} (report.converge_tol); "
+                  f"outlier = best val MSE above {st['outlier_factor']:g}× the network's median "
+                  "(report.outlier_factor)."),
         ("h", 2, "Table III — crash likelihood in closed loop"),
         ("table", t3[1], "Crashed episodes / episodes pooled over seeds [95 % Wilson interval]; S summer, W winter, "
                          "column = noise level. The paper: 125 episodes per cell. The reference drivers drive the "

@@ -75,6 +75,9 @@ def _report(root: Path, *extra: str) -> dict:
 
 def test_report_tables_and_claims(root):
     make_runs(root)
+    write_parquet(pd.DataFrame({"epoch": [0, 1, 2], "train_loss": [9.0, 8.0, 8.0], "val_loss": [9.0, 8.0, 8.0],
+                                "val_wmse": [9.0, 8.0, 8.0], "lr": [1e-3] * 3, "seconds": [1.0] * 3}),
+                  root / "runs" / "ltc-ncp19-s1" / "history.parquet")
     out = _report(root, "report.n_boot=400")
     res = root / "results"
     md = (res / "report.md").read_text()
@@ -112,12 +115,19 @@ def test_report_tables_and_claims(root):
         return r.iloc[0]
 
     assert verdict("crash-noise", "crash", "ctrnn-ncp64", "ctrnn-fully64").verdict == "supports"
-    # 0/160 vs 4/160 at noise 0.2 (both seasons, 2 seeds): Barnard on the pooled table (test_stats checks it)
+    # 0/160 vs 4/160 at noise 0.2 (both seasons, 2 seeds of 0/80 vs 2/80 each): the verdict comes from the
+    # bootstrap over seeds, then episodes; Barnard on the pooled table is the within-instance figure beside it
     from synbench.metrics.stats import barnard_exact
     r = verdict("crash-noise", "crash", "ltc-ncp19", "ltc-fully19")
     ref = barnard_exact(0, 160, 4, 160, "less")
-    assert (r.n_a, r.n_b) == (160, 160) and r.p == pytest.approx(ref, rel=1e-4)
-    assert r.verdict == ("supports" if ref < 0.05 else "cannot tell")
+    assert (r.n_a, r.n_b) == (160, 160) and r.p_pooled == pytest.approx(ref, rel=1e-4)
+    assert r.test.startswith("bootstrap (seeds, then episodes)") and "(Barnard on pooled episodes)" in r.note
+    assert "seeds with crashes 0/2 vs 2/2" in r.note and (r.seeds_a, r.crash_seeds_b) == (2, 2)
+    # both fully-19 seeds crash at 1/40: a replicate has A - B >= 0 only when none of its 160 resampled
+    # fully-19 episodes crashed, P = (39/40)^160; the bootstrap p is that share (+1)/(n_boot + 1), n_boot = 400
+    exact = (39 / 40) ** 160
+    assert r.p == pytest.approx(exact, abs=4 * math.sqrt(exact * (1 - exact) / 400) + 1 / 401)
+    assert r.verdict == ("supports" if r.hi < 0 else "cannot tell") and r.lo <= r.estimate <= r.hi
     r = verdict("crash-order", "crash", "ltc-ncp19", "ctrnn-fully64")   # 0/320 vs 24/320 at noise <= 0.1
     assert r.verdict == "supports" and r.estimate == pytest.approx(-24 / 320)
     assert verdict("ncp-ltc", "lipschitz", "ltc-ncp19", "ltc-fully19").verdict == "contradicts"
@@ -135,6 +145,18 @@ def test_report_tables_and_claims(root):
     assert claims.loc["ssim", "verdict"] == "supported"
     assert out["claims"]["ssim"] == "supported" and out["runs"] == 10
     assert (res / "figures" / "training.png").exists() and (res / "figures" / "crashes.png").exists()
+
+    # training convergence: every fake history falls 2.5 -> 2.0 (20 %) at its last epoch, except LTC NCP-19
+    # seed 1's, flat and 4x worse (median of its network's two seeds (2 + 8) / 2 = 5: 8 / 5 = 1.6 > 1.5)
+    conv = read_parquet(res / "tables" / "convergence.parquet").set_index(["network", "seed"])
+    assert len(conv) == 10 and conv.loc[("ltc-ncp19", 1), "outlier"] and not conv.loc[("ltc-ncp19", 1), "still_falling"]
+    assert conv.loc[("ltc-ncp19", 1), "ratio_to_median"] == pytest.approx(1.6)
+    others = conv.drop(("ltc-ncp19", 1))
+    assert others["still_falling"].all() and not others["outlier"].any()
+    assert others["last_gain"].to_numpy() == pytest.approx(0.2)
+    claims_part = md[md.index("## Claims"):md.index("| claim |")]    # above the claims table
+    assert "LTC NCP-19 seed 1: outlier (best val MSE 8" in claims_part and "LTC fully-19 seed 0: still falling" in claims_part
+    assert "## Training convergence" in md
 
 
 def test_paper_numbers_never_in_measured_columns(root):
@@ -165,7 +187,8 @@ def test_report_refuses_overwrite_and_cli_errors(root):
     r = run_cli("report", "experiment=smoke", f"root={root}")
     assert r.returncode == 2 and "overwrite" in r.stderr
     r = run_cli("report", "experiment=smoke", f"root={root}", "--overwrite", "report.crash_test=chi2")
-    assert r.returncode == 2 and "report.crash_test" in r.stderr and "barnard" in r.stderr
+    assert r.returncode == 2 and "report.crash_test" in r.stderr
+    assert "valid: bootstrap, barnard, fisher" in r.stderr
     assert len(r.stderr.strip().splitlines()) == 1
 
 

@@ -7,8 +7,9 @@ import numpy as np
 import pytest
 from scipy import stats as sps
 
-from synbench.metrics.stats import (barnard_exact, bootstrap_diff, bootstrap_mean_ci, fisher_exact,
-                                    mean_std, t_interval, welch_interval, wilson_interval)
+from synbench.metrics.stats import (barnard_exact, bootstrap_diff, bootstrap_mean_ci, crash_bootstrap,
+                                    crash_indicators, fisher_exact, mean_std, t_interval, welch_interval,
+                                    wilson_interval)
 
 TABLES = [(0, 125, 0, 125), (0, 125, 9, 125), (14, 125, 25, 125), (1, 10, 7, 10), (3, 7, 1, 12),
           (5, 5, 0, 5), (0, 20, 1, 20), (85, 125, 25, 125), (2, 250, 11, 250)]
@@ -155,3 +156,67 @@ def test_hierarchical_bootstrap_widens_with_seed_spread():
 def test_bootstrap_empty_side_is_nan():
     r = bootstrap_diff([], [1.0, 2.0])
     assert math.isnan(r["diff"]) and r["n_a"] == 0
+
+
+# ------------------------------------------------------------------------------ two-level bootstrap, enumerated
+def _two_level_law(groups: list[list[int]]) -> dict:
+    """Exact law {pooled mean: probability} of one two-level bootstrap replicate, by enumeration: draw
+    len(groups) runs with replacement, then each drawn run's episodes with replacement (its own size)."""
+    from fractions import Fraction
+    from itertools import product
+    law: dict = {}
+    n = len(groups)
+    for pick in product(range(n), repeat=n):
+        slots = [list(product(groups[i], repeat=len(groups[i]))) for i in pick]
+        w = Fraction(1, n ** n)
+        for draw in product(*slots):
+            vals = [v for d in draw for v in d]
+            m = Fraction(sum(vals), len(vals))
+            law[m] = law.get(m, 0) + w / math.prod(len(s) for s in slots)
+    return law
+
+
+def _quantile(law: dict, q: float):
+    acc = 0
+    for x in sorted(law):
+        acc += law[x]
+        if acc >= q:
+            return float(x)
+    return float(max(law))
+
+
+def test_crash_bootstrap_matches_the_enumerated_two_level_law():
+    """A: seeds with 1/2 and 0/3 crashes; B: 1/1 and 1/2. The law of A* - B* is enumerated exactly
+    (16 seed draws, <= 729 episode draws each); the bootstrap's one-sided p (share of replicates on
+    the wrong side, +1 over n_boot + 1) and percentile interval must match it to Monte-Carlo error."""
+    a, b = [[1, 0], [0, 0, 0]], [[1], [1, 0]]
+    la, lb = _two_level_law(a), _two_level_law(b)
+    assert sum(la.values()) == 1 and sum(lb.values()) == 1
+    diff: dict = {}
+    for x, px in la.items():
+        for y, py in lb.items():
+            diff[x - y] = diff.get(x - y, 0) + px * py
+    p_ge0 = float(sum(p for d, p in diff.items() if d >= 0))
+    p_le0 = float(sum(p for d, p in diff.items() if d <= 0))
+    n = 20000
+    r = crash_bootstrap([(1, 2), (0, 3)], [(1, 1), (1, 2)], n_boot=n, conf=0.95, seed=3)
+    tol = lambda p: 4.5 * math.sqrt(p * (1 - p) / n) + 1 / n  # noqa: E731
+    assert r["p_less"] == pytest.approx(p_ge0, abs=tol(p_ge0)) and r["p_greater"] == pytest.approx(p_le0, abs=tol(p_le0))
+    assert r["diff"] == pytest.approx(1 / 5 - 2 / 3)             # pooled: 1/5 vs 2/3
+    d = 0.006                                                     # > 5 Monte-Carlo standard errors of the CDF
+    assert _quantile(diff, 0.025 - d) <= r["lo"] <= _quantile(diff, 0.025 + d)
+    assert _quantile(diff, 0.975 - d) <= r["hi"] <= _quantile(diff, 0.975 + d)
+    assert (r["seeds_a"], r["seeds_b"], r["crash_seeds_a"], r["crash_seeds_b"]) == (2, 2, 1, 2)
+    # per-run counts are the 0/1 arrays the other metrics' bootstrap resamples: the same replicates
+    same = bootstrap_diff([crash_indicators(1, 2), crash_indicators(0, 3)],
+                          [crash_indicators(1, 1), crash_indicators(1, 2)], n_boot=n, seed=3)
+    assert {k: r[k] for k in same} == same
+
+
+def test_crash_indicators_and_empty_runs():
+    assert crash_indicators(2, 4).tolist() == [1.0, 1.0, 0.0, 0.0] and crash_indicators(0, 0).size == 0
+    with pytest.raises(ValueError):
+        crash_indicators(3, 2)
+    r = crash_bootstrap([(0, 0), (1, 4), (0, 4)], [(0, 4), (0, 4)], n_boot=200)   # a run without episodes drops out
+    assert (r["seeds_a"], r["n_a"], r["crash_seeds_a"]) == (2, 8, 1)
+    assert math.isnan(crash_bootstrap([], [(1, 4)], n_boot=200)["diff"])

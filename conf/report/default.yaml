@@ -1,6 +1,11 @@
 # Report stage: Tables I-V beside the paper's, figures and claims -> results/report.md, report.html
 alpha: 0.05            # significance level of the claim tests (intervals are two-sided at 1 - alpha)
-crash_test: barnard    # exact test on crash counts: barnard (unconditional, more power) | fisher
+crash_test: bootstrap  # what decides a crash test's verdict, one of:
+#   bootstrap: two-level bootstrap (seeds, then episodes) of the crash indicator, as the other metrics; < 2 seeds on a side: falls back to barnard, said in the row
+#   barnard:   Barnard's unconditional exact test on episodes pooled over seeds (counts one instance's episodes as independent evidence)
+#   fisher:    Fisher's exact test on episodes pooled over seeds (conditional on the total crashes; less power than barnard)
+converge_tol: 0.02     # training table: "still falling" when the best epoch is the last and beat the best before it by more than this (relative)
+outlier_factor: 1.5    # training table: "outlier" when a seed's best val MSE is above this times its network's median
 n_boot: 2000           # bootstrap replicates for intervals of means and of differences
 boot_seed: 0           # seed of the bootstrap resampling (same runs -> same intervals)
 noisy_level: 0.1       # noise level of Table IV's "under noise" and similarity columns (the paper's 0.1)

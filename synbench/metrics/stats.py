@@ -224,3 +224,34 @@ def bootstrap_diff(a, b, n_boot: int = 2000, conf: float = 0.95, seed: int = 0) 
             "p_less": float((np.sum(reps >= 0) + 1) / (n_boot + 1)),
             "p_greater": float((np.sum(reps <= 0) + 1) / (n_boot + 1)),
             "n_a": int(sum(g.size for g in ga)), "n_b": int(sum(g.size for g in gb))}
+
+
+# ------------------------------------------------------------------------------ crashes over seeds
+def crash_indicators(k: int, n: int) -> np.ndarray:
+    """(n,) float array of one trained instance's crash indicator per episode, k ones then zeros.
+
+    The order does not matter to the bootstrap: resampling a 0/1 array depends only on k and n, so
+    per-run counts (conditions.parquet) and per-episode flags (episodes.parquet) give the same test.
+    """
+    if not 0 <= k <= n:
+        raise ValueError(f"need 0 <= k <= n, got {k}/{n}")
+    return (np.arange(n) < k).astype(float)
+
+
+def crash_bootstrap(a: Sequence[tuple[int, int]], b: Sequence[tuple[int, int]], n_boot: int = 2000,
+                    conf: float = 0.95, seed: int = 0) -> dict:
+    """Two-level bootstrap (seeds, then episodes) of crash likelihood(A) - crash likelihood(B).
+
+    ``a``, ``b``: one (crashed episodes, episodes) pair per trained instance (seed); runs with no
+    episodes are left out. The unit resampled first is the trained instance, so crashes piled up in
+    one seed weigh as one instance, not as many independent episodes. Returns bootstrap_diff's dict
+    (diff in likelihood, percentile interval at ``conf``, bootstrap one-sided p_less / p_greater)
+    plus "seeds_a", "seeds_b" (instances with episodes) and "crash_seeds_a", "crash_seeds_b"
+    (instances with at least one crash).
+    """
+    ga = [crash_indicators(int(k), int(n)) for k, n in a if n > 0]
+    gb = [crash_indicators(int(k), int(n)) for k, n in b if n > 0]
+    out = bootstrap_diff(ga, gb, n_boot=n_boot, conf=conf, seed=seed)
+    out.update(seeds_a=len(ga), seeds_b=len(gb), crash_seeds_a=sum(int(g.sum() > 0) for g in ga),
+               crash_seeds_b=sum(int(g.sum() > 0) for g in gb))
+    return out

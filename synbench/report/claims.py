@@ -3,9 +3,16 @@
 A test compares network A with network B on one metric in the direction the paper claims
 ("less": A's value is lower, e.g. fewer crashes, smoother; "greater": higher). Verdicts:
 
-- crash counts (pooled over seeds and the listed conditions): one-sided exact test (Barnard by
-  default, ``report.crash_test``) in the claimed direction -> "supports" if p < alpha; the same
-  test in the opposite direction -> "contradicts" if p < alpha; else "cannot tell".
+- crash likelihood (``report.crash_test``, CRASH_MODES): by default ("bootstrap") the unit of
+  evidence is the trained instance, as for the other closed-loop metrics: the two-level bootstrap
+  interval (seeds, then episodes) of the 0/1 crash indicator's mean(A) - mean(B) at 1 - alpha
+  decides, the same rule as below; Barnard's exact p on the episodes pooled over seeds is shown in
+  the note as the within-instance figure (it treats one instance's episodes as independent evidence
+  about the network type, which they are not). With < 2 seeds on a side the bootstrap cannot see
+  seed-to-seed variation: the row falls back to the pooled exact test and says so. "barnard" /
+  "fisher": the one-sided pooled exact test decides ("supports" if p < alpha in the claimed
+  direction, "contradicts" if p < alpha in the opposite one). Every crash row's note says how the
+  crashes spread over seeds.
 - episode / frame metrics: two-level bootstrap interval (seeds, then episodes) of mean(A) - mean(B)
   at 1 - alpha: "supports" if it excludes 0 on the claimed side, "contradicts" on the other side.
 - open-loop MSE (one value per seed): Welch t interval over seeds; needs >= 2 seeds per network.
@@ -22,10 +29,20 @@ from dataclasses import dataclass
 import numpy as np
 import pandas as pd
 
-from synbench.metrics.stats import CRASH_TESTS, bootstrap_diff, welch_interval
+from synbench.metrics.stats import CRASH_TESTS, bootstrap_diff, crash_bootstrap, welch_interval
 from synbench.networks import label
 from synbench.report.collect import RunData
-from synbench.report.tables import crash_counts, run_values, seed_values
+from synbench.report.tables import crash_seed_counts, run_values, seed_values
+
+#: report.crash_test -> what decides a crash test's verdict (conf/report/default.yaml lists the same)
+CRASH_MODES = {
+    "bootstrap": "two-level bootstrap (seeds, then episodes) of the crash indicator, as the other metrics; "
+                 "needs >= 2 seeds per side, else the row falls back to barnard and says so",
+    "barnard": "Barnard's exact test on episodes pooled over seeds (episodes as independent evidence)",
+    "fisher": "Fisher's exact test on episodes pooled over seeds (conditional on the total crashes)",
+}
+WITHIN = "barnard"  # the pooled-episode test shown beside the bootstrap (and its fallback)
+MIN_SEEDS = 2       # seeds per side a seed-level crash test needs
 
 #: metric -> (data source, what it is)
 METRICS = {
@@ -111,26 +128,16 @@ def run_test(t: Test, data: dict[str, list[RunData]], alpha: float, crash_test: 
     row = {"metric": t.metric, "a": t.a, "b": t.b, "direction": t.direction,
            "noise": "all" if t.noise is None else ",".join(f"{v:g}" for v in t.noise),
            "season": t.season or "both", "estimate": math.nan, "lo": math.nan, "hi": math.nan,
-           "p": math.nan, "n_a": 0, "n_b": 0, "test": "", "verdict": "cannot tell", "note": ""}
+           "p": math.nan, "n_a": 0, "n_b": 0, "test": "", "verdict": "cannot tell", "note": "",
+           # crash rows only: the pooled-episode exact p (claimed side, opposite) and seeds (with crashes)
+           "p_pooled": math.nan, "p_pooled_opposite": math.nan, "seeds_a": math.nan, "seeds_b": math.nan,
+           "crash_seeds_a": math.nan, "crash_seeds_b": math.nan}
     ra, rb = data.get(t.a), data.get(t.b)
     if ra is None or rb is None:
         row["note"] = f"{t.a if ra is None else t.b} is not in this experiment"
         return row
     if t.metric == "crash":
-        ka, na = crash_counts(ra, t.season, _levels(t.noise))
-        kb, nb = crash_counts(rb, t.season, _levels(t.noise))
-        row.update(n_a=na, n_b=nb, test=f"{crash_test} exact, one-sided")
-        if na == 0 or nb == 0:
-            row["note"] = "no episodes"
-            return row
-        fn = CRASH_TESTS[crash_test]
-        opposite = "greater" if t.direction == "less" else "less"
-        p, q = fn(ka, na, kb, nb, t.direction), fn(ka, na, kb, nb, opposite)
-        row.update(estimate=ka / na - kb / nb, p=p, note=f"{ka}/{na} vs {kb}/{nb} crashed")
-        row["verdict"] = "supports" if p < alpha else "contradicts" if q < alpha else "cannot tell"
-        if ka == 0 and kb == 0:
-            row["note"] += " (no crashes on either side: no power)"
-        return row
+        return _crash_row(row, t, ra, rb, alpha, crash_test, n_boot, seed)
     if t.metric in ("mse", "wmse"):
         va, vb = seed_values(ra, t.metric), seed_values(rb, t.metric)
         row.update(n_a=int(va.size), n_b=int(vb.size), test=f"Welch t interval over seeds, {1 - alpha:.0%}")
@@ -155,11 +162,65 @@ def run_test(t: Test, data: dict[str, list[RunData]], alpha: float, crash_test: 
         if t.metric == "activity_corr" and np.isfinite(r["diff"]):
             ma, mb = np.concatenate(ga).mean(), np.concatenate(gb).mean()
             row["note"] = f"ratio {ma / mb:.2f}" if mb > 0 else ""
-    row.update(lo=lo, hi=hi)
+    row.update(lo=lo, hi=hi, verdict=_interval_verdict(lo, hi, t.direction))
+    return row
+
+
+def _interval_verdict(lo: float, hi: float, direction: str) -> str:
+    """'supports' when [lo, hi] excludes 0 on the claimed side of A - B, 'contradicts' on the other."""
     below, above = hi < 0, lo > 0
-    want_below = t.direction == "less"
-    row["verdict"] = ("supports" if (below if want_below else above) else
-                      "contradicts" if (above if want_below else below) else "cannot tell")
+    want_below = direction == "less"
+    return ("supports" if (below if want_below else above) else
+            "contradicts" if (above if want_below else below) else "cannot tell")
+
+
+def _spread(name: str, c: list[tuple[int, int, int]]) -> str:
+    """'' or a clause when every crash of one side (with >= 2 seeds) sits in a single seed."""
+    hit = [s for s, k, _ in c if k > 0]
+    if len(c) >= MIN_SEEDS and len(hit) == 1:
+        return f"all of {label(name)}'s crashes in seed {hit[0]}"
+    return ""
+
+
+def _crash_row(row: dict, t: Test, ra: list[RunData], rb: list[RunData], alpha: float, mode: str,
+               n_boot: int, seed: int) -> dict:
+    """The crash-likelihood row under ``report.crash_test`` = ``mode`` (CRASH_MODES)."""
+    if mode not in CRASH_MODES:
+        raise ValueError(f"crash_test must be one of {tuple(CRASH_MODES)}, got {mode!r}")
+    ca = crash_seed_counts(ra, t.season, _levels(t.noise))
+    cb = crash_seed_counts(rb, t.season, _levels(t.noise))
+    ka, na = sum(k for _, k, _ in ca), sum(n for _, _, n in ca)
+    kb, nb = sum(k for _, k, _ in cb), sum(n for _, _, n in cb)
+    sa, sb = sum(k > 0 for _, k, _ in ca), sum(k > 0 for _, k, _ in cb)
+    row.update(n_a=na, n_b=nb, seeds_a=len(ca), seeds_b=len(cb), crash_seeds_a=sa, crash_seeds_b=sb)
+    exact = WITHIN if mode == "bootstrap" else mode
+    seed_level = mode == "bootstrap" and len(ca) >= MIN_SEEDS and len(cb) >= MIN_SEEDS
+    pooled = f"{exact} exact on episodes pooled over seeds, one-sided"
+    row["test"] = f"bootstrap (seeds, then episodes) {1 - alpha:.0%} interval" if seed_level else pooled
+    if na == 0 or nb == 0:
+        row["note"] = "no episodes"
+        return row
+    fn = CRASH_TESTS[exact]
+    opposite = "greater" if t.direction == "less" else "less"
+    p, q = fn(ka, na, kb, nb, t.direction), fn(ka, na, kb, nb, opposite)
+    row.update(estimate=ka / na - kb / nb, p_pooled=p, p_pooled_opposite=q)
+    notes = [f"{ka}/{na} vs {kb}/{nb} crashed; seeds with crashes {sa}/{len(ca)} vs {sb}/{len(cb)}"]
+    notes += [x for x in (_spread(t.a, ca), _spread(t.b, cb)) if x]
+    if seed_level:
+        r = crash_bootstrap([(k, n) for _, k, n in ca], [(k, n) for _, k, n in cb], n_boot, 1 - alpha, seed)
+        row.update(lo=r["lo"], hi=r["hi"], p=r["p_less"] if t.direction == "less" else r["p_greater"],
+                   verdict=_interval_verdict(r["lo"], r["hi"], t.direction))
+        notes.append(f"within-instance figure ({exact.capitalize()} on pooled episodes): p = {p:.3g} claimed side, "
+                     f"{q:.3g} opposite")
+    else:
+        row.update(p=p, verdict="supports" if p < alpha else "contradicts" if q < alpha else "cannot tell")
+        if mode == "bootstrap":
+            row["test"] += f" (fallback: < {MIN_SEEDS} seeds on a side)"
+            notes.append(f"a seed-level test needs >= {MIN_SEEDS} seeds per side, here {len(ca)} vs {len(cb)}: "
+                         "the verdict is about these trained instances, not the network types")
+    if ka == 0 and kb == 0:
+        notes.append("no crashes on either side: no power")
+    row["note"] = "; ".join(notes)
     return row
 
 
@@ -168,7 +229,7 @@ def claim_verdict(verdicts: list[str]) -> str:
     return "mixed" if s and c else "supported" if s else "contradicted" if c else "cannot tell"
 
 
-def evaluate_claims(data: dict[str, list[RunData]], alpha: float = 0.05, crash_test: str = "barnard",
+def evaluate_claims(data: dict[str, list[RunData]], alpha: float = 0.05, crash_test: str = "bootstrap",
                     n_boot: int = 2000, seed: int = 0) -> tuple[pd.DataFrame, pd.DataFrame]:
     """(per-test rows, per-claim summary) for every claim in CLAIMS."""
     tests, claims = [], []

@@ -88,21 +88,29 @@ def pooled_stats(groups: list[np.ndarray], n_boot: int, seed: int) -> dict:
     return {"mean": m, "std": mean_std(allv)[1], "lo": lo, "hi": hi, "n": int(allv.size), "seeds": len(groups)}
 
 
-def crash_counts(runs: list[RunData], season: str | None, noise) -> tuple[int, int]:
-    """(crashed episodes, episodes) pooled over seeds; from episodes.parquet, else conditions.parquet."""
-    k = n = 0
+def crash_seed_counts(runs: list[RunData], season: str | None, noise) -> list[tuple[int, int, int]]:
+    """(seed, crashed episodes, episodes) per run with episodes in the condition; from episodes.parquet,
+    else conditions.parquet. Runs with no episodes there are left out."""
+    out = []
     for r in runs:
+        k = n = 0
         if r.episodes is not None and "crashed" in r.episodes.columns:
             v = run_values([r], "crashed", season, noise)
             if v:
-                k += int(np.sum(v[0] > 0.5))
-                n += int(v[0].size)
+                k, n = int(np.sum(v[0] > 0.5)), int(v[0].size)
         elif r.conditions is not None:
             c = r.conditions
             m = _rows(c, season, noise)
-            k += int(c.loc[m, "crashes"].sum())
-            n += int(c.loc[m, "episodes"].sum())
-    return k, n
+            k, n = int(c.loc[m, "crashes"].sum()), int(c.loc[m, "episodes"].sum())
+        if n:
+            out.append((int(r.seed), k, n))
+    return out
+
+
+def crash_counts(runs: list[RunData], season: str | None, noise) -> tuple[int, int]:
+    """(crashed episodes, episodes) pooled over seeds; from episodes.parquet, else conditions.parquet."""
+    c = crash_seed_counts(runs, season, noise)
+    return sum(k for _, k, _ in c), sum(n for _, _, n in c)
 
 
 def conditions_of(data: dict[str, list[RunData]]) -> tuple[list[str], list[float]]:
@@ -200,6 +208,84 @@ def table2(data: dict[str, list[RunData]]) -> tuple[pd.DataFrame, pd.DataFrame]:
                 paper_cell(paper.TABLE2[n][pk]) if n in paper.TABLE2 else DASH for n in num["network"]]
     disp["slope"] = [cell(r["slope_mean"], r["slope_std"], digits=3) for _, r in num.iterrows()]
     return num, disp
+
+
+# ------------------------------------------------------------------------------ training convergence
+def convergence(history: pd.DataFrame | None, converge_tol: float = 0.02) -> dict:
+    """Convergence of one run from its history.parquet (one row per epoch, ``val_loss`` the validation
+    MSE on scaled labels, ``epoch`` 1-based): epochs trained, best epoch (the first with the lowest
+    val MSE, the one checkpoint.pt holds), best and last val MSE, and ``last_gain``, the relative
+    improvement of the last epoch over the best of the epochs before it, (min(val[:-1]) - val[-1]) /
+    min(val[:-1]) (> 0: the last epoch was better; NaN with one epoch), and ``still_falling``: the best
+    epoch is the last and ``last_gain`` > ``converge_tol`` (False with one epoch: no best before it).
+    NaNs (and no flag) without a history."""
+    out = {"epochs": 0, "best_epoch": math.nan, "best_val_mse": math.nan, "last_val_mse": math.nan,
+           "last_gain": math.nan, "still_falling": False}
+    if history is None or "val_loss" not in history.columns or not len(history):
+        return out
+    v = history["val_loss"].to_numpy(dtype=float)
+    ep = history["epoch"].to_numpy() if "epoch" in history.columns else np.arange(1, v.size + 1)
+    j = int(np.nanargmin(v)) if np.isfinite(v).any() else -1
+    out.update(epochs=int(v.size), last_val_mse=float(v[-1]))
+    if j >= 0:
+        out.update(best_epoch=int(ep[j]), best_val_mse=float(v[j]))
+    if v.size > 1 and np.isfinite(v[:-1]).any():
+        prev = float(np.nanmin(v[:-1]))
+        out["last_gain"] = (prev - float(v[-1])) / prev if prev > 0 else math.nan
+        out["still_falling"] = bool(j == v.size - 1 and out["last_gain"] > converge_tol)
+    return out
+
+
+def table_convergence(data: dict[str, list[RunData]], converge_tol: float = 0.02,
+                      outlier_factor: float = 1.5) -> tuple[pd.DataFrame, pd.DataFrame]:
+    """One row per network x seed: epochs trained, best epoch, best val MSE, the last epoch's relative
+    improvement over the best before it, and two flags. ``still_falling``: the best epoch is the last
+    and it improved on the best before it by more than ``converge_tol`` (relative), so more epochs
+    would likely have lowered the val MSE further. ``outlier``: best val MSE above ``outlier_factor``
+    times the median best val MSE of the network's seeds (the seed is much worse trained than its
+    siblings). Runs without a history have NaNs and no flag."""
+    rows = []
+    for net, runs in data.items():
+        conv = [convergence(r.history, converge_tol) for r in runs]
+        best = np.array([c["best_val_mse"] for c in conv], dtype=float)
+        med = float(np.median(best[np.isfinite(best)])) if np.isfinite(best).any() else math.nan
+        for r, c in zip(runs, conv):
+            ratio = c["best_val_mse"] / med if np.isfinite(c["best_val_mse"]) and med > 0 else math.nan
+            rows.append({"network": net, "label": label(net), "seed": int(r.seed), **c, "network_median": med,
+                         "ratio_to_median": ratio,
+                         "outlier": bool(np.isfinite(ratio) and ratio > outlier_factor)})
+    num = pd.DataFrame(rows, columns=["network", "label", "seed", "epochs", "best_epoch", "best_val_mse",
+                                      "last_val_mse", "last_gain", "network_median", "ratio_to_median",
+                                      "still_falling", "outlier"])
+
+    def flags(r) -> str:
+        f = [k.replace("_", " ") for k in ("still_falling", "outlier") if r[k]]
+        return ", ".join(f) if f else ""
+
+    disp = pd.DataFrame([{"network": r["label"], "seed": str(r["seed"]),
+                          "epochs": str(int(r["epochs"])) if r["epochs"] else DASH,
+                          "best epoch": DASH if pd.isna(r["best_epoch"]) else str(int(r["best_epoch"])),
+                          "best val MSE": _f(r["best_val_mse"], 3),
+                          "last epoch's improvement over the best before": DASH if pd.isna(r["last_gain"])
+                          else f"{100 * r['last_gain']:.1f} %",
+                          "best val MSE / network median": _f(r["ratio_to_median"], 2),
+                          "flags": flags(r)} for _, r in num.iterrows()])
+    return num, disp
+
+
+def flagged_instances(num: pd.DataFrame) -> list[str]:
+    """One line per flagged row of table_convergence: 'LTC NCP-19 seed 2: still falling (...); outlier (...)'."""
+    out = []
+    for _, r in num[num["still_falling"] | num["outlier"]].iterrows():
+        why = []
+        if r["still_falling"]:
+            why.append(f"still falling (best at its last epoch, {int(r['best_epoch'])}, "
+                       f"{100 * r['last_gain']:.1f} % below the best before it)")
+        if r["outlier"]:
+            why.append(f"outlier (best val MSE {r['best_val_mse']:.3g}, {r['ratio_to_median']:.2f}× its network's "
+                       f"median {r['network_median']:.3g})")
+        out.append(f"{r['label']} seed {int(r['seed'])}: " + "; ".join(why))
+    return out
 
 
 # ------------------------------------------------------------------------------ Table III

@@ -1,0 +1,170 @@
+"""The claims' crash-likelihood tests (trained instance as the unit of evidence) and the training
+convergence table, on hand-built runs whose answers are known analytically."""
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+from omegaconf import OmegaConf
+
+from synbench.errors import UserError
+from synbench.metrics.stats import barnard_exact, fisher_exact
+from synbench.report.claims import CRASH_MODES, run_test
+from synbench.report.claims import Test as ClaimTest
+from synbench.report.collect import RunData
+from synbench.report.tables import convergence, flagged_instances, table_convergence
+
+A, B = "ltc-ncp19", "ltc-fully19"
+N_BOOT = 2000
+
+
+def _runs(net: str, counts: list[tuple[int, int]], conditions: bool = False) -> list[RunData]:
+    """One RunData per (crashes, episodes) pair, seeds 0, 1, ...: winter episodes at noise 0.2, the first k
+    crashed (or, with ``conditions``, only the per-condition counts of conditions.parquet)."""
+    out = []
+    for s, (k, n) in enumerate(counts):
+        r = RunData(net, s, Path(f"/nonexistent/{net}-s{s}"))
+        if conditions:
+            r.conditions = pd.DataFrame({"season": ["winter"], "noise": [0.2], "crashes": [k], "episodes": [n]})
+        else:
+            r.episodes = pd.DataFrame({"season": ["winter"] * n, "noise": [0.2] * n, "crashed": np.arange(n) < k})
+        out.append(r)
+    return out
+
+
+def _test(a_counts, b_counts, direction="less", mode="bootstrap", conditions=False) -> dict:
+    data = {A: _runs(A, a_counts, conditions), B: _runs(B, b_counts, conditions)}
+    return run_test(ClaimTest("crash", A, B, direction), data, 0.05, mode, N_BOOT, 0)
+
+
+def _mc_tol(p: float, n: int = N_BOOT) -> float:
+    return 4.5 * math.sqrt(p * (1 - p) / n) + 2 / (n + 1)
+
+
+def test_crashes_in_one_of_five_seeds_cannot_tell_though_pooled_episodes_would():
+    """The old study's shape at noise 0.2: 15/40 crashes in one LTC NCP-19 seed, none in its other four.
+    A replicate has no crash of A exactly when the crashing seed is never drawn (a drawn seed shows none
+    of its 15 crashes with P = (25/40)^40 < 1e-8): P = (4/5)^5 = 0.32768. Against a crash-free B the
+    one-sided p that A crashes more is that share and the interval's lower end is 0: cannot tell. The
+    pooled-episode Barnard test (15/200 vs 0/200) would call it a contradiction."""
+    a = [(15, 40)] + [(0, 40)] * 4
+    for b in ([(0, 40)] * 5, [(3, 40), (3, 40), (0, 40), (0, 40), (0, 40)]):
+        r = _test(a, b, "less")
+        assert r["verdict"] == "cannot tell" and r["test"].startswith("bootstrap (seeds, then episodes)")
+        assert r["lo"] <= 0 <= r["hi"]
+        assert r["p_pooled_opposite"] == pytest.approx(barnard_exact(15, 200, sum(k for k, _ in b), 200, "greater"))
+        assert "all of LTC NCP-19's crashes in seed 0" in r["note"]
+    r = _test(a, [(0, 40)] * 5, "less")
+    assert r["p_pooled_opposite"] < 1e-4                          # pooled episodes: "contradicts"
+    assert r["p"] == 1.0 and r["lo"] == 0.0                       # A - B >= 0 in every replicate
+    assert "15/200 vs 0/200 crashed; seeds with crashes 1/5 vs 0/5" in r["note"]
+    assert _test(a, [(0, 40)] * 5, "greater")["p"] == pytest.approx(0.8 ** 5, abs=_mc_tol(0.33))
+    # the same data under the old rule (pooled episodes decide) contradicts: the rule is what changed
+    assert _test(a, [(0, 40)] * 5, "less", mode="barnard")["verdict"] == "contradicts"
+
+
+def test_crashes_spread_over_every_seed_decide():
+    """4/20 crashes in each of five seeds against none: a replicate of A has no crash with P = (16/20)^100
+    ~ 2e-10, so the bootstrap p is its floor 1/(n_boot + 1) and the interval excludes 0 on both readings."""
+    r = _test([(0, 20)] * 5, [(4, 20)] * 5, "less")
+    assert r["verdict"] == "supports" and r["p"] == pytest.approx(1 / (N_BOOT + 1))
+    assert r["hi"] < 0 and r["estimate"] == pytest.approx(-0.2) and "seeds with crashes 0/5 vs 5/5" in r["note"]
+    assert _test([(0, 20)] * 5, [(4, 20)] * 5, "greater")["verdict"] == "contradicts"
+    # three of five seeds crashing (all 20 episodes): no crash in a replicate needs only the other two
+    # drawn, P = (2/5)^5 = 0.01024 < 0.025, so the 95 % interval still excludes 0; two of five, (3/5)^5 = 0.078: not
+    three = _test([(0, 20)] * 5, [(20, 20)] * 3 + [(0, 20)] * 2, "less")
+    assert three["verdict"] == "supports" and three["p"] == pytest.approx(0.4 ** 5, abs=_mc_tol(0.01))
+    two = _test([(0, 20)] * 5, [(20, 20)] * 2 + [(0, 20)] * 3, "less")
+    assert two["verdict"] == "cannot tell" and two["p"] == pytest.approx(0.6 ** 5, abs=_mc_tol(0.078))
+
+
+def test_no_crashes_on_either_side_has_no_power():
+    r = _test([(0, 50)] * 3, [(0, 50)] * 3)
+    assert r["verdict"] == "cannot tell" and (r["lo"], r["hi"], r["estimate"]) == (0, 0, 0)
+    assert r["p"] == 1.0 and "no crashes on either side: no power" in r["note"]
+
+
+def test_one_seed_per_side_falls_back_to_the_pooled_exact_test_and_says_so():
+    r = _test([(0, 100)], [(20, 100)] * 1)
+    assert r["p"] == pytest.approx(barnard_exact(0, 100, 20, 100, "less")) and r["verdict"] == "supports"
+    assert "fallback: < 2 seeds on a side" in r["test"] and r["test"].startswith("barnard exact")
+    assert "needs >= 2 seeds per side, here 1 vs 1" in r["note"] and math.isnan(r["lo"])
+    r = _test([(0, 100)], [(20, 100)] * 3)             # one side short is enough to fall back
+    assert "fallback" in r["test"] and "here 1 vs 3" in r["note"]
+
+
+def test_pooled_modes_decide_by_the_exact_test():
+    for mode, fn in (("barnard", barnard_exact), ("fisher", fisher_exact)):
+        r = _test([(1, 40)] * 3, [(4, 40)] * 3, "less", mode=mode)
+        p, q = fn(3, 120, 12, 120, "less"), fn(3, 120, 12, 120, "greater")
+        assert (r["p"], r["p_pooled"], r["p_pooled_opposite"]) == pytest.approx((p, p, q))
+        assert r["verdict"] == ("supports" if p < 0.05 else "cannot tell") and "fallback" not in r["test"]
+        assert r["test"] == f"{mode} exact on episodes pooled over seeds, one-sided"
+    with pytest.raises(ValueError, match="bootstrap"):
+        _test([(1, 40)] * 2, [(1, 40)] * 2, mode="chi2")
+
+
+def test_conditions_counts_give_the_same_test_as_episode_flags():
+    a, b = [(2, 30), (0, 30), (1, 30)], [(5, 30), (3, 30), (4, 30)]
+    r1, r2 = _test(a, b), _test(a, b, conditions=True)
+    assert {k: r1[k] for k in ("lo", "hi", "p", "verdict", "note")} == {k: r2[k] for k in ("lo", "hi", "p", "verdict", "note")}
+
+
+def test_invalid_crash_test_names_every_valid_value():
+    from stages.report import _settings
+    rc = {"alpha": 0.05, "crash_test": "chi2", "n_boot": 200, "boot_seed": 0, "noisy_level": 0.1}
+    with pytest.raises(UserError) as e:
+        _settings(OmegaConf.create({"report": rc}))
+    assert str(e.value) == "config key report.crash_test='chi2'; valid: " + ", ".join(CRASH_MODES)
+    assert tuple(CRASH_MODES) == ("bootstrap", "barnard", "fisher")
+    for key, bad in (("converge_tol", -0.1), ("outlier_factor", 0.5)):
+        with pytest.raises(UserError, match=f"report.{key}"):
+            _settings(OmegaConf.create({"report": {**rc, "crash_test": "bootstrap", key: bad}}))
+
+
+# ------------------------------------------------------------------------------ training convergence
+def _hist(val) -> pd.DataFrame:
+    return pd.DataFrame({"epoch": np.arange(1, len(val) + 1), "train_loss": val, "val_loss": val})
+
+
+def test_convergence_of_one_history():
+    c = convergence(_hist([3.0, 2.0, 1.5, 1.2]))                 # still falling: 20 % below the best before
+    assert (c["epochs"], c["best_epoch"], c["best_val_mse"]) == (4, 4, 1.2)
+    assert c["last_gain"] == pytest.approx(0.3 / 1.5) and c["still_falling"]
+    c = convergence(_hist([3.0, 2.0, 1.5, 1.5, 1.499]))           # best is last, but by 0.07 % < 2 %: flat
+    assert c["best_epoch"] == 5 and c["last_gain"] == pytest.approx(0.001 / 1.5) and not c["still_falling"]
+    assert convergence(_hist([3.0, 2.0, 1.5, 1.499]), converge_tol=0.0)["still_falling"]
+    c = convergence(_hist([3.0, 1.0, 1.1]))                       # went back up: best epoch 2
+    assert c["best_epoch"] == 2 and c["last_gain"] == pytest.approx(-0.1) and not c["still_falling"]
+    c = convergence(_hist([3.0]))                                 # one epoch: no best before it, no flag
+    assert c["epochs"] == 1 and math.isnan(c["last_gain"]) and not c["still_falling"]
+    c = convergence(None)
+    assert c["epochs"] == 0 and math.isnan(c["best_val_mse"]) and not c["still_falling"]
+
+
+def test_convergence_table_flags_the_outlier_and_the_falling_curve():
+    """Five seeds with best val MSE 0.9, 0.85, 2.05, 0.98, 0.93 (the old study's LTC NCP-19): median 0.93,
+    2.05 / 0.93 = 2.2 > 1.5; seed 2's curve still falls at its last epoch, the others are flat."""
+    best = [0.9, 0.85, 2.05, 0.98, 0.93]
+    runs = []
+    for s, b in enumerate(best):
+        r = RunData(A, s, Path(f"/nonexistent/{A}-s{s}"))
+        r.history = _hist([3.0, 2.3, 2.2, 2.05] if s == 2 else [3.0, 1.2, b, b])
+        runs.append(r)
+    runs.append(RunData(A, 5, Path("/nonexistent/no-history")))
+    num, disp = table_convergence({A: runs})
+    assert list(num["seed"]) == [0, 1, 2, 3, 4, 5] and len(disp) == 6
+    assert list(num["outlier"]) == [False, False, True, False, False, False]
+    assert list(num["still_falling"]) == [False, False, True, False, False, False]
+    assert num.loc[2, "network_median"] == pytest.approx(0.93) and num.loc[2, "ratio_to_median"] == pytest.approx(2.05 / 0.93)
+    assert num.loc[2, "last_gain"] == pytest.approx(0.15 / 2.2) and num.loc[0, "best_epoch"] == 3
+    assert disp.loc[2, "flags"] == "still falling, outlier" and disp.loc[5, "best val MSE"] == "—"
+    lines = flagged_instances(num)
+    assert len(lines) == 1 and lines[0].startswith("LTC NCP-19 seed 2: still falling (best at its last epoch, 4, 6.8 %")
+    assert "outlier (best val MSE 2.05, 2.20× its network's median 0.93)" in lines[0]
+    # a stricter factor flags nobody; a looser tolerance unflags the falling curve
+    num2, _ = table_convergence({A: runs}, converge_tol=0.1, outlier_factor=2.5)
+    assert not num2["outlier"].any() and not num2["still_falling"].any()
