@@ -1,7 +1,8 @@
 """report stage: every run of the experiment -> results/report.md, report.html, figures/, tables/.
 
-Tables I-V beside the paper's numbers (docs/science.md §6), the SSIM table, the figures of the other stages,
-and a claims section: for each of the paper's claims, whether this project's runs support it,
+Tables I-V beside the paper's numbers (docs/science.md §6), the SSIM table, a training-convergence table (one row
+per network x seed; still-falling and outlier instances are named above the claims), the figures of the other
+stages, and a claims section: for each of the paper's claims, whether this project's runs support it,
 contradict it or cannot tell, with the test used (synbench.report.claims). With Chromium installed
 (report.screenshot), report.png beside report.html is the first screen as a browser draws it. The runs are the
 preset's ``networks`` x ``seeds`` under paths.runs; a missing artifact leaves a gap ("—"), never a

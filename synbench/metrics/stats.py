@@ -1,5 +1,5 @@
 """Statistics for the report: rate intervals, exact tests on crash counts, intervals over seeds and
-bootstrap intervals on metric differences.
+bootstrap intervals on metric differences (of crash likelihood too: crash_bootstrap, seeds then episodes).
 
 Conventions: a "rate" is k events in n trials; ``alternative="less"`` means the claim p1 < p2 (or
 mean(a) < mean(b)); every interval is two-sided at ``conf`` (0.95 by default).
