@@ -103,6 +103,7 @@ def test_pooled_modes_decide_by_the_exact_test():
         assert (r["p"], r["p_pooled"], r["p_pooled_opposite"]) == pytest.approx((p, p, q))
         assert r["verdict"] == ("supports" if p < 0.05 else "cannot tell") and "fallback" not in r["test"]
         assert r["test"] == f"{mode} exact on episodes pooled over seeds, one-sided"
+        assert r["note"] == f"3/120 vs 12/120 crashed; seeds with crashes 3/3 vs 3/3; p in the opposite direction {q:.3g}"
     with pytest.raises(ValueError, match="bootstrap"):
         _test([(1, 40)] * 2, [(1, 40)] * 2, mode="chi2")
 

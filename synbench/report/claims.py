@@ -214,6 +214,7 @@ def _crash_row(row: dict, t: Test, ra: list[RunData], rb: list[RunData], alpha: 
                      f"{q:.3g} opposite")
     else:
         row.update(p=p, verdict="supports" if p < alpha else "contradicts" if q < alpha else "cannot tell")
+        notes.append(f"p in the opposite direction {q:.3g}")
         if mode == "bootstrap":
             row["test"] += f" (fallback: < {MIN_SEEDS} seeds on a side)"
             notes.append(f"a seed-level test needs >= {MIN_SEEDS} seeds per side, here {len(ca)} vs {len(cb)}: "
