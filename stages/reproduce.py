@@ -7,26 +7,43 @@ complete and valid are skipped (synbench.jobs); an interrupted training run is r
 Extra overrides (e.g. ``threads=2 train.epochs=3``) reach every job. One progress display on
 stderr for the whole run, a summary table at the end.
 
+``reproduce.jobs`` trains several runs at once, each in a process of its own (spawned, so no OpenMP or
+numba state is inherited) with ``threads // jobs`` CPU threads: ``threads`` is then the run's whole CPU
+budget. A small conv head does not keep two threads busy (measured on a 2-core EPYC: one run with 2
+threads 36 s per epoch, two runs with 1 thread each 57 s per epoch, 1.26x the throughput). A training
+run gives the same numbers in a process of its own as in this one at the same thread count. Each such
+job writes what it prints to runs/logs/<job>.log; its summary line and, on failure, the log's last
+lines reach this console.
+
 For DVC: ``python -m synbench.stages.reproduce STAGE [--params params.yaml] [KEY=VALUE ...]`` runs
 one job of dvc.yaml, with the overrides that params.yaml (e.g. written by ``dvc exp run -S ...``
 through DVC's Hydra composition) makes to the preset it names.
 """
 from __future__ import annotations
 
+import contextlib
 import copy
 import importlib
+import multiprocessing
+import os
 import sys
 import time
+import traceback
+from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from pathlib import Path
 
 from omegaconf import DictConfig, OmegaConf
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, SpinnerColumn, TextColumn, TimeElapsedColumn
+from rich.console import Console
 from rich.table import Table
 
 from synbench import console
 from synbench.config import compose, group_options
 from synbench.errors import UserError
 from synbench.jobs import Job, passthrough_overrides, plan, status
+
+#: stages whose jobs reproduce.jobs runs side by side (each writes only its own run folder)
+PARALLEL = ("train",)
 
 MODULES = {"ingest": "ingest", "augment": "augment", "render": "render", "wiring": "wiring", "train": "train",
            "evaluate": "evaluate", "simulate": "simulate", "trace": "export_trace",
@@ -63,6 +80,7 @@ def run(cfg: DictConfig) -> dict:
     make = Composer(exp, passthrough)
     if bool(cfg.reproduce.dry_run):
         return _dry_run(jobs, make)
+    n_jobs = jobs_of(cfg)
     rows: list[dict] = []
     t_all = time.perf_counter()
     columns = (SpinnerColumn(), TextColumn("[bold]reproduce[/] {task.description}"), BarColumn(),
@@ -70,27 +88,33 @@ def run(cfg: DictConfig) -> dict:
     error: BaseException | None = None
     with Progress(*columns, console=console.err, disable=not bool(cfg.reproduce.progress)) as bar:
         task = bar.add_task("", total=len(jobs))
-        for i, job in enumerate(jobs):
-            bar.update(task, description=job.name)
+        i = 0
+        while i < len(jobs):
+            job = jobs[i]
             if error is not None:
                 rows.append({"job": job.name, "status": "not run", "seconds": 0.0, "why": "an earlier job failed"})
+                bar.advance(task)
+                i += 1
                 continue
+            if job.stage in PARALLEL and n_jobs > 1:
+                batch = [j for j in jobs[i:] if j.stage == job.stage]
+                error = _run_parallel(batch, make, n_jobs, int(cfg.threads), Path(cfg.paths.runs) / "logs",
+                                      rows, bar, task)
+                i += len(batch)
+                continue
+            bar.update(task, description=job.name)
             t0 = time.perf_counter()
             try:
                 c = make(job)
                 mode, why = status(job, c)
                 if mode != "skip":
-                    c.overwrite = mode == "rerun"
-                    c.resume = mode == "resume"
-                    out = importlib.import_module(f"synbench.stages.{MODULES[job.stage]}").run(c)
-                    if isinstance(out, dict) and out.get("skipped"):   # e.g. vista with VISTA not importable
-                        mode, why = "skip", str(out.get("reason", "skipped by the stage"))
+                    mode, why = _execute(job, c, mode, why)
             except BaseException as e:  # noqa: BLE001 - summarised, then re-raised below
                 error = e
                 mode, why = "failed", f"{type(e).__name__}: {e}"
-            rows.append({"job": job.name, "status": {"skip": "skipped"}.get(mode, mode if mode == "failed" else "ran"),
-                         "seconds": time.perf_counter() - t0, "why": why})
+            rows.append(_row(job, mode, why, time.perf_counter() - t0))
             bar.advance(task)
+            i += 1
     wall = time.perf_counter() - t_all
     _print_summary(rows, wall, exp)
     if error is not None:
@@ -99,6 +123,114 @@ def run(cfg: DictConfig) -> dict:
     return {"experiment": exp, "wall_s": wall, "jobs": rows, "ran": sum(r["status"] == "ran" for r in rows),
             "skipped": sum(r["status"] == "skipped" for r in rows), "report": str(res / "report.md"),
             "passthrough": passthrough}
+
+
+def jobs_of(cfg: DictConfig) -> int:
+    """reproduce.jobs as a count: auto = one job per thread of ``threads`` (the CPU budget; 0: every core)."""
+    value = str(cfg.reproduce.get("jobs", 1))
+    cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
+    if value == "auto":
+        return max(1, int(cfg.threads) if int(cfg.threads) > 0 else cores)
+    if not value.isdigit() or int(value) < 1:
+        raise UserError(f"config key reproduce.jobs={value!r}: auto or a whole number >= 1")
+    return int(value)
+
+
+def _execute(job: Job, c: DictConfig, mode: str, why: str) -> tuple[str, str]:
+    """Run one job's stage with overwrite / resume set from its status; (mode, why) for the summary."""
+    c.overwrite = mode == "rerun"
+    c.resume = mode == "resume"
+    out = importlib.import_module(f"synbench.stages.{MODULES[job.stage]}").run(c)
+    if isinstance(out, dict) and out.get("skipped"):   # e.g. vista with VISTA not importable
+        return "skip", str(out.get("reason", "skipped by the stage"))
+    return mode, why
+
+
+def _row(job: Job, mode: str, why: str, seconds: float) -> dict:
+    return {"job": job.name, "status": {"skip": "skipped"}.get(mode, mode if mode == "failed" else "ran"),
+            "seconds": seconds, "why": why}
+
+
+def _child(job: Job, cfg: dict, mode: str, why: str, threads: int, log: str) -> tuple[str, str, float]:
+    """One job in a worker process: ``threads`` CPU threads, everything it prints into ``log``."""
+    from synbench.seeding import set_threads
+
+    c = OmegaConf.create(cfg)
+    c.threads = threads
+    set_threads(threads)
+    t0 = time.perf_counter()
+    with open(log, "w", encoding="utf-8") as f, contextlib.redirect_stdout(f), contextlib.redirect_stderr(f):
+        console.out, console.err = (Console(file=f, width=120, soft_wrap=True) for _ in range(2))
+        try:
+            mode, why = _execute(job, c, mode, why)
+        except UserError as e:     # what the CLI would print, so the log ends with it
+            print(f"error: {e}", flush=True)
+            raise
+        except BaseException:
+            traceback.print_exc()
+            raise
+    return mode, why, time.perf_counter() - t0
+
+
+def _run_parallel(batch: list[Job], make: Composer, n_jobs: int, threads: int, logs: Path, rows: list[dict],
+                  bar, task) -> BaseException | None:
+    """The jobs of one PARALLEL stage, up to n_jobs at a time, each in a spawned process with
+    max(1, threads // n_jobs) threads; rows appended in the batch's order. Returns the first error
+    (the jobs not yet started are not run; those running finish, their outputs are atomic or resumable)."""
+    todo, done, error = [], {}, None
+    for job in batch:
+        c = make(job)
+        mode, why = status(job, c)
+        if mode == "skip":
+            done[job.name] = _row(job, mode, why, 0.0)
+            bar.advance(task)
+        else:
+            todo.append((job, OmegaConf.to_container(c, resolve=True), mode, why))
+    n = min(n_jobs, len(todo))
+    each = max(1, (threads if threads > 0 else os.cpu_count() or 1) // max(n, 1))
+    if todo:
+        logs.mkdir(parents=True, exist_ok=True)
+        bar.update(task, description=f"{batch[0].stage}: {len(todo)} jobs, {n} at a time, {each} thread(s) each")
+    env = {"OMP_NUM_THREADS": os.environ.get("OMP_NUM_THREADS")}
+    os.environ["OMP_NUM_THREADS"] = str(each)    # the workers' OpenMP pools are sized when they start
+    try:
+        with ProcessPoolExecutor(n, mp_context=multiprocessing.get_context("spawn")) as pool:
+            pending = {}
+            queue = list(todo)
+            while queue or pending:
+                while queue and len(pending) < n and error is None:
+                    job, c, mode, why = queue.pop(0)
+                    log = logs / f"{job.name.replace(' ', '-')}.log"
+                    pending[pool.submit(_child, job, c, mode, why, each, str(log))] = (job, log)
+                if error is not None:
+                    for job, *_ in queue:
+                        done[job.name] = {"job": job.name, "status": "not run", "seconds": 0.0,
+                                          "why": "an earlier job failed"}
+                    queue = []
+                if not pending:
+                    break
+                finished, _ = wait(pending, return_when=FIRST_COMPLETED)
+                for fut in finished:
+                    job, log = pending.pop(fut)
+                    try:
+                        mode, why, seconds = fut.result()
+                        done[job.name] = _row(job, mode, why, seconds)
+                        console.err.print(f"{job.name}: {done[job.name]['status']} in {seconds:.0f} s (log {log})",
+                                          soft_wrap=True)
+                    except BaseException as e:  # noqa: BLE001 - summarised, then re-raised by run()
+                        error = error or e
+                        done[job.name] = _row(job, "failed", f"{type(e).__name__}: {e}", 0.0)
+                        tail = log.read_text(errors="replace").splitlines()[-15:] if log.exists() else []
+                        console.err.print(f"[red]{job.name} failed[/]; the last lines of {log}:", soft_wrap=True)
+                        console.err.print("\n".join(tail), soft_wrap=True, markup=False, highlight=False)
+                    bar.advance(task)
+    finally:
+        if env["OMP_NUM_THREADS"] is None:
+            os.environ.pop("OMP_NUM_THREADS", None)
+        else:
+            os.environ["OMP_NUM_THREADS"] = env["OMP_NUM_THREADS"]
+    rows.extend(done[j.name] for j in batch)
+    return error
 
 
 def _dry_run(jobs: list[Job], make: Composer) -> dict:

@@ -17,6 +17,7 @@ reproduce:                  # `synbench reproduce`
   stages: [ingest, augment, render, wiring, train, evaluate, simulate, trace, vista, references, saliency, ssim, report]   # stages run, in this order
   dry_run: false            # list each job and whether it would run or be skipped; run nothing
   progress: true            # one rich progress display on stderr for the whole run
+  jobs: auto                # training runs at once, each in a process with threads // jobs CPU threads (auto: one per thread of `threads`, the CPU budget) | N
   vista:                    # the cross-simulator step (stages trace, vista): the same policies in VISTA on roadsim's held-out recording
     run: auto                # auto: when `import vista` works (else the report says why) | true: VISTA required | false: never
     seeds: [0]               # training seeds driven in VISTA (a subset of seeds); [] drops the step (dvc.yaml too)

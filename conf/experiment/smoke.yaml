@@ -19,6 +19,7 @@ reproduce:                  # `synbench reproduce`
   stages: [ingest, augment, render, wiring, train, evaluate, simulate, trace, vista, references, saliency, ssim, report]   # stages run, in this order
   dry_run: false            # list each job and whether it would run or be skipped; run nothing
   progress: true            # one rich progress display on stderr for the whole run
+  jobs: 1                   # training runs at once (1: in this process; tiny runs do not repay a process start); auto: one per thread of `threads`
   vista:                    # the cross-simulator step (stages trace, vista): the same policies in VISTA on roadsim's held-out recording
     # off in smoke (tests stay fast): tests/test_reproduce_vista.py turns it on
     run: false               # auto: when `import vista` works (else the report says why) | true: VISTA required | false: never

@@ -1,0 +1,68 @@
+"""reproduce.jobs: training runs side by side, each in a spawned process, give the numbers the same runs
+give one after another; a failing job stops the ones not yet started and its one-line error reaches the user."""
+from __future__ import annotations
+
+import shutil
+
+import numba
+import pandas as pd
+import pytest
+import torch
+
+from synbench.config import compose
+from synbench.errors import UserError
+from synbench.seeding import set_threads
+from synbench.stages import reproduce
+
+NETS = "networks=[{model:ltc,wiring:ncp,size:19},{model:ctrnn,wiring:fully,size:64}]"
+RUNS = ("ltc-ncp19-s0", "ctrnn-fully64-s0")
+
+
+def _overrides(root, *extra):
+    return ["experiment=smoke", f"root={root}", NETS, "seeds=[0]", "reproduce.progress=false", *extra]
+
+
+def test_jobs_of_reads_auto_and_counts():
+    cfg = compose(["experiment=smoke", "threads=3", "reproduce.jobs=auto"])
+    assert reproduce.jobs_of(cfg) == 3
+    for bad in ("0", "two", "-1"):
+        with pytest.raises(UserError, match="reproduce.jobs"):
+            reproduce.jobs_of(compose(["experiment=smoke", f"reproduce.jobs={bad}"]))
+
+
+@pytest.mark.slow
+def test_parallel_training_gives_the_numbers_of_sequential_training(tmp_path):
+    seq, par = tmp_path / "seq", tmp_path / "par"
+    # one after another in this process with one thread, then two at a time (one thread each)
+    # (the fused cells' numba kernels sum gradients over batch lanes per thread: the thread count is part of a run)
+    threads = torch.get_num_threads(), numba.get_num_threads()
+    set_threads(1)
+    try:
+        reproduce.run(compose(_overrides(seq, "reproduce.stages=[ingest,train]", "reproduce.jobs=1")))
+    finally:
+        torch.set_num_threads(threads[0])
+        numba.set_num_threads(threads[1])
+    shutil.copytree(seq / "data", par / "data")          # the same recordings (copy2 keeps their times)
+    out = reproduce.run(compose(_overrides(par, "reproduce.stages=[ingest,train]", "reproduce.jobs=2", "threads=2")))
+    status = {r["job"]: r["status"] for r in out["jobs"]}
+    assert status == {"ingest sim-summer": "skipped", "ingest sim-winter": "skipped",
+                      **{f"train {n}": "ran" for n in RUNS}}
+    for name in RUNS:
+        a = pd.read_parquet(seq / "runs" / name / "history.parquet")
+        b = pd.read_parquet(par / "runs" / name / "history.parquet")
+        cols = ["epoch", "train_loss", "val_loss", "val_wmse", "lr", "steps"]
+        pd.testing.assert_frame_equal(a[cols], b[cols], check_exact=True)
+        assert "epoch 2/2" in (par / "runs" / "logs" / f"train-{name}.log").read_text()
+
+
+def test_a_failing_parallel_job_stops_the_rest_with_its_error(tmp_path, capsys):
+    # no recordings: every training job fails at once with the stage's own one-line error
+    cfg = compose(_overrides(tmp_path, "seeds=[0,1]", "reproduce.stages=[train,evaluate]", "reproduce.jobs=2",
+                             "threads=2"))
+    with pytest.raises(UserError, match="frames.parquet"):
+        reproduce.run(cfg)
+    text = capsys.readouterr()
+    status = [line for line in text.out.splitlines() if "train " in line or "evaluate " in line]
+    assert sum("failed" in line for line in status) >= 1 and sum("not run" in line for line in status) >= 4
+    assert "error: " in text.err and "frames.parquet" in text.err      # the failing job's log tail
+    assert not (tmp_path / "runs" / "ltc-ncp19-s0" / "metrics.json").exists()
