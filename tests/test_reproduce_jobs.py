@@ -34,7 +34,7 @@ def test_jobs_of_reads_auto_and_counts():
 def test_parallel_training_gives_the_numbers_of_sequential_training(tmp_path):
     seq, par = tmp_path / "seq", tmp_path / "par"
     # one after another in this process with one thread, then two at a time (one thread each)
-    # (the fused cells' numba kernels sum gradients over batch lanes per thread: the thread count is part of a run)
+    # (torch's and numba's thread counts are part of a run: with torch's alone at 1 the losses differ at 1e-7)
     threads = torch.get_num_threads(), numba.get_num_threads()
     set_threads(1)
     try:
