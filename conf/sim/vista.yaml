@@ -14,3 +14,4 @@ speed: null          # m/s driven (null: the recorded human speed)
 bgr: true            # VISTA's frames are BGR: convert to RGB before the policy
 dt: 0.1              # control step, s (match the step the policy was trained at)
 season: summer       # season label of the traces in the output tables
+reference_preview_s: null  # reference drivers' feed-forward look-ahead along the trace, s (null: roadsim.expert.preview_s)

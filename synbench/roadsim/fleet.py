@@ -91,9 +91,13 @@ class Fleet:
         return render(sub, self.cam, self.look, self.geom, self.x[cars], self.y[cars], self.yaw[cars], self.s[cars],
                       self.backend)
 
+    def feedforward(self) -> np.ndarray:
+        """(N,) the expert's feed-forward term, 1/m: the road's curvature speed x preview_s metres ahead."""
+        return self.pack.curvature(self.s + self.speed * self.preview)
+
     def expert(self, noisy: bool = True) -> np.ndarray:
         """(N,) the expert's curvature command, 1/m; ``noisy=False`` drops the human-like noise."""
-        ahead = self.pack.curvature(self.s + self.speed * self.preview)
+        ahead = self.feedforward()
         wander = noise = 0.0
         if noisy:
             wander = self.wander * self.noise.value[:, 0]

@@ -273,6 +273,8 @@ def simulate_policy(cfg, policy, device, parts: dict | None = None) -> tuple[pd.
 
     backend = WORLDS.get(str(cfg.sim.name))
     kw = {"contract": getattr(policy, "world", None)} if getattr(backend, "wants_contract", False) else {}
+    if getattr(backend, "wants_frames", False):      # a world that can skip its camera for a driver that sees none
+        kw["frames"] = bool(getattr(policy, "needs_frames", True))
     for spec in backend(cfg, policy.input_size, levels, **kw):
         try:
             ro = drive(spec.world, policy, stds, spec.episodes, spec.steps, spec.dt, int(cfg.seed), device, parts)

@@ -7,6 +7,10 @@ They calibrate every closed-loop figure on the same roads and spawns as the netw
   what a policy that only reads the road's bend, and never corrects its position, achieves;
 - ``zero``: curvature 0 (straight ahead) — the floor a policy must beat.
 
+They drive any world with ``expert(noisy=False)`` and ``feedforward()`` (N,) 1/m: roadsim's Fleet (the road's
+curvature ahead) and sim=vista's VistaWorld (the recorded curvature ahead, with the same gains and feedback on
+its lane-centre offsets; synbench.sim.vista_adapter).
+
 A driver has the step API of synbench.policy.Policy (``reset``, ``step``) over one noise group's
 slice of the world's cars; it sees no frames (none are rendered for it), so camera noise does not
 change what it does and the references stage drives it noise-free only.
@@ -33,8 +37,9 @@ class ReferenceDriver:
 
     def for_group(self, world, group: int, episodes: int) -> "ReferenceDriver":
         """The driver of cars group*episodes .. (group+1)*episodes - 1 of ``world``."""
-        if self.kind == "expert" and not hasattr(world, "expert"):
-            raise UserError(f"reference driver 'expert' needs a world with an expert (roadsim), not {type(world).__name__}")
+        if self.kind != "zero" and not hasattr(world, self.kind):
+            raise UserError(f"reference driver {self.kind!r} needs a world with its state (roadsim, vista), "
+                            f"not {type(world).__name__}")
         return ReferenceDriver(self.kind, self.input_size, world, slice(group * episodes, (group + 1) * episodes))
 
     def reset(self, batch_size: int) -> None:
@@ -46,7 +51,7 @@ class ReferenceDriver:
         if self.kind == "expert":
             kappa = w.expert(noisy=False)[self.rows]
         elif self.kind == "feedforward":
-            kappa = w.pack.curvature(w.s + w.speed * w.preview)[self.rows]
+            kappa = w.feedforward()[self.rows]
         else:
             kappa = np.zeros(self.rows.stop - self.rows.start)
         kappa = np.asarray(kappa, np.float64)

@@ -28,7 +28,13 @@ cars directly; what it changes against VISTA's defaults, and why (docs/reference
 - Frames: VISTA renders at ``sim.render_scale`` x the trace's camera size (its column 0 and last
   row are black: the principal point moves to w/2), then the frame goes through the crop and
   resize of the policy's training data (its world contract, synbench.contract), the final shrink
-  with INTER_AREA unless that contract names another interpolation. BGR -> RGB.
+  with INTER_AREA unless that contract names another interpolation. BGR -> RGB. A world built with
+  ``frames=False`` (for the reference drivers, which read the state: synbench.sim.reference) spawns
+  no camera and never renders; ``observe`` then refuses.
+- Reference drivers (:meth:`VistaWorld.feedforward`, :meth:`VistaWorld.expert`): the recorded curvature
+  (the trace's yaw rate / speed) at the car's place along its trace, ``preview_s`` ahead, plus for the
+  expert roadsim's lateral and heading feedback (synbench.roadsim.expert, its gains) on the lane-centre
+  offsets above.
 """
 from __future__ import annotations
 
@@ -40,6 +46,7 @@ import numpy as np
 
 from synbench.data.vista_trace import read_lane, read_params
 from synbench.errors import UserError
+from synbench.roadsim.expert import expert_command
 from synbench.seeding import spawn_offsets
 from synbench.sim.spec import WorldSpec, episode_steps
 
@@ -176,16 +183,22 @@ class VistaWorld:
     """E * G VISTA cars in one World (Fleet protocol of synbench.sim.closedloop)."""
 
     def __init__(self, vista, traces, sc, episodes: int, groups: int, seed: int, input_size, lateral, yaw,
-                 steps: int, contract: dict | None = None):
+                 steps: int, contract: dict | None = None, frames: bool = True, expert: dict | None = None):
+        """frames: False for drivers that see no frames (no camera, no render); expert: {omega rad/s, zeta,
+        preview_s s} of the reference drivers (roadsim.expert's; None: :meth:`expert` and :meth:`feedforward`
+        refuse)."""
         self.sc, self.input_size, self.steps = sc, tuple(int(v) for v in input_size), int(steps)
+        self.frames, self.gains = bool(frames), None if expert is None else dict(expert)
         raw = [read_params(Path(p) / "params.xml") for p in traces] if (Path(traces[0]) / "params.xml").is_file() \
             else []
         sizes = {(p["height"], p["width"]) for p in raw}
-        if len(sizes) > 1:
+        if len(sizes) > 1 and self.frames:
             raise UserError(f"sim.traces: the traces' cameras differ in size ({sorted(sizes)}); VISTA renders one size")
         raw_hw = sizes.pop() if sizes else self.input_size
-        self.render, self.box, self.interp = frame_geometry(raw_hw, self.input_size, contract,
-                                                            int(sc.render_scale), sc.get("camera_size"))
+        self.render = self.box = self.interp = None
+        if self.frames:
+            self.render, self.box, self.interp = frame_geometry(raw_hw, self.input_size, contract,
+                                                                int(sc.render_scale), sc.get("camera_size"))
         self.world = vista.World([str(p) for p in traces], trace_config={"road_width": float(sc.road_width)})
         self.lanes = [read_lane(Path(p)) for p in traces]
         car_cfg = {"length": float(sc.car_length), "width": float(sc.car_width), "wheel_base": float(sc.wheel_base),
@@ -193,9 +206,10 @@ class VistaWorld:
         self.cars = []
         for _ in range(episodes * groups):
             car = self.world.spawn_agent(car_cfg)
-            cam = car.spawn_camera({"name": str(sc.camera), "size": self.render})
-            if getattr(cam, "view_synthesis", None) is not None:
-                _RENDERERS.append(cam.view_synthesis._renderer)
+            if self.frames:
+                cam = car.spawn_camera({"name": str(sc.camera), "size": self.render})
+                if getattr(cam, "view_synthesis", None) is not None:
+                    _RENDERERS.append(cam.view_synthesis._renderer)
             self.cars.append(car)
         self.dt = float(sc.dt)
         need_s = self.steps * self.dt + END_MARGIN_S
@@ -204,7 +218,7 @@ class VistaWorld:
         for e, loc in enumerate(locs):
             fn = _offset_fn(float(lateral[e]), float(yaw[e]))
             for g in range(groups):
-                self.cars[g * episodes + e].reset(*loc, initial_dynamics_fn=fn)
+                self.cars[g * episodes + e].reset(*loc, initial_dynamics_fn=fn, step_sensors=self.frames)
         n = len(self.cars)
         self.t, self.dist, self.n_steps = np.zeros(n), np.zeros(n), np.zeros(n, np.int64)
         self.crashed, self.crashed_vista = np.zeros(n, bool), np.zeros(n, bool)
@@ -239,8 +253,42 @@ class VistaWorld:
         self.cut_short |= ended & (self.n_steps < self.steps)
         self.done |= ended
 
+    def _need_gains(self, what: str) -> dict:
+        if self.gains is None:
+            raise UserError(f"sim=vista: the {what} reference driver needs the expert's gains (roadsim.expert); "
+                            "this world was built without them")
+        return self.gains
+
+    def feedforward(self) -> np.ndarray:
+        """(N,) 1/m: the recorded curvature (the trace's yaw rate / speed, VISTA's ``f_curvature``) where the
+        recorded car was ``preview_s`` x (this car's speed / the recorded speed) s after the car's current place
+        along its trace (VISTA's ``timestamp``): the road ahead by speed x preview_s metres, as roadsim's expert
+        looks; clipped to the trace segment's last frame."""
+        preview = float(self._need_gains("feedforward")["preview_s"])
+        out = np.empty(len(self.cars))
+        for i, car in enumerate(self.cars):
+            tr, ts = car.trace, float(car.timestamp)
+            if preview:
+                seg = tr.good_timestamps[tr.multi_sensor.master_sensor][int(car.segment_index)]
+                ts = min(ts + preview * float(car.speed) / max(float(tr.f_speed(ts)), 1e-3), float(seg[-1]))
+            out[i] = float(tr.f_curvature(ts))
+        return out
+
+    def expert(self, noisy: bool = False) -> np.ndarray:
+        """(N,) 1/m: roadsim's expert without its noise (synbench.roadsim.expert.expert_command): :meth:`feedforward`
+        minus its lateral and heading feedback on the lane-centre offsets (+ left), at each car's speed. ``noisy``
+        must be False: VISTA's world has no human-like noise model."""
+        if noisy:
+            raise UserError("sim=vista: the expert drives noise-free only (VISTA's world has no human-like noise)")
+        g = self._need_gains("expert")
+        lat, head, _, _ = self.offsets()
+        speed = np.maximum(np.array([float(c.speed) for c in self.cars]), 1e-3)
+        return expert_command(self.feedforward(), lat, head, speed, float(g["omega"]), float(g["zeta"]))
+
     def observe(self) -> np.ndarray:
         from synbench.data.readers_common import crop_resize
+        if not self.frames:
+            raise RuntimeError("VistaWorld built with frames=False (a driver that sees no frames) has no camera")
         h, w = self.input_size
         out = np.empty((len(self.cars), h, w, 3), np.uint8)
         for i, car in enumerate(self.cars):
@@ -256,7 +304,8 @@ class VistaWorld:
                 continue   # VISTA asserts on stepping a finished car
             v = float(self.sc.speed) if self.sc.get("speed") is not None else float(car.human_speed)
             car.step_dynamics(np.array([float(kappa[i]), v]), dt=self.dt)
-            car.step_sensors()
+            if self.frames:
+                car.step_sensors()
             self.t[i] += self.dt
             self.n_steps[i] += 1
             self.dist[i] += float(car.speed) * self.dt
@@ -307,9 +356,11 @@ def trace_folders(sc) -> list[Path]:
     return traces
 
 
-def vista_worlds(cfg, input_size, noise_levels, contract: dict | None = None):
+def vista_worlds(cfg, input_size, noise_levels, contract: dict | None = None, frames: bool = True):
     """sim=vista backend: one VistaWorld over cfg.sim.traces (their season label: sim.season).
-    contract: the checkpoint's world contract (its crop and resize are applied to VISTA's frames)."""
+    contract: the checkpoint's world contract (its crop and resize are applied to VISTA's frames); frames: False
+    for a driver that sees none (the reference drivers: no camera is spawned, nothing is rendered). The reference
+    drivers' gains are roadsim.expert's, their preview sim.reference_preview_s (null: roadsim.expert.preview_s)."""
     if vista_missing():
         raise UserError(vista_missing())
     import vista
@@ -320,9 +371,17 @@ def vista_worlds(cfg, input_size, noise_levels, contract: dict | None = None):
     e, g = int(cfg.simulate.episodes), len(noise_levels)
     lat, yaw = spawn_offsets(int(cfg.seed), e, float(cfg.simulate.spawn_lateral_m), float(cfg.simulate.spawn_yaw_rad))
     steps = episode_steps(cfg.simulate, float(cfg.sim.dt))
-    world = VistaWorld(vista, traces, cfg.sim, e, g, int(cfg.seed), input_size, lat, yaw, steps, contract)
+    ex = cfg.get("roadsim", {}).get("expert")
+    expert = None
+    if ex is not None:
+        pv = cfg.sim.get("reference_preview_s")
+        expert = {"omega": float(ex.omega), "zeta": float(ex.zeta),
+                  "preview_s": float(ex.preview_s if pv is None else pv)}
+    world = VistaWorld(vista, traces, cfg.sim, e, g, int(cfg.seed), input_size, lat, yaw, steps, contract,
+                       frames=frames, expert=expert)
     yield WorldSpec(str(cfg.sim.season), world, e, steps, float(cfg.sim.dt),
-                    {"traces": [str(p) for p in traces], "render": list(world.render)})
+                    {"traces": [str(p) for p in traces], "render": None if world.render is None else list(world.render)})
 
 
 vista_worlds.wants_contract = True   # synbench.sim.closedloop passes the checkpoint's world contract
+vista_worlds.wants_frames = True     # ... and frames=False for a driver that sees none (policy.needs_frames)
