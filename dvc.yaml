@@ -140,6 +140,16 @@ stages:
     outs:
       - runs/${item.net.model}-${item.net.wiring}${item.net.size}-s${item.seed}/simulate-vista
 
+  vista-references:   # the reference drivers (simulate.references) in VISTA on the same traces, start frames and spawns
+    matrix:
+      season: ${reproduce.vista.seasons}
+    cmd: python -m synbench.stages.reproduce vista-references --params params.yaml
+    deps:
+      - data/${source}-${item.season}-vista
+    params: [reproduce.vista, simulate, sim, roadsim]
+    outs:
+      - runs/references-vista
+
   references:
     cmd: python -m synbench.stages.reproduce references --params params.yaml
     params: [simulate, sim, roadsim, seeds]

@@ -3,7 +3,7 @@ same test roads and spawns as every network of the experiment, per seed and seas
 (they read the world's state, not the camera).
 
 sim=roadsim (default): writes runs/references/<kind>-s<seed>/simulate/ (episodes.parquet, conditions.parquet,
-summary.json; the same schema as the simulate stage) for every kind in simulate.references and seed in the
+summary.json, and steps.parquet where simulate.write_steps; the same schema as the simulate stage) for every kind in simulate.references and seed in the
 preset's seeds; the report shows them as rows of Tables III and IV.
 
 sim=vista (reproduce's VISTA step plans it as job ``vista-references``): the same kinds on the VISTA traces, start
@@ -78,6 +78,8 @@ def run(cfg: DictConfig) -> dict:
                     "noise_parameter": str(cfg.simulate.noise_parameter)}
             with atomic_path(out) as tmp:
                 tmp.mkdir()
+                if bool(cfg.simulate.write_steps):
+                    write_parquet(steps, tmp / "steps.parquet", {**meta, "kind": "sim_steps"})
                 write_parquet(eps, tmp / "episodes.parquet", {**meta, "kind": "sim_episodes"})
                 write_parquet(conds, tmp / "conditions.parquet", {**meta, "kind": "sim_conditions"})
                 write_json({"out": str(out), "reference": kind, "seed": seed, "sim": sim, **timing,

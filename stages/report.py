@@ -86,13 +86,13 @@ def run(cfg: DictConfig) -> dict:
 
     t1 = T.table1(data, built)
     t2 = T.table2(data)
-    refs = load_references(cfg)            # reference drivers: extra rows of Tables III and IV, no claims
+    refs = load_references(cfg)            # reference drivers: extra rows of Tables III, IV and roadsim-VISTA, no claims
     t3 = T.table3({**data, **refs}, seasons, levels)
     t4l, t4s = T.table4({**data, **refs}, seasons, st["noisy"], st["n_boot"], st["seed"])
     t5 = T.table5(data, seasons, st["n_boot"], st["seed"])
     t6 = T.table_ssim(data, seasons, _ssim_levels(data), st["n_boot"], st["seed"])
     t6abs = T.table_ssim_abs(data, _ssim_levels(data), st["n_boot"], st["seed"])
-    tx = T.table_cross_sim(data)
+    tx = T.table_cross_sim({**data, **refs})
     tests, claims = evaluate_claims(data, st["alpha"], st["crash_test"], st["n_boot"], st["seed"])
     tables = {"table1": t1[0], "table2": t2[0], "table3": t3[0], "table4_lipschitz": t4l[0],
               "table4_similarity": t4s[0], "table5": t5[0], "ssim": t6[0], "ssim_abs": t6abs[0],
@@ -217,7 +217,12 @@ def _document(cfg, st, data, seasons, levels, t1, t2, t3, t4l, t4s, t5, t6, t6ab
                          "worlds' episodes differ in length (km/episode), so crashes per km is the comparable figure. "
                          "VISTA's columns use synbench's rule on the lane-centre offsets, as roadsim; \"VISTA's rule\" "
                          "is VISTA's own, from the recorded path, up to synbench's crash (where the car stops). "
-                         "Episodes that reached the end of their trace early are counted apart (cut short), never as safe.")
+                         "Episodes that reached the end of their trace early are counted apart (cut short), never as safe. "
+                         "The reference rows drive both worlds noise-free from the same spawns (in VISTA on the same "
+                         "traces and start frames as the networks) with privileged state and no camera: the expert "
+                         "(roadsim's gains; in VISTA the recorded curvature ahead plus feedback on the lane-centre "
+                         "offsets), the curvature ahead alone, and a zero command. An expert that crashes in a world "
+                         "says the world, not the policy, is at fault; the zero command is the floor.")
         if tx is not None and len(tx[0]) else
         ("p", f"No VISTA runs were found (runs/<run>/simulate-vista/): {_no_vista_why(cfg)}. The roadsim-VISTA "
               "comparison needs `synbench export-trace` and `synbench simulate sim=vista 'sim.traces=[...]'` per "

@@ -2,7 +2,8 @@
 
 ``synbench reproduce [experiment=smoke|default|paper] [KEY=VALUE ...]`` runs ingest (summer and
 winter), augment, render, wiring, then train / evaluate / simulate / saliency / ssim for each of the
-preset's ``networks`` x ``seeds`` (trained on season=all), then report. Outputs that are already
+preset's ``networks`` x ``seeds`` (trained on season=all), the cross-simulator step (trace, then vista:
+every network and, as job ``vista-references``, the reference drivers in VISTA), the references, then report. Outputs that are already
 complete and valid are skipped (synbench.jobs); an interrupted training run is resumed.
 Extra overrides (e.g. ``threads=2 train.epochs=3``) reach every job. One progress display on
 stderr for the whole run, a summary table at the end.
@@ -30,7 +31,7 @@ from synbench.jobs import Job, passthrough_overrides, plan, status
 
 MODULES = {"ingest": "ingest", "augment": "augment", "render": "render", "wiring": "wiring", "train": "train",
            "evaluate": "evaluate", "simulate": "simulate", "trace": "export_trace",
-           "vista": "vista", "references": "references", "saliency": "saliency", "ssim": "ssim", "report": "report"}
+           "vista": "vista", "vista-references": "references", "references": "references", "saliency": "saliency", "ssim": "ssim", "report": "report"}
 
 
 def experiment_of(cfg: DictConfig) -> str:
@@ -164,14 +165,15 @@ def dvc_job(argv: list[str]) -> int:
         exp = str(given.get("experiment_name", "default"))
         head = [f"experiment={exp}", *passthrough_overrides(OmegaConf.to_container(given, resolve=True),
                                                              compose([f"experiment={exp}"]))]
-    if stage in ("trace", "vista"):   # the job's own overrides, from params.yaml's reproduce.vista (as plan() makes them)
-        from synbench.jobs import vista_overrides, vista_step
+    if stage in ("trace", "vista", "vista-references"):   # the job's own overrides, from params.yaml's reproduce.vista
+        from synbench.jobs import vista_overrides, vista_references_overrides, vista_step
         full = OmegaConf.to_container(given if params is not None and params.exists() else compose(head), resolve=True)
         mode, _, seasons = vista_step(full)
         if not seasons:
             raise UserError("reproduce.vista is off (run=false or seasons=[]): no trace / vista job to run")
         head += ([f"season={seasons[0]}", "data.trace.split=val"] if stage == "trace"
-                 else list(vista_overrides(full, seasons[0], mode)))
+                 else list(vista_overrides(full, seasons[0], mode)) if stage == "vista"
+                 else list(vista_references_overrides(full, seasons[0], mode)))
     cfg = compose([*head, *rest, "overwrite=true"])
     set_threads(int(cfg.threads))
     importlib.import_module(f"synbench.stages.{MODULES[stage]}").run(cfg)

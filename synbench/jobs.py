@@ -35,6 +35,7 @@ SHAPING = {
     "simulate": ("model", "wiring", "size", "seed", "simulate", "sim", "roadsim"),
     "vista": ("model", "wiring", "size", "seed", "simulate", "sim", "roadsim"),
     "references": ("seeds", "simulate", "sim", "roadsim"),
+    "vista-references": ("seeds", "simulate", "sim", "roadsim"),
     "saliency": ("seed", "saliency"),
 }
 VOLATILE = {"train": ("progress",)}  # keys inside a shaping group that do not change the output
@@ -144,6 +145,12 @@ def plan(cfg: DictConfig) -> list[Job]:
                                         (s / "episodes.parquet", s / "conditions.parquet", s / "summary.json"),
                                         (d / "checkpoint.pt", trace_dir(cfg, season) / "export.json"),
                                         config_file=s / "summary.json"))
+                kinds = [str(k) for k in cfg.simulate.references]
+                if kinds:   # the reference drivers on the same traces, start frames and spawns (the same seeds)
+                    outs = [runs / "references-vista" / f"{k}-s{s}" / "simulate-vista" for k in kinds for s in vseeds]
+                    jobs.append(Job("vista-references", "vista references", vista_references_overrides(cfg, season, mode),
+                                    tuple(o / f for o in outs for f in ("episodes.parquet", "summary.json")),
+                                    (trace_dir(cfg, season) / "export.json",), config_file=outs[-1] / "summary.json"))
         elif stage == "report":
             v = cfg.reproduce.get("vista")   # the report says why the cross-simulator table is empty
             ov = () if v is None else (f"reproduce.vista.run={vista_step(cfg)[0]}",
@@ -191,6 +198,12 @@ def vista_overrides(cfg: DictConfig | dict, season: str, mode: str) -> tuple[str
             f"simulate.episodes={int(v['episodes'])}", f"simulate.seconds={float(v['seconds'])!r}", "simulate.steps=null",
             f"simulate.noise_levels={format_value([float(x) for x in v['noise_levels']])}",
             f"reproduce.vista.run={mode}")
+
+
+def vista_references_overrides(cfg: DictConfig | dict, season: str, mode: str) -> tuple[str, ...]:
+    """The overrides that make the references stage drive VISTA: :func:`vista_overrides` at reproduce.vista's seeds
+    (the seeds the networks drove there: the same start frames and spawns) -> runs/references-vista/."""
+    return (*vista_overrides(cfg, season, mode), f"seeds={format_value(vista_step(cfg)[1])}")
 
 
 def _net(n: dict, seed: int) -> tuple[str, ...]:

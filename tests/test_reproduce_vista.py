@@ -5,12 +5,13 @@ from __future__ import annotations
 
 from pathlib import Path
 
+import pandas as pd
 import pytest
 import yaml
 
 from synbench.config import compose
 from synbench.errors import UserError
-from synbench.jobs import plan, status
+from synbench.jobs import _net, plan, status
 from synbench.stages import reproduce
 
 REPO = Path(__file__).resolve().parents[1]
@@ -33,6 +34,11 @@ def test_smoke_plans_no_vista_step_and_default_plans_one_per_network(root):
     vista = _jobs(default, "vista")
     assert [j.name for j in vista] == [f"vista {n}-s0" for n in
                                        ("ltc-ncp19", "ltc-fully19", "ctrnn-ncp19", "ctrnn-ncp64", "ctrnn-fully64")]
+    (refs,) = _jobs(default, "vista-references")      # the reference drivers at the same seeds, traces and settings
+    assert refs.name == "vista references" and "seeds=[0]" in refs.overrides
+    assert set(vista[0].overrides) - set(_net({"model": "ltc", "wiring": "ncp", "size": 19}, 0)) < set(refs.overrides)
+    assert refs.outputs[0] == root / "runs" / "references-vista" / "expert-s0" / "simulate-vista" / "episodes.parquet"
+    assert len(refs.outputs) == 2 * 3 and refs.inputs == (root / "data" / "sim-summer-vista" / "export.json",)
     stages = [j.stage for j in plan(default)]
     assert stages.index("trace") > max(i for i, s in enumerate(stages) if s == "train")   # after every checkpoint
     assert stages.index("report") > max(i for i, s in enumerate(stages) if s == "vista")
@@ -119,6 +125,15 @@ def test_reproduce_runs_the_vista_step_for_real_then_skips_it(root):
     assert [p.name for p in traces] == ["episode_0002"]       # the val episode only (train: 0 and 1)
     eps = read_parquet(root / "runs" / "ctrnn-ncp19-s0" / "simulate-vista" / "episodes.parquet")
     assert len(eps) == 2 and set(eps["noise"]) == {0.0} and set(eps["season"].astype(str)) == {"summer"}
+    # the reference drivers drove the same traces from the same start frames and spawns as the network
+    assert got["vista references"] == "ran", out["jobs"]
+    net = read_parquet(root / "runs" / "ctrnn-ncp19-s0" / "simulate-vista" / "steps.parquet")
+    first = lambda s: s[s["noise"] == 0.0].groupby("episode").first()[["t", "x", "y", "yaw", "lateral_offset"]]
+    for kind in ("expert", "feedforward", "zero"):
+        d = root / "runs" / "references-vista" / f"{kind}-s0" / "simulate-vista"
+        reps = read_parquet(d / "episodes.parquet")
+        assert len(reps) == 2 and {"crashed_vista", "cut_short"} <= set(reps)
+        pd.testing.assert_frame_equal(first(read_parquet(d / "steps.parquet")), first(net))
     again = reproduce.run(cfg)       # the stored config equals the job's: nothing reruns
     assert {r["status"] for r in again["jobs"]} == {"skipped"}, again["jobs"]
     job = [j for j in plan(cfg) if j.stage == "vista"][0]
@@ -130,11 +145,12 @@ def test_dvc_jobs_of_the_step_run_as_reproduce_plans_them(root, monkeypatch, tmp
     import types
 
     seen = {}
-    for stage in ("trace", "vista"):
+    for stage in ("trace", "vista", "vista-references"):
         m = types.ModuleType(f"synbench.stages.fake_{stage}")
         m.run = lambda cfg, s=stage: seen.__setitem__(s, cfg)
         monkeypatch.setitem(__import__("sys").modules, m.__name__, m)
-    monkeypatch.setattr(reproduce, "MODULES", {**reproduce.MODULES, "trace": "fake_trace", "vista": "fake_vista"})
+    monkeypatch.setattr(reproduce, "MODULES", {**reproduce.MODULES, "trace": "fake_trace", "vista": "fake_vista",
+                                               "vista-references": "fake_vista-references"})
     monkeypatch.chdir(tmp_path)
     reproduce.dvc_job(["params", "experiment=smoke", f"root={root}", *ON, "reproduce.vista.episodes=3"])
     assert reproduce.dvc_job(["trace", "--params", "params.yaml"]) == 0
@@ -146,6 +162,9 @@ def test_dvc_jobs_of_the_step_run_as_reproduce_plans_them(root, monkeypatch, tmp
     want = compose(["experiment=smoke", f"root={root}", *job.overrides])
     assert (c.sim.name, list(c.sim.traces), c.simulate.episodes, c.overwrite) == \
         ("vista", list(want.sim.traces), 3, True)
+    assert reproduce.dvc_job(["vista-references", "--params", "params.yaml"]) == 0
+    r = seen["vista-references"]
+    assert (r.sim.name, list(r.sim.traces), list(r.seeds), r.simulate.episodes) == ("vista", list(want.sim.traces), [0], 3)
     reproduce.dvc_job(["params", "experiment=smoke", f"root={root}"])     # smoke as it is: the step is off
     with pytest.raises(UserError, match="reproduce.vista is off"):
         reproduce.dvc_job(["vista", "--params", "params.yaml", "model=ltc", "wiring=ncp", "size=19", "seed=0"])
@@ -166,4 +185,12 @@ def test_without_vista_auto_skips_with_the_reason_and_true_refuses(root, monkeyp
     else:
         assert vista_stage.run(c) == {"skipped": True, "reason": "no module named 'vista' (test)", "sim": "vista"}
         assert not (root / "runs" / job.name.split()[1] / "simulate-vista").exists()
+    from synbench.stages import references
+    (rj,) = _jobs(cfg, "vista-references")      # the reference drivers in VISTA: the same rule
+    rc = compose(["experiment=smoke", f"root={root}", *rj.overrides])
+    if mode == "true":
+        with pytest.raises(UserError, match="reproduce.vista.run=true but VISTA cannot run: no module"):
+            references.run(rc)
+    else:
+        assert references.run(rc)["skipped"] is True and not (root / "runs" / "references-vista").exists()
     assert "no module named 'vista' (test)" in __import__("synbench.stages.report", fromlist=["x"])._no_vista_why(cfg)

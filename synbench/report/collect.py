@@ -78,7 +78,9 @@ def load_experiment(cfg: DictConfig) -> dict[str, list[RunData]]:
 
 
 def load_references(cfg: DictConfig) -> dict[str, list[RunData]]:
-    """{"reference-<kind>": [RunData per seed]} of the references stage's outputs that exist."""
+    """{"reference-<kind>": [RunData per seed]} of the references stage's outputs that exist: roadsim's
+    (runs/references/<kind>-s<seed>/simulate/) as episodes and conditions, VISTA's
+    (runs/references-vista/<kind>-s<seed>/simulate-vista/) as vista_episodes."""
     out: dict[str, list[RunData]] = {}
     for kind in cfg.simulate.get("references") or []:
         runs = []
@@ -87,8 +89,10 @@ def load_references(cfg: DictConfig) -> dict[str, list[RunData]]:
             r = RunData(f"reference-{kind}", int(s), d)
             r.episodes = _maybe(d / "simulate" / "episodes.parquet", r.problems)
             r.conditions = _maybe(d / "simulate" / "conditions.parquet", r.problems)
+            v = Path(cfg.paths.runs) / "references-vista" / f"{kind}-s{int(s)}" / "simulate-vista" / "episodes.parquet"
+            r.vista_episodes = _maybe(v, r.problems)
             runs.append(r)
-        if any(r.episodes is not None for r in runs):
+        if any(r.episodes is not None or r.vista_episodes is not None for r in runs):
             out[f"reference-{kind}"] = runs
     return out
 

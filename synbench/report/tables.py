@@ -253,7 +253,9 @@ def table_cross_sim(data) -> tuple[pd.DataFrame, pd.DataFrame]:
     labelled with (no roadsim cells when it never drove them). The two worlds' episodes differ in length
     (km per episode is shown): crashes per km is the comparable figure. VISTA's columns count synbench's
     rule (lane centre, as roadsim) and, beside it, VISTA's own (recorded path) up to synbench's crash,
-    where a car stops driving. Empty when no VISTA run exists."""
+    where a car stops driving. ``data`` may hold the reference drivers too (synbench.report.collect.load_references:
+    roadsim's references as episodes, VISTA's as vista_episodes): they are rows like a network's. Empty when no
+    VISTA run exists."""
     rows = []
     for net, runs in data.items():
         both = [r for r in runs if r.vista_episodes is not None]
