@@ -54,14 +54,15 @@ def rec(tmp_path_factory):
     return root, traces, images, df
 
 
-def _world(traces, n, lateral=None, yaw=None, steps=20, starts=None, **sim):
+def _world(traces, n, lateral=None, yaw=None, steps=20, starts=None, frames=True, expert=None, **sim):
     vista = _vista()
     sc = compose(SMOKE + ["sim=vista"] + [f"sim.{k}={v}" for k, v in sim.items()]).sim
     if starts is not None:      # every car at a given (trace, segment, frame)
         orig, va.start_locations = va.start_locations, lambda world, e, *a: list(starts)[:e]
     try:
         return va.VistaWorld(vista, traces[:1], sc, n, 1, 0, (32, 80), np.zeros(n) if lateral is None else lateral,
-                             np.zeros(n) if yaw is None else yaw, steps, {"crop": None, "resize": None})
+                             np.zeros(n) if yaw is None else yaw, steps, {"crop": None, "resize": None},
+                             frames=frames, expert=expert)
     finally:
         if starts is not None:
             va.start_locations = orig
@@ -184,3 +185,88 @@ def test_bench_simulate_times_vista_beside_roadsim(rec):
     assert [n["network"] for n in out["networks"]] == ["ltc-ncp19"]      # roadsim's totals, as without sim=vista
     (o,) = out["other_sims"]
     assert o["sim"] == "vista" and o["episodes"] == 1 and 0 < o["car_steps"] <= 5 and o["car_steps_per_s"] > 0
+
+
+# ------------------------------------------------------------------------------ reference drivers in VISTA
+def _gains(preview_s=None):
+    ex = compose(SMOKE).roadsim.expert          # roadsim's expert gains, as vista_worlds passes them
+    return {"omega": float(ex.omega), "zeta": float(ex.zeta),
+            "preview_s": float(ex.preview_s if preview_s is None else preview_s)}
+
+
+def _curviest(df, steps):
+    """(episode, how far m the recorded path strays from the straight line of its first pose in ``steps`` frames)
+    of the recording's most curved episode: what a zero command would have to stay within."""
+    best = (None, -1.0)
+    for e in sorted(df["episode"].unique()):
+        d = df[df["episode"] == e].iloc[:steps + 1]
+        x, y, yaw = (d[k].to_numpy() for k in ("x", "y", "yaw"))
+        off = np.abs(-(x - x[0]) * np.sin(yaw[0]) + (y - y[0]) * np.cos(yaw[0])).max()
+        best = max(best, (int(e), float(off)), key=lambda b: b[1])
+    return best
+
+
+def test_reference_drivers_drive_vista_without_a_camera(rec, monkeypatch):
+    """Each kind drives VISTA for real through the closed loop, which builds its world without a camera: no frame is
+    ever rendered (VISTA's Camera.capture would raise). From the recorded pose the feed-forward (no preview) retraces
+    the recorded path, as driving the recorded curvature must; the expert from +-0.5 m and +-0.03 rad spawn offsets comes
+    back to the lane centre (roadsim's gains: omega 0.8 rad/s, zeta 0.9, so the error's envelope is e^(-0.72 t))."""
+    _, traces, _, _ = rec
+    from synbench.sim.closedloop import drive
+    from synbench.sim.reference import ReferenceDriver
+
+    def no_render(*a, **k):
+        raise AssertionError("a reference driver's world rendered a frame")
+    import importlib
+    monkeypatch.setattr(importlib.import_module("vista.entities.sensors.Camera").Camera, "capture", no_render)
+    from synbench.sim.closedloop import simulate_policy    # the stage's path: sim=vista builds the world camera-less
+    cfg = compose(SMOKE + ["sim=vista", f"sim.traces=[{traces[0]}]", "simulate.episodes=2", "simulate.steps=10",
+                           "simulate.noise_levels=[0.0]", "device=cpu"])
+    _, eps, _, _ = simulate_policy(cfg, ReferenceDriver("expert", (1, 1)), "cpu")   # no frames: any size does
+    assert len(eps) == 2 and not eps["crashed"].any() and (eps["steps"] == 10).all()
+    steps = 60
+    for kind, lat, yaw, preview in (("feedforward", [0.0, 0.0], [0.0, 0.0], 0.0), ("zero", [0.0, 0.0], [0.0, 0.0], None),
+                                    ("expert", [0.5, -0.5], [0.03, -0.03], None)):
+        w = _world(traces, 2, lateral=np.array(lat), yaw=np.array(yaw), steps=steps, starts=[(0, 0, 5)] * 2,
+                   frames=False, expert=_gains(preview))
+        assert all(not c.sensors for c in w.cars)
+        with pytest.raises(RuntimeError, match="frames=False"):
+            w.observe()
+        ro = drive(w, ReferenceDriver(kind, (32, 80)), [0.0], 2, steps, 0.1, 0)
+        assert np.isfinite(ro.kappa_pred).all(), kind
+        if kind == "zero":
+            assert (ro.kappa_pred == 0).all()
+        elif kind == "feedforward":   # on the recorded path: VISTA's x and yaw from it stay ~0
+            assert not ro.crash_step.max() >= 0 and (ro.alive.sum(0) == steps).all()
+            assert max(abs(c.relative_state.x) for c in w.cars) < 0.05
+            assert max(abs(c.relative_state.yaw) for c in w.cars) < 0.01
+        else:
+            assert not ro.crash_step.max() >= 0 and (ro.alive.sum(0) == steps).all()
+            lat0, late = np.abs(ro.fields["lateral_offset"][0]), np.abs(ro.fields["lateral_offset"][-10:]).max(0)
+            # the recorded car is itself ~0.2 m left of its lane centre there: +0.7 and -0.3 m at the start
+            assert (lat0 > 0.25).all() and (late < 0.35 * lat0).all(), (lat0, late)   # decays, on both sides
+
+
+def test_expert_stays_on_a_curved_trace_that_the_zero_command_leaves(rec):
+    """The most curved recorded episode strays more than half a lane from a straight line in 8 s (checked from
+    the recording's own poses), so the zero command must leave the road there; the expert, from a spawn offset,
+    must drive the whole episode (a wrong sign of its feedback or of the lane offsets would crash it)."""
+    _, traces, _, df = rec
+    import vista   # noqa: F401
+    from synbench.sim.closedloop import drive
+    from synbench.sim.reference import ReferenceDriver
+
+    steps = 80
+    ep, stray = _curviest(df, steps)
+    half = float(compose(SMOKE + ["sim=vista"]).sim.road_width) / 2
+    assert stray > half + 0.5, f"the recording's roads are too straight for this test ({stray:.2f} m)"
+    trace = [t for t in traces if t.endswith(f"episode_{ep:04d}")]
+    got = {}
+    for kind in ("expert", "zero"):
+        w = _world(trace, 2, lateral=np.array([0.3, -0.3]), yaw=np.array([-0.02, 0.02]), steps=steps,
+                   starts=[(0, 0, 0)] * 2, frames=False, expert=_gains())
+        ro = drive(w, ReferenceDriver(kind, (32, 80)), [0.0], 2, steps, 0.1, 0)
+        got[kind] = (ro.crash_step >= 0, ro.alive.sum(0), w.state()["cut_short"])
+    crashed, alive, cut = got["expert"]
+    assert not crashed.any() and (alive == steps).all() and not cut.any()
+    assert got["zero"][0].all()

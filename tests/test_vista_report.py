@@ -62,3 +62,20 @@ def test_report_shows_the_table_or_says_there_is_no_vista_run(root):
     r = num.iloc[0]
     assert (r.vista_crashes, r.vista_episodes, r.vista_rule_crashes) == (1, 4, 2) and r.vista_per_km == 1.0
     assert (r.roadsim_crashes, r.roadsim_episodes) == (0, N_EP)      # summer, noise 0, seed 0 (the VISTA run's): no crash
+    # the reference drivers' files (references stage at sim=roadsim and sim=vista) become rows of the same table
+    runs = root / "runs"
+    write_parquet(_eps([False, True, False], [300.0] * 3), runs / "references" / "zero-s0" / "simulate" / "episodes.parquet")
+    write_parquet(_eps([True, True], [40.0, 60.0], crashed_vista=[True, False], cut_short=[False, False]),
+                  runs / "references-vista" / "zero-s0" / "simulate-vista" / "episodes.parquet")
+    write_parquet(_eps([False], [200.0], crashed_vista=[False], cut_short=[False]),      # VISTA only: no roadsim side
+                  runs / "references-vista" / "expert-s0" / "simulate-vista" / "episodes.parquet")
+    _report(root, *fast, "overwrite=true")
+    num = read_parquet(root / "results" / "tables" / "cross_sim.parquet").set_index("network")
+    assert num.index.tolist() == ["ltc-ncp19", "reference-expert", "reference-zero"]
+    z, x = num.loc["reference-zero"], num.loc["reference-expert"]
+    assert (z.roadsim_crashes, z.roadsim_episodes, z.vista_crashes, z.vista_episodes, z.vista_rule_crashes) == (1, 3, 2, 2, 1)
+    assert z.vista_per_km == pytest.approx(20.0) and z.roadsim_per_km == pytest.approx(1 / 0.9)
+    assert (x.vista_crashes, x.vista_episodes, x.roadsim_episodes) == (0, 1, 0)
+    md = (root / "results" / "report.md").read_text()
+    table = md[md.index("## roadsim beside VISTA"):md.index("## Table IV")]
+    assert "zero command (reference)" in table and "expert (reference)" in table
