@@ -15,7 +15,8 @@ from tests.conftest import last_json
 def test_bench_simulate_counts_the_grid(cli, root):
     r = cli("bench", "simulate", "experiment=smoke", "device=cpu", "threads=1", f"root={root}",
             "networks=[{model:ltc,wiring:ncp,size:19},{model:ctrnn,wiring:fully,size:8}]",
-            "simulate.episodes=2", "simulate.steps=3", "simulate.noise_levels=[0.0,0.1]", "--json")
+            "simulate.episodes=2", "simulate.steps=3", "simulate.noise_levels=[0.0,0.1]", "bench.simulate_vista=false",
+            "--json")
     assert r.returncode == 0, r.stderr
     out = last_json(r.stdout)
     assert out["grid"] == "2 networks x 2 seasons x 2 noise x 2 episodes"
@@ -43,7 +44,7 @@ def test_bench_simulate_rates_and_target_on_a_known_drive(root, monkeypatch, ste
     monkeypatch.setattr(bench_simulate, "time", clock)
     monkeypatch.setattr("synbench.sim.closedloop.simulate_policy", fake_drive)
     cfg = compose(["experiment=smoke", "device=cpu", f"root={root}", "simulate.episodes=2", f"simulate.steps={steps}",
-                   "simulate.noise_levels=[0.0,0.1]",
+                   "simulate.noise_levels=[0.0,0.1]", "bench.simulate_vista=false",
                    "networks=[{model:ltc,wiring:ncp,size:19},{model:ctrnn,wiring:fully,size:8}]"])
     out = bench_simulate.run(cfg)
     assert out["wall_s"] == 20.0 and out["episodes"] == 16 and out["car_steps"] == 2 * car_steps
@@ -57,3 +58,19 @@ def test_unknown_network_is_one_line(cli, root):
     r = cli("bench", "simulate", "experiment=smoke", f"root={root}", "networks=[{model:nope,wiring:ncp,size:19}]")
     assert r.returncode == 2 and r.stderr.strip().splitlines() == [r.stderr.strip()]
     assert "unknown model 'nope'" in r.stderr
+
+
+@pytest.mark.parametrize("mode", ["auto", "true"])
+def test_without_vista_the_bench_says_why_in_one_line_or_refuses(root, monkeypatch, capsys, mode):
+    from synbench.errors import UserError
+    from synbench.sim import vista_adapter
+    monkeypatch.setattr(vista_adapter, "vista_missing", lambda: "VISTA is not importable (test)")
+    cfg = compose(["experiment=smoke", "device=cpu", f"root={root}", f"bench.simulate_vista={mode}"])
+    net = {"model": "ltc", "wiring": "ncp", "size": 19}
+    if mode == "true":
+        with pytest.raises(UserError, match=r"bench.simulate_vista=true but VISTA is not importable \(test\)"):
+            bench_simulate.vista_rows(cfg, net, "cpu", required=True)
+    else:
+        assert bench_simulate.vista_rows(cfg, net, "cpu") == {"skipped": True, "reason": "VISTA is not importable (test)"}
+        lines = [ln for ln in capsys.readouterr().out.splitlines() if ln.strip()]
+        assert lines == ["skipped VISTA in bench simulate: VISTA is not importable (test)"]

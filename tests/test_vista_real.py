@@ -181,10 +181,21 @@ def test_bench_simulate_times_vista_beside_roadsim(rec):
     from synbench.bench import simulate as bench_simulate
     out = bench_simulate.run(compose(SMOKE + ["device=cpu", "networks=[{model:ltc,wiring:ncp,size:19}]",
                                               "simulate.episodes=1", "simulate.steps=5", "simulate.noise_levels=[0.0]",
-                                              "simulate.seasons=[summer]", "sim=vista", f"sim.traces=[{traces[0]}]"]))
+                                              "simulate.seasons=[summer]", "sim=vista", f"sim.traces=[{traces[0]}]",
+                                              "bench.simulate_external=false", "bench.vista_episodes=2",
+                                              "bench.vista_steps=6"]))
     assert [n["network"] for n in out["networks"]] == ["ltc-ncp19"]      # roadsim's totals, as without sim=vista
     (o,) = out["other_sims"]
     assert o["sim"] == "vista" and o["episodes"] == 1 and 0 < o["car_steps"] <= 5 and o["car_steps_per_s"] > 0
+    # in one run: roadsim, VISTA in-process and VISTA through its worker, on the same small grid (2 cars x 6 steps)
+    v = out["vista"]
+    assert v["traces"] == [traces[0]] and (v["cars"], v["steps"]) == (2, 6)
+    for k in ("roadsim", "vista", "external"):
+        assert 0 < v[k]["car_steps"] <= 12 and v[k]["step_ms"] > 0, k
+    assert v["vista"]["parts_ms_per_step"]["render"] > 0 and v["vista"]["parts_ms_per_step"]["vehicle"] > 0
+    x = v["external"]
+    assert x["steps_timed"] == 6 and 0 < x["step_work_median_ms"] < x["step_rtt_median_ms"]
+    assert 0 < x["step_overhead_median_ms"] < x["step_rtt_median_ms"]      # the round trip beyond the worker's own work
 
 
 # ------------------------------------------------------------------------------ reference drivers in VISTA

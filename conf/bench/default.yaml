@@ -6,5 +6,8 @@ head_width: 200        # bench head: frame width (px)
 head_repeats: null     # bench head: timed repetitions (null = repeats)
 head_bf16: false       # bench head: also time forced bf16 autocast + channels_last (slow where bf16 is emulated)
 head_policy_batch: 125 # bench head: cars in the closed-loop policy-step timing (0 = skip it)
+simulate_vista: auto     # bench simulate: the first network in roadsim, VISTA in-process and VISTA's worker (sim=external) on a small grid | auto: where VISTA imports (else one line why) | true: required | false: never
+vista_episodes: 4        # bench simulate: cars (noise 0) of that VISTA grid
+vista_steps: 60          # bench simulate: steps of that VISTA grid (the trace is a roadsim recording of steps + 2 s unless sim=vista gives sim.traces)
 simulate_external: true  # bench simulate: also drive the first network through the reference roadsim worker (sim=external) and time the protocol per batched step
 train_sizes: [[48, 128], [78, 200]]  # bench train: frame sizes (H, W) timed besides the data's own ([] = the data's only)

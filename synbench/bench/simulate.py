@@ -9,7 +9,9 @@ With ``simulate.steps`` set (short episodes, a quick measurement) ``projected_fu
 time of the same grid at full length (simulate.seconds / dt steps, no early crashes) at the measured
 car-steps/s — a projection, labelled as such, never a measurement. With another world given
 (``sim=vista sim.traces=[...]``) each network is also driven there, in the same run, and timed
-beside roadsim (``other_sims``: car-steps/s in each; totals stay roadsim's).
+beside roadsim (``other_sims``: car-steps/s in each; totals stay roadsim's). ``bench.simulate_vista`` (auto: where
+VISTA imports, else one line saying why) adds ``vista``: the first network on a small grid in roadsim, in VISTA
+in-process and in VISTA through its worker (sim=external), per batched step, with the protocol's overhead.
 """
 from __future__ import annotations
 
@@ -139,7 +141,123 @@ def run(cfg: DictConfig) -> dict:
                       f"{f', projected {expected_s:.0f} s at this rate' if truncated else ''})", soft_wrap=True)
     if bool(cfg.bench.get("simulate_external", False)):
         summary["external"] = external_row(cfg, networks[0], rows[0], device)
+    mode = str(cfg.bench.get("simulate_vista", "auto")).lower()
+    if mode not in ("auto", "true", "false"):
+        raise UserError(f"config key bench.simulate_vista={mode!r}; valid: auto, true, false")
+    if mode != "false":
+        summary["vista"] = vista_rows(cfg, networks[0], device, required=mode == "true")
     return summary
+
+
+def bench_traces(cfg: DictConfig, folder, steps: int) -> list:
+    """VISTA trace folders for the bench: sim.traces when sim=vista gives them, else one roadsim recording
+    (roadsim's expert on a train road, the bench's camera) of ``steps`` control steps + 2 s, written to ``folder``
+    as export-trace writes it (synbench.data.vista_trace.write_trace)."""
+    from pathlib import Path
+
+    from synbench.data.sources import sim as sim_source
+    from synbench.data.vista_trace import write_trace
+
+    if str(cfg.sim.name) == "vista" and cfg.sim.get("traces"):
+        return [str(p) for p in cfg.sim.traces]
+    rc = OmegaConf.create(OmegaConf.to_container(cfg, resolve=True))
+    rc.season = "summer"
+    rc.roadsim.dataset.train_episodes, rc.roadsim.dataset.val_episodes = 1, 0
+    rc.roadsim.dataset.frames = int(steps + round(2.0 / float(cfg.roadsim.dt)))
+    rec = sim_source.read(rc)
+    c = rec.columns
+    out = Path(folder) / "episode_0000"
+    write_trace(out, rec.images, c["t"], c["speed"], c["curvature"], rec.meta["camera"], fps=1.0 / float(rc.roadsim.dt),
+                lane=(c["lateral_offset"], c["heading_error"]))
+    return [str(out)]
+
+
+def vista_rows(cfg: DictConfig, net, device, required: bool = False) -> dict:
+    """The first network in VISTA in-process (sim=vista) and through the VISTA worker (sim=external with
+    synbench/sim/worker_vista.py in a subprocess of this interpreter), beside in-process roadsim, on the same small
+    grid (bench.vista_episodes cars at noise 0, bench.vista_steps steps): per batched step the ms of each part
+    (render, the policy's parts, vehicle = the world's step and state, protocol = the rest of the loop), and
+    for the worker the round trip, its own reset/step time and the protocol's overhead (round trip minus own time;
+    target <= 1 ms). Where VISTA cannot be imported: one line and {"skipped": True, "reason": ...} (required: an
+    error)."""
+    import sys
+    import tempfile
+    from pathlib import Path
+
+    from synbench.policy import build_policy
+    from synbench.roadsim import Camera
+    from synbench.sim.closedloop import simulate_policy
+    from synbench.sim.external import last_stats
+    from synbench.sim.vista_adapter import vista_missing
+
+    why = vista_missing()
+    if why:
+        if required:
+            raise UserError(f"bench.simulate_vista=true but {why}")
+        console.out.print(f"[yellow]skipped[/] VISTA in bench simulate: {why}", soft_wrap=True)
+        return {"skipped": True, "reason": why}
+    e, steps = int(cfg.bench.vista_episodes), int(cfg.bench.vista_steps)
+    if e < 1 or steps < 2:
+        raise UserError(f"config keys bench.vista_episodes={e}, bench.vista_steps={steps}: need >= 1 and >= 2")
+    ncfg = network_cfg(cfg, str(net["model"]), str(net["wiring"]), int(net["size"]))
+    ncfg.simulate.episodes, ncfg.simulate.steps, ncfg.simulate.noise_levels = e, steps, [0.0]
+    ncfg.simulate.seasons = ["summer"]
+    cam = Camera.from_cfg(ncfg.roadsim.camera)
+    size = (int(cam.height), int(cam.width))
+    name = network_id(net["model"], net["wiring"], net["size"])
+    vnode = OmegaConf.load(CONF_DIR / "sim" / "vista.yaml")
+    if str(cfg.sim.name) == "vista":
+        vnode = OmegaConf.merge(vnode, OmegaConf.to_container(cfg.sim, resolve=True))
+    out: dict = {"network": name, "cars": e, "steps": steps, "target_overhead_ms": 1.0}
+    with tempfile.TemporaryDirectory(prefix="synbench-bench-vista-") as tmp:
+        traces = bench_traces(ncfg, tmp, steps)
+        out["traces"] = traces if str(cfg.sim.name) == "vista" else "a roadsim recording of this bench's camera"
+        vnode.traces, vnode.season = traces, "summer"
+        cfgs = {"roadsim": OmegaConf.create(OmegaConf.to_container(ncfg, resolve=True))}
+        cfgs["vista"] = OmegaConf.create(OmegaConf.to_container(ncfg, resolve=True))
+        cfgs["vista"].sim = vnode
+        cfgs["vista"] = OmegaConf.create(OmegaConf.to_container(cfgs["vista"], resolve=True))   # ${platform...}
+        enode = OmegaConf.load(CONF_DIR / "sim" / "external.yaml")
+        enode.python, enode.worker = sys.executable, str(Path(__file__).resolve().parents[1] / "sim" / "worker_vista.py")
+        enode.config = {k: v for k, v in OmegaConf.to_container(cfgs["vista"].sim).items() if k != "name"}
+        cfgs["external"] = OmegaConf.create(OmegaConf.to_container(ncfg, resolve=True))
+        cfgs["external"].sim = enode
+        cfgs["external"] = OmegaConf.create(OmegaConf.to_container(cfgs["external"], resolve=True))
+        warm = OmegaConf.create(OmegaConf.to_container(cfgs["roadsim"]))
+        warm.simulate.steps = 2
+        with torch.inference_mode():     # numba and torch's first calls, outside the timed drives
+            simulate_policy(warm, build_policy(warm, size, device=device).eval(), device)
+        for key, c in cfgs.items():
+            torch.manual_seed(int(cfg.seed))
+            policy = build_policy(c, size, device=device).eval()
+            parts: dict = {}
+            t0 = time.perf_counter()
+            with torch.inference_mode():
+                _, _, _, timing = simulate_policy(c, policy, device, parts)
+            wall = time.perf_counter() - t0
+            ms = per_step_ms(parts)
+            n = max(int(parts.get("steps", 0)), 1)
+            row = {"wall_s": wall, "car_steps": timing["car_steps"], "car_steps_per_s": timing["car_steps"] / wall,
+                   "step_ms": 1e3 * parts.get("loop", 0.0) / n, "parts_ms_per_step": ms}
+            if key == "external":
+                st = last_stats()
+                row.update({"worker_start_s": st.get("start_s"), "steps_timed": st.get("steps"),
+                            "step_rtt_median_ms": 1e3 * st.get("rtt_median_s", float("nan")),
+                            "step_work_median_ms": 1e3 * st.get("work_median_s", float("nan")),
+                            "step_overhead_median_ms": 1e3 * st.get("overhead_median_s", float("nan"))})
+            out[key] = row
+    r, v, x = out["roadsim"], out["vista"], out["external"]
+    console.out.print(f"{'VISTA':>14}: {name}, {e} cars x {steps} steps at {size[0]}x{size[1]}; ms per batched step: "
+                      f"roadsim {r['step_ms']:.2f}, VISTA in-process {v['step_ms']:.2f} ({parts_line(parts_of(v))}), "
+                      f"VISTA worker {x['step_ms']:.2f} (round trip {x['step_rtt_median_ms']:.2f}, worker "
+                      f"{x['step_work_median_ms']:.2f}, protocol overhead {x['step_overhead_median_ms']:.2f} ms, "
+                      f"target <= 1 ms; worker start {x['worker_start_s'] or float('nan'):.1f} s)", soft_wrap=True)
+    return out
+
+
+def parts_of(row: dict) -> dict:
+    """A row's parts_ms_per_step back as parts_line's input (seconds over one step)."""
+    return {**{k: v / 1e3 for k, v in row["parts_ms_per_step"].items()}, "steps": 1}
 
 
 def external_row(cfg: DictConfig, net, roadsim_row: dict, device) -> dict:
