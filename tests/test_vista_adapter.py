@@ -37,7 +37,12 @@ class FakeCar:
     def spawn_camera(self, cfg):
         self.cam = cfg
 
+    @property
+    def trace(self):
+        return self.parent.traces[self.trace_index]
+
     def reset(self, trace_index, segment_index, frame_index, initial_dynamics_fn=None):
+        self.segment_index = segment_index
         x, y, yaw, _, self.speed = initial_dynamics_fn(0.0, 0.0, 0.0, 0.0, 10.0)
         self.ego_dynamics.x, self.ego_dynamics.y, self.ego_dynamics.yaw = x, y, yaw
         self.frame, self.done, self.human_speed, self.human_curvature = frame_index, False, 10.0, 0.0
@@ -57,6 +62,9 @@ class FakeCar:
         self.done = self.frame >= self.n_frames
 
     def step_sensors(self):
+        if not hasattr(self, "cam"):           # VISTA's Car: no sensor, nothing rendered
+            self.observations = {}
+            return
         bgr = np.zeros((*self.cam["size"], 3), np.uint8)
         bgr[..., 0], bgr[..., 2] = 200, min(self.frame, 255)       # blue high, red = frame number
         self.observations = {self.cam["name"]: bgr}
@@ -71,6 +79,10 @@ class FakeTrace:
     def f_speed(ts):
         return np.full(np.shape(ts), 10.0)
 
+    @staticmethod
+    def f_curvature(ts):          # the recorded curvature: 1e-3 1/m per s of trace
+        return 1e-3 * np.asarray(ts)
+
 
 class FakeWorld:
     def __init__(self, trace_paths, trace_config):
@@ -78,6 +90,7 @@ class FakeWorld:
 
     def spawn_agent(self, config):
         self.agents.append(FakeCar(n_frames=40))
+        self.agents[-1].parent = self
         return self.agents[-1]
 
 
@@ -194,3 +207,26 @@ def test_numpy_shims_for_vista(monkeypatch):
     np.testing.assert_array_equal(np.fromstring(raw, dtype=np.int32), [0, 1, 2, 3])
     np.testing.assert_array_equal(np.fromstring("1 2 3", dtype=int, sep=" "), [1, 2, 3])
     assert np.int is int
+
+
+def test_reference_commands_read_the_recorded_curvature_ahead_and_the_lane_offsets(monkeypatch):
+    """feedforward = f_curvature(t + preview x car speed / recorded speed), clipped at the segment's end; expert =
+    that minus roadsim's feedback (k1 = (omega / v)^2, k2 = 2 zeta omega / v) on the lane-centre offsets; a world
+    for a driver without frames spawns no camera and refuses to observe."""
+    monkeypatch.setattr(vista_adapter, "start_locations", lambda world, e, *a: [(0, 0, 10), (0, 0, 10), (0, 0, 38)][:e])
+    gains = {"omega": 0.8, "zeta": 0.9, "preview_s": 0.2}
+    w = VistaWorld(FAKE_VISTA, ["t"], sim_cfg(), 3, 1, 0, (H, W), np.array([0.5, 0.0, 0.0]), np.array([0.02, 0, 0]), 1,
+                   frames=False, expert=gains)
+    assert not any(hasattr(c, "cam") for c in w.cars)
+    with pytest.raises(RuntimeError, match="frames=False"):
+        w.observe()
+    w.cars[1].speed = 20.0                              # twice the recorded speed: twice as far ahead in trace time
+    np.testing.assert_allclose(w.feedforward(), 1e-3 * np.array([1.0 + 0.2, 1.0 + 0.4, 3.9]))   # 3.9 s: the last frame
+    k1, k2 = (0.8 / 10) ** 2, 2 * 0.9 * 0.8 / 10
+    assert w.expert()[0] == pytest.approx(1.2e-3 - k1 * 0.5 - k2 * 0.02)
+    assert w.expert()[1] == pytest.approx(1.4e-3 - (0.8 / 20) ** 2 * 0.0)
+    with pytest.raises(UserError, match="noise-free only"):
+        w.expert(noisy=True)
+    bare = VistaWorld(FAKE_VISTA, ["t"], sim_cfg(), 1, 1, 0, (H, W), np.zeros(1), np.zeros(1), 1)
+    with pytest.raises(UserError, match="needs the expert's gains"):
+        bare.feedforward()

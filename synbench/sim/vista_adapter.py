@@ -218,7 +218,7 @@ class VistaWorld:
         for e, loc in enumerate(locs):
             fn = _offset_fn(float(lateral[e]), float(yaw[e]))
             for g in range(groups):
-                self.cars[g * episodes + e].reset(*loc, initial_dynamics_fn=fn, step_sensors=self.frames)
+                self.cars[g * episodes + e].reset(*loc, initial_dynamics_fn=fn)   # no camera: no render
         n = len(self.cars)
         self.t, self.dist, self.n_steps = np.zeros(n), np.zeros(n), np.zeros(n, np.int64)
         self.crashed, self.crashed_vista = np.zeros(n, bool), np.zeros(n, bool)
