@@ -28,7 +28,9 @@ cars directly; what it changes against VISTA's defaults, and why (docs/reference
 - Frames: VISTA renders at ``sim.render_scale`` x the trace's camera size (its column 0 and last
   row are black: the principal point moves to w/2), then the frame goes through the crop and
   resize of the policy's training data (its world contract, synbench.contract), the final shrink
-  with INTER_AREA unless that contract names another interpolation. BGR -> RGB. A world built with
+  with INTER_AREA unless that contract names another interpolation. BGR -> RGB. VISTA renders (its
+  ``step_sensors``) in ``observe``, for the cars that moved since their last render: the same frames as
+  rendering in ``step``, timed as render (bench simulate), and none after the last step. A world built with
   ``frames=False`` (for the reference drivers, which read the state: synbench.sim.reference) spawns
   no camera and never renders; ``observe`` then refuses.
 - Reference drivers (:meth:`VistaWorld.feedforward`, :meth:`VistaWorld.expert`): the recorded curvature
@@ -223,6 +225,7 @@ class VistaWorld:
         self.t, self.dist, self.n_steps = np.zeros(n), np.zeros(n), np.zeros(n, np.int64)
         self.crashed, self.crashed_vista = np.zeros(n, bool), np.zeros(n, bool)
         self.done, self.cut_short = np.zeros(n, bool), np.zeros(n, bool)
+        self.stale = np.zeros(n, bool)     # moved since its last render: observe renders it (VISTA's step_sensors)
         self._check()
 
     def _lane(self, i: int) -> tuple[float, float]:
@@ -292,6 +295,9 @@ class VistaWorld:
         h, w = self.input_size
         out = np.empty((len(self.cars), h, w, 3), np.uint8)
         for i, car in enumerate(self.cars):
+            if self.stale[i]:      # rendered here, not in step: the same frame (the pose has not changed since)
+                car.step_sensors()
+                self.stale[i] = False
             img = np.asarray(car.observations[str(self.sc.camera)])
             if bool(self.sc.bgr):
                 img = img[..., ::-1]
@@ -304,8 +310,7 @@ class VistaWorld:
                 continue   # VISTA asserts on stepping a finished car
             v = float(self.sc.speed) if self.sc.get("speed") is not None else float(car.human_speed)
             car.step_dynamics(np.array([float(kappa[i]), v]), dt=self.dt)
-            if self.frames:
-                car.step_sensors()
+            self.stale[i] = self.frames
             self.t[i] += self.dt
             self.n_steps[i] += 1
             self.dist[i] += float(car.speed) * self.dt
