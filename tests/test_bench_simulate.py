@@ -1,5 +1,5 @@
 """bench simulate: the grid it reports is the grid it drove (counts); its rates, projection and the
-10-minute target are checked on a faked drive and clock whose answers are known."""
+target (5 min with native bf16, 15 without) are checked on a faked drive and clock whose answers are known."""
 from __future__ import annotations
 
 import types
@@ -28,13 +28,15 @@ def test_bench_simulate_counts_the_grid(cli, root):
     assert not any(root.iterdir())            # a benchmark writes nothing
 
 
-@pytest.mark.parametrize("steps, car_steps, projected, judged_on, meets", [
-    (3, 20, 320.0, "projection", True),       # 40 car-steps in 20 s: 2/s; 16 episodes x 40 steps = 640 -> 320 s
-    (3, 10, 640.0, "projection", False),      # 1 car-step/s -> 640 s, over the 600 s target
-    ("null", 10, 640.0, "measurement", True),  # full-length episodes: the measured 20 s is judged
+@pytest.mark.parametrize("steps, car_steps, projected, judged_on, bf16, meets", [
+    (3, 20, 320.0, "projection", False, True),    # 40 car-steps in 20 s: 2/s; 16 episodes x 40 steps = 640 -> 320 s
+    (3, 20, 320.0, "projection", True, False),    # ... over the 300 s target of a CPU with native bf16
+    (3, 10, 640.0, "projection", False, True),    # 1 car-step/s -> 640 s, under the 900 s target without bf16
+    (3, 5, 1280.0, "projection", False, False),   # 0.5 car-steps/s -> 1280 s, over it
+    ("null", 10, 640.0, "measurement", True, True),  # full-length episodes: the measured 20 s is judged
 ])
 def test_bench_simulate_rates_and_target_on_a_known_drive(root, monkeypatch, steps, car_steps, projected,
-                                                          judged_on, meets):
+                                                          judged_on, bf16, meets):
     clock = types.SimpleNamespace(t=0.0)
     clock.perf_counter = lambda: clock.t
 
@@ -42,6 +44,7 @@ def test_bench_simulate_rates_and_target_on_a_known_drive(root, monkeypatch, ste
         clock.t += 10.0
         return None, pd.DataFrame({"crashed": [True] + [False] * 7}), None, {"episodes": 8, "car_steps": car_steps}
     monkeypatch.setattr(bench_simulate, "time", clock)
+    monkeypatch.setattr(bench_simulate, "cpu_bf16", lambda: (bf16, "stated by the test"))
     monkeypatch.setattr("synbench.sim.closedloop.simulate_policy", fake_drive)
     cfg = compose(["experiment=smoke", "device=cpu", f"root={root}", "simulate.episodes=2", f"simulate.steps={steps}",
                    "simulate.noise_levels=[0.0,0.1]", "bench.simulate_vista=false",
@@ -52,6 +55,7 @@ def test_bench_simulate_rates_and_target_on_a_known_drive(root, monkeypatch, ste
     assert out["episodes_per_s"] == pytest.approx(0.8) and out["car_steps_per_s"] == pytest.approx(car_steps / 10)
     assert out["projected_full_length_s"] == pytest.approx(projected)
     assert out["target_judged_on"] == judged_on and out["meets_target"] is meets
+    assert out["target_s"] == (300.0 if bf16 else 900.0)
 
 
 def test_unknown_network_is_one_line(cli, root):

@@ -4,7 +4,8 @@ Drives untrained policies of the preset's networks (``networks`` of the experime
 change the cost of a step) through exactly what ``synbench simulate`` computes — batched render,
 policy and vehicle steps, and every metric — without writing files. ``experiment=paper`` gives
 the paper grid: 5 networks x 2 seasons x 3 noise levels x 125 episodes at 78x200. Reports the wall
-time per network and in total, episodes/s and car-steps/s, and whether it meets the 10-minute target.
+time per network and in total, episodes/s and car-steps/s, and whether it meets the target: 5 minutes on a
+CPU with native bf16 (or a GPU), 15 without (the head then runs in float32).
 With ``simulate.steps`` set (short episodes, a quick measurement) ``projected_full_length_s`` is the
 time of the same grid at full length (simulate.seconds / dt steps, no early crashes) at the measured
 car-steps/s — a projection, labelled as such, never a measurement. With another world given
@@ -24,9 +25,19 @@ from synbench import console
 from synbench.config import CONF_DIR
 from synbench.errors import UserError
 from synbench.networks import network_id
+from synbench.perception.precision import cpu_bf16
 from synbench.seeding import resolve_device, seed_everything
 
-TARGET_S = 600.0   # the issue's target for the paper grid on the 2-core machine
+#: the paper grid's wall-time target on 2 CPU cores, s: with native bf16 (or on a GPU), and without
+TARGET_S = {"bf16": 300.0, "fp32": 900.0}
+
+
+def target_s(device) -> tuple[float, str]:
+    """(the grid's target in s, why) for ``device``: TARGET_S by whether the head can run in native bf16."""
+    if torch.device(device).type == "cuda":
+        return TARGET_S["bf16"], "GPU"
+    native, why = cpu_bf16()
+    return TARGET_S["bf16" if native else "fp32"], why
 
 
 def network_cfg(cfg: DictConfig, model: str, wiring: str, size: int) -> DictConfig:
@@ -119,6 +130,7 @@ def run(cfg: DictConfig) -> dict:
     full_car_steps = episodes * full_steps                        # upper bound: no car crashes or ends early
     truncated = bool(sc.steps) and int(sc.steps) < full_steps
     expected_s = full_car_steps / (car_steps / total) if truncated else total   # projection when episodes were cut short
+    target, target_why = target_s(device)
     grid = f"{len(networks)} networks x {len(sc.seasons)} seasons x {len(sc.noise_levels)} noise x {int(sc.episodes)} episodes"
     summary = {"grid": grid, "networks": rows, "wall_s": total, "episodes": episodes, "car_steps": car_steps,
                "episodes_per_s": episodes / total, "car_steps_per_s": car_steps / total,
@@ -127,17 +139,17 @@ def run(cfg: DictConfig) -> dict:
                "projected_full_length_s": full_car_steps / (car_steps / total),
                "is_paper_grid": (len(networks), len(sc.seasons), len(sc.noise_levels), int(sc.episodes)) == (5, 2, 3, 125),
                "resolution": [int(cam.height), int(cam.width)], "device": str(device),
-               "threads": torch.get_num_threads(), "target_s": TARGET_S, "compile_s": compile_s,
+               "threads": torch.get_num_threads(), "target_s": target, "target_why": target_why, "compile_s": compile_s,
                "parts_ms_per_step": per_step_ms(parts_all), "slowest_part": slowest(parts_all),
                # judged on the full-length grid: a measurement, or the projection when simulate.steps cut it short
-               "meets_target": expected_s < TARGET_S, "target_judged_on": "projection" if truncated else "measurement",
+               "meets_target": expected_s < target, "target_judged_on": "projection" if truncated else "measurement",
                "other_sims": others}
     console.out.print(f"[bold]per step[/] (all networks, world steps of every car at once): {parts_line(parts_all)}; "
                       f"slowest: [bold]{slowest(parts_all)}[/]; compile {compile_s:.1f} s in all", soft_wrap=True)
     console.out.print(f"[bold]grid[/] {grid} at {cam.height}x{cam.width} on {device}: {total:.1f} s, "
                       f"{episodes / total:.1f} episodes/s, {car_steps / total:.0f} car-steps/s "
-                      f"(target < {TARGET_S:.0f} s for full-length episodes: "
-                      f"{'met' if expected_s < TARGET_S else 'missed'}"
+                      f"(target < {target:.0f} s for full-length episodes, {target_why}: "
+                      f"{'met' if expected_s < target else 'missed'}"
                       f"{f', projected {expected_s:.0f} s at this rate' if truncated else ''})", soft_wrap=True)
     if bool(cfg.bench.get("simulate_external", False)):
         summary["external"] = external_row(cfg, networks[0], rows[0], device)
