@@ -10,8 +10,9 @@ stderr for the whole run, a summary table at the end.
 
 ``reproduce.jobs`` trains several runs at once, each in a process of its own (spawned, so no OpenMP or
 numba state is inherited) with ``threads // jobs`` CPU threads: ``threads`` is then the run's whole CPU
-budget. A small conv head does not keep two threads busy (measured on a 2-core EPYC: one run with 2
-threads 36 s per epoch, two runs with 1 thread each 57 s per epoch, 1.26x the throughput). A training
+budget. A small conv head does not keep two threads busy (the default study on a 2-core AVX2 EPYC: one
+run with 2 threads 36 s per epoch; two runs at once with 1 thread each 43-47 s per epoch on a quiet
+machine, 1.6x the throughput). A training
 run gives the same numbers in a process of its own as in this one at the same thread count. Each such
 job writes what it prints to runs/logs/<job>.log; its summary line and, on failure, the log's last
 lines reach this console.
