@@ -188,11 +188,13 @@ def _run_parallel(batch: list[Job], make: Composer, n_jobs: int, threads: int, l
             bar.advance(task)
         else:
             todo.append((job, OmegaConf.to_container(c, resolve=True), mode, why))
+    if not todo:
+        rows.extend(done[j.name] for j in batch)
+        return None
     n = min(n_jobs, len(todo))
-    each = max(1, (threads if threads > 0 else os.cpu_count() or 1) // max(n, 1))
-    if todo:
-        logs.mkdir(parents=True, exist_ok=True)
-        bar.update(task, description=f"{batch[0].stage}: {len(todo)} jobs, {n} at a time, {each} thread(s) each")
+    each = max(1, (threads if threads > 0 else os.cpu_count() or 1) // n)
+    logs.mkdir(parents=True, exist_ok=True)
+    bar.update(task, description=f"{batch[0].stage}: {len(todo)} jobs, {n} at a time, {each} thread(s) each")
     env = {"OMP_NUM_THREADS": os.environ.get("OMP_NUM_THREADS")}
     os.environ["OMP_NUM_THREADS"] = str(each)    # the workers' OpenMP pools are sized when they start
     try:

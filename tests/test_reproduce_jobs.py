@@ -53,6 +53,8 @@ def test_parallel_training_gives_the_numbers_of_sequential_training(tmp_path):
         cols = ["epoch", "train_loss", "val_loss", "val_wmse", "lr", "steps"]
         pd.testing.assert_frame_equal(a[cols], b[cols], check_exact=True)
         assert "epoch 2/2" in (par / "runs" / "logs" / f"train-{name}.log").read_text()
+    again = reproduce.run(compose(_overrides(par, "reproduce.stages=[ingest,train]", "reproduce.jobs=2", "threads=2")))
+    assert {r["status"] for r in again["jobs"]} == {"skipped"}      # finished runs: no process is started
 
 
 def test_a_failing_parallel_job_stops_the_rest_with_its_error(tmp_path, capsys):
