@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import math
+import zlib
 from pathlib import Path
 
 import numpy as np
@@ -34,7 +35,7 @@ def test_one_spelling_of_network_names():
 
 
 def _episodes(net: str, seed: int) -> pd.DataFrame:
-    rng = np.random.default_rng(hash((net, seed)) % 2**32)
+    rng = np.random.default_rng(zlib.crc32(f"{net}-s{seed}".encode()))   # hash() of a str changes per process
     rows = []
     for season in ("summer", "winter"):
         for j, noise in enumerate((0.0, 0.1, 0.2)):
