@@ -26,6 +26,7 @@ from __future__ import annotations
 import contextlib
 import copy
 import importlib
+import itertools
 import multiprocessing
 import os
 import sys
@@ -99,7 +100,7 @@ def run(cfg: DictConfig) -> dict:
                 i += 1
                 continue
             if job.stage in PARALLEL and n_jobs > 1:
-                batch = [j for j in jobs[i:] if j.stage == job.stage]
+                batch = list(itertools.takewhile(lambda j: j.stage == job.stage, jobs[i:]))
                 error = _run_parallel(batch, make, n_jobs, int(cfg.threads), Path(cfg.paths.runs) / "logs",
                                       rows, bar, task)
                 i += len(batch)
@@ -127,12 +128,18 @@ def run(cfg: DictConfig) -> dict:
             "passthrough": passthrough}
 
 
+def cpu_budget(threads: int) -> int:
+    """CPU threads the run may use: ``threads``, or every core this process may run on when it is 0."""
+    if threads > 0:
+        return threads
+    return len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
+
+
 def jobs_of(cfg: DictConfig) -> int:
     """reproduce.jobs as a count: auto = one job per thread of ``threads`` (the CPU budget; 0: every core)."""
     value = str(cfg.reproduce.get("jobs", 1))
-    cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
     if value == "auto":
-        return max(1, int(cfg.threads) if int(cfg.threads) > 0 else cores)
+        return cpu_budget(int(cfg.threads))
     if not value.isdigit() or int(value) < 1:
         raise UserError(f"config key reproduce.jobs={value!r}: auto or a whole number >= 1")
     return int(value)
@@ -192,7 +199,7 @@ def _run_parallel(batch: list[Job], make: Composer, n_jobs: int, threads: int, l
         rows.extend(done[j.name] for j in batch)
         return None
     n = min(n_jobs, len(todo))
-    each = max(1, (threads if threads > 0 else os.cpu_count() or 1) // n)
+    each = max(1, cpu_budget(threads) // n)
     logs.mkdir(parents=True, exist_ok=True)
     bar.update(task, description=f"{batch[0].stage}: {len(todo)} jobs, {n} at a time, {each} thread(s) each")
     env = {"OMP_NUM_THREADS": os.environ.get("OMP_NUM_THREADS")}
