@@ -1,5 +1,5 @@
 # @package _global_
-# The README's main job: the whole study in <= 30 min on a 2-core CPU.
+# The README's main job: the whole study on a 2-core CPU (about 50 min with native bf16, 2 h without).
 defaults:
   - override /roadsim: default
   - override /train: default
@@ -22,6 +22,6 @@ reproduce:                  # `synbench reproduce`
     run: auto                # auto: when `import vista` works (else the report says why) | true: VISTA required | false: never
     seeds: [0]               # training seeds driven in VISTA (a subset of seeds); [] drops the step (dvc.yaml too)
     seasons: [summer]        # recording exported: data/<source>-<season>, its val episodes (roads training never saw); one season, or [] for none
-    episodes: 4              # VISTA episodes per noise level and seed (cars spread over the traces)
+    episodes: 10             # VISTA episodes per noise level and seed (cars spread over the traces)
     seconds: 10.0            # VISTA episode length, s (start frames are chosen so it fits in its trace)
     noise_levels: [0.0, 0.2] # camera noise levels driven in VISTA (the table sets them beside roadsim's)

@@ -1,8 +1,9 @@
-# Training recipe (docs/science.md §4) at the default (README main job) scale: about 100 s per network and
+# Training recipe (docs/science.md §4) at the default (README main job) scale: about 140 s per network and
 # seed on 2 CPU cores with native bf16. It departs from the paper's recipe (conf/train/paper.yaml) only where
-# that budget forces it: 7 epochs (4 left LTC fully-19 crashing in 25 % of noise-free episodes), 16x16
+# that budget forces it: 10 epochs (at 7, 14 of 25 instances still lowered the validation MSE by > 2 % in the
+# last epoch; at 4, LTC fully-19 crashed in 25 % of noise-free episodes), 16x16
 # windows (more optimiser steps for the same frames) and a 3e-3 peak learning rate.
-epochs: 7                  # passes over the training windows (paper: 100); the -aug data doubles each pass
+epochs: 10                 # passes over the training windows (paper: 100); the -aug data doubles each pass
 max_steps_per_epoch: null  # cap on optimiser steps per epoch (null = every training window once)
 seq_len: 16                # frames per training sequence, each from a zero state (paper: 32)
 batch_size: 16             # sequences per optimiser step (paper: 32)
