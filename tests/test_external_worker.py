@@ -80,6 +80,35 @@ def test_reference_worker_gives_roadsim_frames_and_poses_bit_for_bit(shm):
     assert s["steps"] == 8 and s["cars"] == 4 and 0 < s["work_median_s"] < s["rtt_median_s"]
 
 
+@pytest.mark.parametrize("shm", [True, False])
+def test_a_world_that_takes_out_renders_into_the_shared_slot(shm):
+    """reset / step with an ``out`` parameter get the slot of their reply (the frames are not copied in the
+    worker); without shared memory they get none and their frames travel on the pipe."""
+    gen = external_worlds(_faulty("IntoSlot", f"sim.shared_memory={shm}"), (8, 12), [0.0])
+    w = next(gen).world
+    for k in range(4):
+        f = w.observe()
+        assert f[0, 0, 0].tolist() == ([k, 1, k] if shm else [k, k, k]) and (f[1] == k).all()
+        w.step(np.zeros(2))
+    gen.close()
+
+
+def test_render_into_out_is_the_same_bits_in_the_callers_array():
+    from synbench.roadsim import Camera, Fleet, make_roads
+
+    cfg = compose(["experiment=smoke"]).roadsim
+    fleet = Fleet(make_roads(cfg, split="test", n=3, seed=0), Camera.from_cfg(cfg.camera), cfg, season="winter", seed=0)
+    fleet.reset()
+    ref = fleet.observe()
+    buf = np.zeros((2, *ref.shape), np.uint8)
+    got = fleet.observe(out=buf[1])
+    assert np.shares_memory(got, buf[1]) and got.ctypes.data == buf[1].ctypes.data
+    np.testing.assert_array_equal(buf[1], ref)
+    assert not buf[0].any()
+    with pytest.raises(ValueError, match=r"out is uint8\[3, 16"):
+        fleet.observe(out=np.zeros((3, 16, 16, 3), np.uint8))
+
+
 def test_reference_worker_gives_the_same_episodes_and_metrics():
     from synbench.policy import build_policy
     from synbench.sim.closedloop import simulate_policy

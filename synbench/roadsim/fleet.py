@@ -78,13 +78,15 @@ class Fleet:
         self.crashed |= crashed(self.lateral, self.heading_error, self.road_width, self.max_heading)
 
     # ------------------------------------------------------------------------------- interface
-    def observe(self, cars: slice | None = None) -> np.ndarray:
+    def observe(self, cars: slice | None = None, out: np.ndarray | None = None) -> np.ndarray:
         """uint8 (N, H, W, 3) RGB camera frames of every car, one batched render; ``cars`` (a slice of
         0..N-1) renders only those cars, (len, H, W, 3), the same bits as the rows of the full render.
         The numba kernel releases the GIL, so a worker thread can render one slice while the caller runs
-        the policy on another (the cars' poses must not change meanwhile)."""
+        the policy on another (the cars' poses must not change meanwhile). ``out``: an array of the
+        frames' shape to render into and return (no copy), e.g. the outside-world protocol's shared slot."""
         if cars is None:
-            return render(self.pack, self.cam, self.look, self.geom, self.x, self.y, self.yaw, self.s, self.backend)
+            return render(self.pack, self.cam, self.look, self.geom, self.x, self.y, self.yaw, self.s, self.backend,
+                          out)
         pk = self.pack
         sub = RoadPack(pk.roads[cars], pk.ds, pk.cx[cars], pk.cy[cars], pk.cos_h[cars], pk.sin_h[cars],
                        pk.heading[cars], pk.kappa[cars], pk.count[cars], pk.table[cars])

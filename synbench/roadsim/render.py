@@ -56,12 +56,19 @@ def backend_name(name: str) -> str:
 
 
 def render(pack: RoadPack, cam: Camera, look: Look, geom: np.ndarray, x, y, yaw, s_hint,
-           backend: str = "auto") -> np.ndarray:
+           backend: str = "auto", out: np.ndarray | None = None) -> np.ndarray:
     """Frames uint8 (N, H, W, 3) RGB of car n at world pose (x[n], y[n], yaw[n]) (m, m, rad) on
-    road n of ``pack``; ``s_hint`` (N,) is the car's arc length on its road (m), the foot-point guess."""
+    road n of ``pack``; ``s_hint`` (N,) is the car's arc length on its road (m), the foot-point guess.
+    ``out``: a C-contiguous uint8 (N, H, W, 3) array to render into (and return), e.g. a shared-memory slot."""
     n = len(pack.count)
     pose = [np.ascontiguousarray(np.broadcast_to(np.asarray(v, np.float64), (n,))) for v in (x, y, yaw, s_hint)]
-    out = np.empty((n, cam.height * cam.width, 3), np.uint8)
+    if out is None:
+        out = np.empty((n, cam.height * cam.width, 3), np.uint8)
+    elif out.shape != (n, cam.height, cam.width, 3) or out.dtype != np.uint8 or not out.flags.c_contiguous:
+        raise ValueError(f"render: out is {out.dtype}{list(out.shape)}, expected C-contiguous "
+                         f"uint8{[n, cam.height, cam.width, 3]}")
+    else:
+        out = out.reshape(n, cam.height * cam.width, 3)          # a view: the kernels write into the caller's array
     args = (cam.rays, look, pack, geom, *pose)
     if backend_name(backend) == "numba":
         _render_numba(out, cam.width, *args, cam=cam)

@@ -30,6 +30,8 @@ The worker class (batched, the default)::
         def info(self) -> dict        # {"frame": [H, W], "dt": s, "name": str} (+ camera/crop/resize)
         def reset(self, season: str, episode, spawn: dict) -> tuple[frames, state]
         def step(self, kappa, live) -> tuple[frames, state]      # (N,) arrays in, same out
+        # optional: reset(..., out=None) / step(..., out=None) take the shared slot, uint8 (N, H, W, 3),
+        # to render into and return as frames (no copy of the batch in the worker)
         def close(self) -> None
 
 ``frames`` uint8 (N, H, W, 3) RGB; ``state`` a dict of (N,) arrays with every STATE_FIELDS key, optional
@@ -41,6 +43,7 @@ from __future__ import annotations
 
 import importlib
 import importlib.util
+import inspect
 import json
 import mmap
 import os
@@ -206,11 +209,28 @@ class SharedFrames:
         self.view = None if self.map is None else np.frombuffer(self.map, np.uint8).reshape(self.slots, *self.shape)
 
     def put(self, frames: np.ndarray, slot: int) -> bool:
-        """Copy frames into slot; False (send them inline) when they are not uint8 of the offered shape."""
+        """Copy frames into slot (nothing to copy when the world rendered into it: ``out``); False (send them
+        inline) when they are not uint8 of the offered shape."""
         if self.view is None or frames.dtype != np.uint8 or frames.shape != self.shape:
             return False
-        np.copyto(self.view[slot], frames)
+        if frames.ctypes.data != self.view[slot].ctypes.data:
+            np.copyto(self.view[slot], frames)
         return True
+
+    def slot(self, k: int) -> dict:
+        """{"out": slot k} for a world whose reset / step take ``out``, when the slot holds a whole reply."""
+        return {} if self.view is None else {"out": self.view[k % self.slots]}
+
+
+def _out(method, shm: SharedFrames | None, reply: int) -> dict:
+    """{"out": the slot this reply's frames go to} for a world method that takes ``out``, else {}."""
+    if shm is None:
+        return {}
+    try:
+        takes = "out" in inspect.signature(method).parameters
+    except (TypeError, ValueError):
+        takes = False
+    return shm.slot(reply) if takes else {}
 
 
 def reply_arrays(frames, state, n: int) -> tuple[dict, dict]:
@@ -290,9 +310,10 @@ def serve(spec: str, fd_in: int, fd_out: int) -> int:
                 episode = arrays["episode"]
                 n = len(episode)
                 spawn = {k[len("spawn_"):]: v for k, v in arrays.items() if k.startswith("spawn_")}
-                frames, state = world.reset(str(header.get("season")), episode, spawn)
+                frames, state = world.reset(str(header.get("season")), episode, spawn,
+                                            **_out(world.reset, shm, replies))
             elif op == "step":
-                frames, state = world.step(arrays["kappa"], arrays["live"])
+                frames, state = world.step(arrays["kappa"], arrays["live"], **_out(world.step, shm, replies))
             else:
                 raise ProtocolError(f"unknown op {op!r}")
             work = time.perf_counter() - t0          # the world's own time: the protocol's cost is the rest

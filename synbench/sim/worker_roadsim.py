@@ -42,7 +42,7 @@ class World:
         return {"name": "roadsim (reference worker)", "frame": c["image_size"], "dt": c["dt"], "camera": c["camera"],
                 "crop": c["crop"], "resize": c["resize"]}
 
-    def reset(self, season: str, episode, spawn: dict):
+    def reset(self, season: str, episode, spawn: dict, out=None):
         from synbench.roadsim import Fleet, make_roads
 
         episode = np.asarray(episode, np.int64)
@@ -51,16 +51,17 @@ class World:
                            episodes=episode)
         s0 = spawn["s"]
         self.fleet.reset(s0=None if np.isnan(s0).all() else s0, lateral=spawn["lateral"], yaw=spawn["yaw"])
-        return self._reply()
+        return self._reply(out)
 
-    def step(self, kappa, live):
+    def step(self, kappa, live, out=None):
         self.fleet.step(kappa)       # the Fleet freezes crashed cars itself; cars past their end drive on unused
-        return self._reply()
+        return self._reply(out)
 
-    def _reply(self):
+    def _reply(self, out):
+        """(frames, state); frames rendered straight into ``out`` (the protocol's shared slot) when given."""
         st = self.fleet.state()
         st["done"] = st.pop("at_end")
-        return self.fleet.observe(), st
+        return self.fleet.observe(out=out), st
 
     def close(self) -> None:
         self.fleet = None

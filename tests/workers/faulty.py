@@ -149,3 +149,24 @@ class EndsEarly(Good):
         st["cut_short"] = st["done"].copy()
         st["crashed_vista"] = ((car == 0) & (self.k >= 3)) | ((car == 1) & (self.k >= self.end + 1))
         return f, st
+
+
+class IntoSlot(Good):
+    """Renders into the shared slot when the protocol offers one (``out``): pixel [0, 0, 0, 1] says whether it
+    got one (1) and [0, 0, 0, 2] which reply wrote it, so the master can see both."""
+
+    def reset(self, season, episode, spawn, out=None):
+        self.n, self.k = len(episode), 0
+        return self._into(out)
+
+    def step(self, kappa, live, out=None):
+        self.k += 1
+        return self._into(out)
+
+    def _into(self, out):
+        f, st = self._reply()
+        if out is None:
+            return f, st
+        out[:] = f
+        out[0, 0, 0, 1:] = (1, self.k)
+        return out, st
