@@ -21,8 +21,10 @@ install: $(STAMP)
 reproduce: $(STAMP)
 	$(BIN)/synbench reproduce experiment=default
 
+# one pytest worker per core (pytest-xdist), a test file per worker: the suite is mostly single-threaded
+# subprocesses and small trainings, so two cores halve its wall time (about 16 -> 9 min here)
 test: $(STAMP)
-	$(BIN)/python -m pytest
+	$(BIN)/python -m pytest -n auto --dist loadfile
 
 clean:
 	rm -rf $(VENV) data runs multirun outputs

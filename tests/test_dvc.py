@@ -67,7 +67,7 @@ def test_dvc_repro_dry_from_a_fresh_clone_lists_every_stage(tmp_path):
 # ------------------------------------------------------------------ dvc repro, for real, on the smoke preset
 #: the stages a change of `train.*` reaches: train's own params, then everything that reads a checkpoint
 DOWNSTREAM_OF_TRAIN = {"train", "evaluate", "simulate", "saliency", "ssim", "report"}
-SMALL_NETWORKS = "[{model:ltc,wiring:ncp,size:19},{model:ctrnn,wiring:ncp,size:19}]"
+SMALL_NETWORKS = "[{model:ltc,wiring:ncp,size:19}]"   # one network: every stage kind, the fewest DVC jobs
 GIT_ENV = {"GIT_AUTHOR_NAME": "synbench test", "GIT_AUTHOR_EMAIL": "test@synbench.invalid",
            "GIT_COMMITTER_NAME": "synbench test", "GIT_COMMITTER_EMAIL": "test@synbench.invalid"}
 
@@ -104,8 +104,8 @@ def test_dvc_repro_smoke_end_to_end_then_nothing_then_exactly_the_downstream_sta
         assert r.returncode == 0, " ".join(map(str, args)) + "\n" + r.stdout[-3000:] + r.stderr[-3000:]
         return r.stdout
 
-    # the smoke preset on two of its five networks (the dry run above lists all 37 jobs; each real DVC job
-    # is a fresh Python process, ~5 s before any work): 17 jobs, then 11 after the change
+    # the smoke preset on one of its five networks (the dry run above lists all 37 jobs; each real DVC job
+    # is a fresh Python process, ~5 s before any work): 13 jobs, then 6 after the change
     overrides = ["experiment=smoke", "threads=1", f"networks={SMALL_NETWORKS}"]
     sh(sys.executable, "-m", "synbench.stages.reproduce", "params", *overrides)
     first = _ran(sh(dvc, "repro"))
@@ -147,9 +147,11 @@ def test_dvc_repro_smoke_end_to_end_then_nothing_then_exactly_the_downstream_sta
         m = {k: v["data"] for k, v in row["data"]["metrics"].items()}
         assert all(isinstance(m[f"runs/{run}/conditions.json"]["crash_likelihood/summer/0"], (int, float))
                    for run in runs), row["rev"]
-    table = sh(dvc, "exp", "show", "--csv", "--drop", "^(?!Experiment|runs/).*")
-    header = table.splitlines()[0]
-    assert all(f"runs/{run}/conditions.json:crash_likelihood/winter/0.1" in header for run in runs), header
+    header = sh(dvc, "exp", "show", "--csv").splitlines()[0].split(",")
+    # DVC names a column by its file only where files share the key (here one network: they do not)
+    want = ({f"runs/{run}/conditions.json:crash_likelihood/winter/0.1" for run in runs} if len(runs) > 1
+            else {"crash_likelihood/winter/0.1"})
+    assert want <= set(header), header
 
 
 def _metrics_of(shown: dict) -> dict[str, dict]:

@@ -3,6 +3,7 @@ against workers that break it (tests/workers/faulty.py): every failure is one li
 from __future__ import annotations
 
 import glob
+import os
 from pathlib import Path
 
 import numpy as np
@@ -75,7 +76,7 @@ def test_reference_worker_gives_roadsim_frames_and_poses_bit_for_bit(shm):
         b.world.step(kappa)
     assert a.world.state()["crashed"].tolist() == [False, True, True, False]   # the crash rule ran on both sides
     assert list(gen) == []
-    assert glob.glob("/dev/shm/synbench-frames-*") == []       # the frame file is gone once both mapped it
+    assert glob.glob(f"/dev/shm/synbench-frames-{os.getpid()}-*") == []       # the frame file is gone once both mapped it
     s = last_stats()
     assert s["steps"] == 8 and s["cars"] == 4 and 0 < s["work_median_s"] < s["rtt_median_s"]
 

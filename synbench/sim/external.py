@@ -182,7 +182,7 @@ class ExternalWorld:
         if worker.shared_memory and worker.hello.get("shm") is True and self.n:
             # frames through a file both processes map (one copy, in the worker) instead of the pipe (two
             # copies and a wake-up per pipe-full); unlinked once the worker has it open, so nothing is left behind
-            fd, path = tempfile.mkstemp(prefix="synbench-frames-", dir="/dev/shm" if os.path.isdir("/dev/shm") else None)
+            fd, path = tempfile.mkstemp(prefix=f"synbench-frames-{os.getpid()}-", dir="/dev/shm" if os.path.isdir("/dev/shm") else None)
             try:
                 os.ftruncate(fd, 2 * int(np.prod(shape)))
                 self.slots = np.frombuffer(mmap.mmap(fd, 2 * int(np.prod(shape))), np.uint8).reshape(2, *shape)
