@@ -1,5 +1,5 @@
 # @package _global_
-# The README's main job: the whole study on a 2-core CPU (about 50 min with native bf16, 2 h without).
+# The README's main job: the whole study on a 2-core CPU (1 h 50 min without native bf16; 7 epochs took 36 min with it).
 defaults:
   - override /roadsim: default
   - override /train: default

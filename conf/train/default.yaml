@@ -1,5 +1,5 @@
-# Training recipe (docs/science.md §4) at the default (README main job) scale: about 140 s per network and
-# seed on 2 CPU cores with native bf16. It departs from the paper's recipe (conf/train/paper.yaml) only where
+# Training recipe (docs/science.md §4) at the default (README main job) scale: about 450 s per network and
+# seed on one core without bf16 (two trainings at a time on 2 cores). It departs from the paper's recipe (conf/train/paper.yaml) only where
 # that budget forces it: 10 epochs (at 7, 14 of 25 instances still lowered the validation MSE by > 2 % in the
 # last epoch; at 4, LTC fully-19 crashed in 25 % of noise-free episodes), 16x16
 # windows (more optimiser steps for the same frames) and a 3e-3 peak learning rate.
