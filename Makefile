@@ -22,7 +22,7 @@ reproduce: $(STAMP)
 	$(BIN)/synbench reproduce experiment=default
 
 # one pytest worker per core (pytest-xdist), a test file per worker: the suite is mostly single-threaded
-# subprocesses and small trainings, so two cores halve its wall time (about 16 -> 9 min here)
+# subprocesses and small trainings, so two cores cut its wall time (16 -> 12 min on a 2-core EPYC)
 test: $(STAMP)
 	$(BIN)/python -m pytest -n auto --dist loadfile
 
