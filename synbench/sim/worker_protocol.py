@@ -217,20 +217,14 @@ class SharedFrames:
             np.copyto(self.view[slot], frames)
         return True
 
-    def slot(self, k: int) -> dict:
-        """{"out": slot k} for a world whose reset / step take ``out``, when the slot holds a whole reply."""
-        return {} if self.view is None else {"out": self.view[k % self.slots]}
 
 
-def _out(method, shm: SharedFrames | None, reply: int) -> dict:
-    """{"out": the slot this reply's frames go to} for a world method that takes ``out``, else {}."""
-    if shm is None:
-        return {}
+def _takes_out(method) -> bool:
+    """Whether a world's reset / step has an ``out`` parameter (the shared slot to render into)."""
     try:
-        takes = "out" in inspect.signature(method).parameters
+        return "out" in inspect.signature(method).parameters
     except (TypeError, ValueError):
-        takes = False
-    return shm.slot(reply) if takes else {}
+        return False
 
 
 def reply_arrays(frames, state, n: int) -> tuple[dict, dict]:
@@ -273,7 +267,7 @@ def load(spec: str):
 
 def serve(spec: str, fd_in: int, fd_out: int) -> int:
     """Answer messages on fd_in with replies on fd_out until close / end of input; the exit status."""
-    world, n, op, shm, replies = None, 0, "start", None, 0
+    world, n, op, shm, replies, into = None, 0, "start", None, 0, {}
 
     def fail(why: str) -> int:
         try:
@@ -293,6 +287,7 @@ def serve(spec: str, fd_in: int, fd_out: int) -> int:
                 cls = load(spec)
                 args = (header.get("config") or {}, header.get("seed"), header.get("frame"), header.get("dt"))
                 world = Unbatched(cls, *args) if getattr(cls, "batched", True) is False else cls(*args)
+                into = {op_: _takes_out(getattr(world, op_)) for op_ in ("reset", "step")}
                 info = dict(world.info())
                 write_message(fd_out, {"op": "hello", "protocol": PROTOCOL, "name": str(info.pop("name", spec)),
                                        "batched": getattr(world, "batched", True) is not False, "shm": True, **info})
@@ -307,13 +302,16 @@ def serve(spec: str, fd_in: int, fd_out: int) -> int:
             t0 = time.perf_counter()
             if op == "reset":
                 shm = None if header.get("shm") is None else SharedFrames(**header["shm"])
+            # a world that renders into the shared slot gets the one this reply's frames go to
+            slot = into.get(op) and shm is not None and shm.view is not None
+            out = {"out": shm.view[replies % shm.slots]} if slot else {}
+            if op == "reset":
                 episode = arrays["episode"]
                 n = len(episode)
                 spawn = {k[len("spawn_"):]: v for k, v in arrays.items() if k.startswith("spawn_")}
-                frames, state = world.reset(str(header.get("season")), episode, spawn,
-                                            **_out(world.reset, shm, replies))
+                frames, state = world.reset(str(header.get("season")), episode, spawn, **out)
             elif op == "step":
-                frames, state = world.step(arrays["kappa"], arrays["live"], **_out(world.step, shm, replies))
+                frames, state = world.step(arrays["kappa"], arrays["live"], **out)
             else:
                 raise ProtocolError(f"unknown op {op!r}")
             work = time.perf_counter() - t0          # the world's own time: the protocol's cost is the rest
