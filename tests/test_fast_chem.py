@@ -3,6 +3,7 @@
 batch lanes kept apart, gradcheck on a tiny instance, and float32 close to the torch path."""
 from __future__ import annotations
 
+import numpy as np
 import pytest
 import torch
 from omegaconf import OmegaConf
@@ -159,3 +160,47 @@ def test_inference_reuses_parameters_only_while_they_are_unchanged(name, solver)
             net.fast = False
             torch.testing.assert_close(got, net(u)[1], rtol=1e-10, atol=1e-12)
             net.fast = True
+
+
+@pytest.mark.parametrize("name,solver", CASES)
+@pytest.mark.parametrize("dtype", [torch.float32, torch.float64])
+def test_closed_loop_path_equals_training_forward(name, solver, dtype):
+    """Without autograd (closed loop: no graph node, cached parameter arrays) the kernel computes the very
+    states that training's forward does, bit for bit."""
+    net = _net(name, solver, seed=3, dtype=dtype)
+    u = torch.randn(7, 5, 64, generator=gen(9)).to(dtype)
+    x0 = 0.3 * torch.randn(7, 19, generator=gen(10)).to(dtype)
+    assert net._fast_sequence(u, x0) is not None
+    train = net(u, x0)
+    assert train[1].requires_grad
+    with torch.inference_mode():
+        closed = net(u, x0)
+    for a, b in zip(train, closed):
+        assert torch.equal(a.detach(), b)
+
+
+@pytest.mark.parametrize("dtype,rtol", [(np.float32, 3e-7), (np.float64, 2e-15)])
+def test_kernel_sigmoid_is_exact_to_its_precision(dtype, rtol):
+    """The kernels' sigmoid against the exact value (float64 numpy on float64 inputs): float32 data takes the
+    float32 polynomial (torch's own float32 sigmoid errs by ~1.5e-7 here), float64 the float64 one. Beyond
+    |z| = 87 the exponent is capped (S <= 1.7e-38, i.e. 0 for the kernel's purposes); NaN stays NaN."""
+    from numba import njit
+
+    from synbench.neurons.fast import _sigmoid
+
+    @njit
+    def sig(z, out):
+        for i in range(z.shape[0]):
+            out[i] = _sigmoid(z[i])
+
+    z = np.linspace(-87.0, 87.0, 1_000_001).astype(dtype)
+    out = np.empty_like(z)
+    sig(z, out)
+    assert out.dtype == dtype
+    exact = 1.0 / (1.0 + np.exp(-z.astype(np.float64)))
+    assert np.max(np.abs(out - exact) / exact) < rtol
+    edge = np.array([-1e4, -88.0, 0.0, 40.0, 1e4, np.inf, -np.inf, np.nan], dtype)
+    got = np.empty_like(edge)
+    sig(edge, got)
+    assert np.all(got[:2] <= 1.7e-38) and got[2] == 0.5 and np.all(got[3:6] == 1.0) and got[6] <= 1.7e-38
+    assert np.isnan(got[7])

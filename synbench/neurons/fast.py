@@ -26,7 +26,9 @@ import torch
 
 try:
     import numba
-    from numba import njit
+    from llvmlite import ir
+    from numba import njit, types
+    from numba.extending import intrinsic, overload
 except ImportError:  # pragma: no cover - numba is the optional "fast" extra
     numba = None
 
@@ -59,14 +61,54 @@ if numba is not None:
             p = p * r + c
         return p * _POW2[np.int64(k) & 127]      # & 127: a NaN input stays NaN, never reads past the table
 
+    @intrinsic
+    def _f32_from_bits(typingctx, bits):
+        """The float32 whose IEEE bits are the int32 ``bits`` (an LLVM bitcast: vectorises, unlike a table)."""
+        return types.float32(types.int32), lambda context, builder, sig, args: builder.bitcast(args[0], ir.FloatType())
+
+    @njit(inline="always", **_JIT)
+    def _exp_neg32(a):
+        """e^-a in float32 for a >= 0 (a > 87 taken as 87), to ~2 ulp: float32 arithmetic throughout, so the batch
+        loops run 8 lanes wide (twice _exp_neg's 4) on a degree-7 Taylor polynomial (r^8/8! < 6e-9 for
+        |r| <= 0.35), with Cephes' two-part ln 2 and 2^-k built from its bits."""
+        f = np.float32
+        a = min(a, f(87.0))
+        k = np.floor(a * f(1.44269504) + f(0.5))
+        r = k * f(0.693359375) - a + k * f(-2.12194440e-4)
+        p = ((((((f(1.0 / 5040.0) * r + f(1.0 / 720.0)) * r + f(1.0 / 120.0)) * r + f(1.0 / 24.0)) * r + f(1.0 / 6.0))
+              * r + f(0.5)) * r + f(1.0)) * r + f(1.0)     # written out: a loop here trips numba's inliner
+        return p * _f32_from_bits((np.int32(127) - (np.int32(k) & np.int32(127))) << np.int32(23))
+
+    def _is32(t) -> bool:
+        return isinstance(t, types.Float) and t.bitwidth == 32
+
+    def _exp_neg_any(a):   # pragma: no cover - names for numba's overloads below; never called from Python
+        raise NotImplementedError
+
+    def _as(z, v):         # pragma: no cover
+        raise NotImplementedError
+
+    @overload(_exp_neg_any, inline="always", jit_options=dict(error_model="numpy", fastmath={"contract"}))
+    def _exp_neg_any_impl(a):
+        """float32 argument -> _exp_neg32, anything else -> _exp_neg (float64)."""
+        return (_exp_neg32 if _is32(a) else _exp_neg).py_func
+
+    @overload(_as, inline="always")
+    def _as_impl(z, v):
+        """The constant v in z's type: a bare 1.0 would turn a float32 expression into float64."""
+        return (lambda z, v: np.float32(v)) if _is32(z) else (lambda z, v: np.float64(v))
+
     @njit(inline="always", **_JIT)
     def _sigmoid(z):
-        e = _exp_neg(abs(z))
-        s = 1.0 / (1.0 + e)
-        return s if z >= 0 else e * s
+        """S(z) in z's precision (float32: _exp_neg32). No cancellation: 1 / (1 + e) and e / (1 + e), e <= 1."""
+        e = _exp_neg_any(abs(z))
+        one = _as(z, 1.0)
+        s = one / (one + e)
+        return s if z >= _as(z, 0.0) else e * s
 
     @njit(inline="always", **_JIT)
     def _tanh(z):
+        """tanh z in float64 whatever z's type: 1 - e loses bits near z = 0, which float32 cannot spare."""
         e = _exp_neg(2.0 * abs(z))
         t = (1.0 - e) / (1.0 + e)
         return t if z >= 0 else -t
@@ -75,18 +117,17 @@ if numba is not None:
     # stride-1 loop over the batch instead of a scattered scalar update per (sample, synapse); the
     # per-sample loop overhead and the scattered reads were most of the time with (B, T, ...) layouts.
     @njit(**_JIT)
-    def _sensory_z(u, ss, ssig, smu):
-        """Sigmoid arguments sigma (u_j - mu) of the sensory synapses, (T, Ks, B), from u (T, n, B). The
-        sigmoid itself is left to torch (vectorised)."""
+    def _sensory(u, ss, ssig, smu):
+        """Activations S(sigma (u_j - mu)) of the sensory synapses, (T, Ks, B), from u (T, n, B)."""
         T, n, B = u.shape
         KS = ss.shape[0]
-        Z = np.empty((T, KS, B), dtype=u.dtype)
+        AS = np.empty((T, KS, B), dtype=u.dtype)
         for t in range(T):
             for k in range(KS):
                 s, sg, mu = ss[k], ssig[k], smu[k]
                 for b in range(B):
-                    Z[t, k, b] = sg * (u[t, s, b] - mu)
-        return Z
+                    AS[t, k, b] = _sigmoid(sg * (u[t, s, b] - mu))
+        return AS
 
     @njit(**_JIT)
     def _forward(AS, NX, x0, sd, sa, sb, rs, rd, ra, rb, rsig, rmu, rg, n0, d0, p, dt, unfolds, eps, mode):
@@ -110,12 +151,13 @@ if numba is not None:
         ns = np.empty((m, B), dtype=AS.dtype)
         ds = np.empty((m, B), dtype=AS.dtype)
         z = np.empty(B, dtype=AS.dtype)
-        c = p / dt if mode == FUSED else p * 0.0   # (p / dt is float64 for float32 p, as p * 0.0)
-        fa, fb = (dt, 1.0) if mode == EULER else (1.0, dt)
+        f = AS.dtype.type                 # constants in the data's type: float32 stays 8 lanes wide
+        c = (p / dt).astype(AS.dtype) if mode == FUSED else np.zeros_like(p)
+        fa, fb = (f(dt), f(1.0)) if mode == EULER else (f(1.0), f(dt))
         for t in range(T):
             for i in range(m):            # sensory terms and the leak are constant over the unfolds
                 ns[i, :] = n0[i]
-                ds[i, :] = c[i] + d0[i] + (eps if mode == FUSED else 0.0)
+                ds[i, :] = c[i] + d0[i] + (f(eps) if mode == FUSED else f(0.0))
                 if nx:
                     ns[i, :] += NX[t, i]
             for k in range(KS):
@@ -184,8 +226,10 @@ if numba is not None:
         gD = np.empty((m, B), dtype=dt_)
         gns = np.empty((m, B), dtype=dt_)
         gds = np.empty((m, B), dtype=dt_)
-        c = p / dt if mode == FUSED else p * 0.0   # (p / dt is float64 for float32 p, as p * 0.0)
-        fa, fb = (dt, 1.0) if mode == EULER else (1.0, dt)
+        f = X.dtype.type                  # as in _forward
+        one = f(1.0)
+        c = (p / dt).astype(X.dtype) if mode == FUSED else np.zeros_like(p)
+        fa, fb = (f(dt), one) if mode == EULER else (one, f(dt))
         for t in range(T - 1, -1, -1):
             gx += gX[t]
             gns[:] = 0.0
@@ -208,8 +252,8 @@ if numba is not None:
                         pi = p[i]
                         for b in range(B):
                             sf, tg, g_ = P1[t, q, i, b], P2[t, q, i, b], fa * gx[i, b]
-                            gN[i, b] = g_ * pi * fb * (1.0 - tg * tg)
-                            gD[i, b] = -g_ * x[i, b] * fb * sf * (1.0 - sf)
+                            gN[i, b] = g_ * pi * fb * (one - tg * tg)
+                            gD[i, b] = -g_ * x[i, b] * fb * sf * (one - sf)
                             gnew[i, b] = gx[i, b] - g_ * sf
                             s_p[i, b] += g_ * tg
                 gns += gN
@@ -221,7 +265,7 @@ if numba is not None:
                         a = A[t, q, k, b]
                         s_ra[k, b] += gN[d, b] * a
                         s_rb[k, b] += gD[d, b] * a
-                        gz = (gN[d, b] * al + gD[d, b] * be) * a * (1.0 - a)
+                        gz = (gN[d, b] * al + gD[d, b] * be) * a * (one - a)
                         s_rsig[k, b] += gz * (x[s, b] - mu)
                         s_rmu[k, b] += gz
                         gnew[s, b] += gz * sg
@@ -242,7 +286,7 @@ if numba is not None:
                     a = AS[t, k, b]
                     s_sa[k, b] += gns[d, b] * a
                     s_sb[k, b] += gds[d, b] * a
-                    gz = (gns[d, b] * al + gds[d, b] * be) * a * (1.0 - a)
+                    gz = (gns[d, b] * al + gds[d, b] * be) * a * (one - a)
                     s_ssig[k, b] += gz * (u[t, s, b] - mu)
                     s_smu[k, b] += gz
                     gu[t, s, b] += gz * sg
@@ -261,22 +305,34 @@ def _batch_last(t: torch.Tensor | None, dtype) -> np.ndarray:
     return np.zeros((0, 0, 0), dtype) if t is None else t.detach().permute(1, 2, 0).numpy().copy()
 
 
+def _numpy_params(sa, sb, ssig, smu, ra, rb, rsig, rmu, rg, n0, d0, p) -> list:
+    """The kernel's parameter arrays: sensory alpha, beta, sigma, mu, recurrent ditto, gamma (rg None -> empty),
+    n0, d0, p as numpy (views of the tensors' data where contiguous)."""
+    if rg is None:
+        rg = sa.new_zeros(0)
+    return [_np(t) for t in (sa, sb, ssig, smu, ra, rb, rsig, rmu, rg, n0, d0, p)]
+
+
+def _kernel_forward(u, nx, x0, idx, q, dt, unfolds, eps, mode):
+    """u (B, T, n), nx (B, T, m) or None, x0 (B, m) on the parameter arrays q (_numpy_params) and synapse lists idx
+    -> (u batch-last (T, n, B), _forward's arrays (X (T, m, B), XU, A, P1, P2), sensory activations AS (T, Ks, B))."""
+    ss, sd, rs, rd = idx
+    dtype = np.float32 if u.dtype == torch.float32 else np.float64
+    un = _batch_last(u, dtype)
+    AS = _sensory(un, ss, q[2], q[3])
+    out = _forward(AS, _batch_last(nx, dtype), _np(x0.T), sd, q[0], q[1], rs, rd, *q[4:], dt, unfolds, eps, mode)
+    return un, out, AS
+
+
 class _ChemSequence(torch.autograd.Function):
     """(u, NX, x0, sensory alpha, beta, sigma, mu, recurrent alpha, beta, sigma, mu, gamma, n0, d0, p) -> X (B, T, m);
     analytic backward. NX (B, T, m) and gamma may be None (no per-frame term, no gap junctions)."""
 
     @staticmethod
     def forward(ctx, u, nx, x0, sa, sb, ssig, smu, ra, rb, rsig, rmu, rg, n0, d0, p, idx, dt, unfolds, eps, mode):
-        ss, sd, rs, rd = idx
-        dtype = np.float32 if u.dtype == torch.float32 else np.float64
-        if rg is None:
-            rg = u.new_zeros(0)
-        q = [_np(t) for t in (sa, sb, ssig, smu, ra, rb, rsig, rmu, rg, n0, d0, p)]
-        un = _batch_last(u, dtype)                                  # (T, n, B), batch innermost; saved
-        AS = torch.sigmoid_(torch.from_numpy(_sensory_z(un, ss, q[2], q[3]))).numpy()
-        X, XU, A, P1, P2 = _forward(AS, _batch_last(nx, dtype), _np(x0.T), sd, q[0], q[1], rs, rd, *q[4:], dt,
-                                    unfolds, eps, mode)
-        ctx.saved = (un, X, XU, A, AS, P1, P2, idx, q, dt, mode, nx is not None, rg.numel() > 0)
+        q = _numpy_params(sa, sb, ssig, smu, ra, rb, rsig, rmu, rg, n0, d0, p)
+        un, (X, XU, A, P1, P2), AS = _kernel_forward(u, nx, x0, idx, q, dt, unfolds, eps, mode)
+        ctx.saved = (un, X, XU, A, AS, P1, P2, idx, q, dt, mode, nx is not None, rg is not None)
         return torch.from_numpy(X).permute(2, 0, 1).contiguous()   # (B, T, m), a copy: X stays private
 
     @staticmethod
@@ -306,7 +362,8 @@ def _gathered(cell, build, dtype) -> tuple:
     """``build(cell)`` -> dense (sensory alpha, beta, sigma, mu), (recurrent ditto), gap, sensory gap, n0, d0, p;
     returned gathered at the wiring's synapses in ``dtype``. Without autograd (the closed-loop step) the result
     is kept on the cell with a copy of every parameter's values, and reused while they are all equal to it:
-    any change (an optimiser step, load_state_dict, a write through ``.data``) rebuilds it."""
+    any change (an optimiser step, load_state_dict, a write through ``.data``) rebuilds it; the cached entry
+    also holds the kernel's numpy arrays (_numpy_params) as its last item."""
     params = list(cell.parameters())
     if not torch.is_grad_enabled():
         hit = cell.__dict__.get("_fast_params")
@@ -318,6 +375,7 @@ def _gathered(cell, build, dtype) -> tuple:
     out = ([t[S].to(dtype) for t in sens], [t[R].to(dtype) for t in rec], None if gap is None else gap[R].to(dtype),
            None if sg is None else sg.to(dtype), *(t.to(dtype) for t in per_neuron))
     if not torch.is_grad_enabled():
+        out = (*out, _numpy_params(*out[0], *out[1], out[2], *out[4:]))
         cell.__dict__["_fast_params"] = ((build, dtype), [q.detach().clone() for q in params], out)
     return out
 
@@ -327,6 +385,11 @@ def _run(cell, u, x0, dt, unfolds, eps, mode, build) -> torch.Tensor:
     dtype = u.dtype
     if dtype not in (torch.float32, torch.float64):
         u = u.float()
+    if not torch.is_grad_enabled():      # the closed-loop step: no autograd node, nothing kept for a backward pass
+        *_, sg, _, _, _, q = _gathered(cell, build, u.dtype)
+        X = _kernel_forward(u, None if sg is None else u @ sg, x0.to(u.dtype), _synapses(cell)[0], q, float(dt),
+                            int(unfolds), float(eps), mode)[1][0]
+        return torch.from_numpy(X).permute(2, 0, 1).to(dtype)
     sens, rec, gap, sg, n0, d0, p = _gathered(cell, build, u.dtype)
     out = _ChemSequence.apply(u.contiguous(), None if sg is None else u @ sg, x0.to(u.dtype).contiguous(), *sens,
                               *rec, gap, n0, d0, p, _synapses(cell)[0], float(dt), int(unfolds), float(eps), mode)
