@@ -226,6 +226,7 @@ if numba is not None:
         gD = np.empty((m, B), dtype=dt_)
         gns = np.empty((m, B), dtype=dt_)
         gds = np.empty((m, B), dtype=dt_)
+        gzs = np.empty(B, dtype=dt_)
         f = X.dtype.type                  # as in _forward
         one = f(1.0)
         c = (p / dt).astype(X.dtype) if mode == FUSED else np.zeros_like(p)
@@ -261,11 +262,13 @@ if numba is not None:
                 for k in range(K):
                     s, d = rs[k], rd[k]
                     al, be, sg, mu = ra[k], rb[k], rsig[k], rmu[k]
-                    for b in range(B):
+                    for b in range(B):    # two loops (see the sensory ones below)
                         a = A[t, q, k, b]
                         s_ra[k, b] += gN[d, b] * a
                         s_rb[k, b] += gD[d, b] * a
-                        gz = (gN[d, b] * al + gD[d, b] * be) * a * (one - a)
+                        gzs[b] = (gN[d, b] * al + gD[d, b] * be) * a * (one - a)
+                    for b in range(B):
+                        gz = gzs[b]
                         s_rsig[k, b] += gz * (x[s, b] - mu)
                         s_rmu[k, b] += gz
                         gnew[s, b] += gz * sg
@@ -282,11 +285,13 @@ if numba is not None:
             for k in range(KS):
                 s, d = ss[k], sd[k]
                 al, be, sg, mu = sa[k], sb[k], ssig[k], smu[k]
-                for b in range(B):
+                for b in range(B):        # two loops, as in _forward: fewer arrays each, fewer alias checks
                     a = AS[t, k, b]
                     s_sa[k, b] += gns[d, b] * a
                     s_sb[k, b] += gds[d, b] * a
-                    gz = (gns[d, b] * al + gds[d, b] * be) * a * (one - a)
+                    gzs[b] = (gns[d, b] * al + gds[d, b] * be) * a * (one - a)
+                for b in range(B):
+                    gz = gzs[b]
                     s_ssig[k, b] += gz * (u[t, s, b] - mu)
                     s_smu[k, b] += gz
                     gu[t, s, b] += gz * sg
