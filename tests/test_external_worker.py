@@ -148,6 +148,7 @@ def test_an_unbatched_worker_is_stacked_and_its_crash_reason_kept():
     ("BadJson", "malformed reply to step: header is not JSON"),
     ("Huge", "malformed reply to step: header of 2 and payload of 4294967295 bytes"),
     ("WrongSize", "malformed reply to step: frames is uint8[2, 8, 10, 3], expected uint8[2, 8, 12, 3]"),
+    ("NanPose", "malformed reply to step: heading_error has NaN or inf for a car still driving"),
     ("OldVersion", "speaks protocol version 99, synbench speaks 1"),
     ("Nope", "has no class Nope"),
 ])

@@ -39,6 +39,8 @@ from synbench.sim.spec import WorldSpec, episode_steps
 HELPER = Path(wp.__file__).resolve()
 F_SETPIPE_SZ = 1031            # Linux fcntl: pipe capacity (fewer wake-ups for large frame batches)
 PIPE_BYTES = 1 << 20
+#: pose fields that must be finite for every car still driving
+FINITE = ("t", "x", "y", "yaw", "lateral_offset", "heading_error", "distance")
 _OPEN: dict[str, "Worker"] = {}     # workers started by world_contract, reused by external_worlds
 _LAST: dict = {}                    # protocol timing of the last finished drive (bench simulate reads it)
 
@@ -177,6 +179,9 @@ class ExternalWorld:
                   "spawn_steps": np.full(self.n, int(steps), "<i8")}
         head = {"season": str(season)}
         shape = (self.n, *worker.frame, 3)
+        u1, f8, b1 = (np.dtype(t) for t in (np.uint8, np.float64, np.bool_))
+        self.want = {"frames": (shape, u1), **{k: ((self.n,), f8) for k in wp.STATE_FIELDS},
+                     **{k: ((self.n,), b1) for k in wp.FLAGS}}          # every reply's arrays: (shape, dtype)
         worker.max_payload = (int(np.prod(shape)) + self.n * (8 * len(wp.STATE_FIELDS) + len(wp.FLAGS) + len(wp.EPISODE_FLAGS))
                               + (1 << 16))
         if worker.shared_memory and worker.hello.get("shm") is True and self.n:
@@ -202,15 +207,13 @@ class ExternalWorld:
                 self.w.fail(f"malformed reply to {op}: frames_slot={slot!r} (shared memory offered: "
                             f"{self.slots is not None}, slots 0 and 1)")
             arr = {**arr, "frames": self.slots[slot]}    # valid until the step after next overwrites the slot
-        want = {"frames": ((self.n, h, w, 3), np.uint8), **{k: ((self.n,), np.float64) for k in wp.STATE_FIELDS},
-                **{k: ((self.n,), np.bool_) for k in wp.FLAGS}}
-        for k, (shape, dt) in want.items():
+        for k, (shape, dt) in self.want.items():
             a = arr.get(k)
             if a is None:
                 self.w.fail(f"malformed reply to {op}: no array {k!r}")
             if a.shape != shape or a.dtype != dt:
                 self.w.fail(f"malformed reply to {op}: {k} is {a.dtype}{list(a.shape)}, expected "
-                            f"{np.dtype(dt)}{list(shape)} (frame {h}x{w} declared in hello, {self.n} cars)")
+                            f"{dt}{list(shape)} (frame {h}x{w} declared in hello, {self.n} cars)")
         for k in wp.EPISODE_FLAGS:
             a = arr.get(k)
             if a is not None and (a.shape != (self.n,) or a.dtype != np.bool_):
@@ -219,9 +222,10 @@ class ExternalWorld:
         for k in wp.EPISODE_FLAGS:       # e.g. cut_short: the master must never count that episode as safe
             if k in arr:
                 self.flags[k] = self.flags.get(k, np.zeros(self.n, bool)) | (live & arr[k])
-        for k in ("t", "x", "y", "yaw", "lateral_offset", "heading_error", "distance"):
-            if not np.isfinite(arr[k][live]).all():
-                self.w.fail(f"malformed reply to {op}: {k} has NaN or inf for a car still driving")
+        finite = np.isfinite(np.concatenate([arr[k] for k in FINITE])).reshape(len(FINITE), self.n)   # one check
+        if not finite[:, live].all():
+            k = FINITE[int(np.flatnonzero(~finite[:, live].all(axis=1))[0])]
+            self.w.fail(f"malformed reply to {op}: {k} has NaN or inf for a car still driving")
         reasons = head.get("crash") or {}
         if not isinstance(reasons, dict):
             self.w.fail(f"malformed reply to {op}: crash is not an object {{car: reason}}")
@@ -230,7 +234,7 @@ class ExternalWorld:
         rule_lat = np.abs(arr["lateral_offset"]) > self.road_width / 2
         rule_head = np.abs(arr["heading_error"]) > self.max_heading
         now = live & (arr["crashed"] | rule_lat | rule_head)
-        for i in np.flatnonzero(now):
+        for i in now.nonzero()[0]:
             self.reasons[i] = (str(reasons.get(str(i))) if str(i) in reasons else
                                "lateral" if rule_lat[i] else "heading" if rule_head[i] else "worker")
         self.crashed |= now

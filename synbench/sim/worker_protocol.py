@@ -45,6 +45,7 @@ import importlib
 import importlib.util
 import inspect
 import json
+import math
 import mmap
 import os
 import struct
@@ -119,10 +120,11 @@ def decode(hb: bytes, payload) -> tuple[dict, dict]:
                 and isinstance(spec[2], list) and all(isinstance(d, int) and d >= 0 for d in spec[2])):
             raise ProtocolError(f"array spec {str(spec)[:80]} is not [name, one of {'/'.join(DTYPES)}, [dims >= 0]]")
         name, code, shape = spec
-        n = DTYPES[code].itemsize * int(np.prod(shape, dtype=np.int64))
+        count = math.prod(shape)             # Python ints: exact, and ~50x cheaper than np.prod on a short list
+        n = DTYPES[code].itemsize * count
         if at + n > len(payload):
             raise ProtocolError(f"array {name!r} {code}{shape} needs {at + n} payload bytes, the message has {len(payload)}")
-        arrays[name] = np.frombuffer(payload, DTYPES[code], int(np.prod(shape)), at).reshape(shape)
+        arrays[name] = np.frombuffer(payload, DTYPES[code], count, at).reshape(shape)
         at += n
     if at != len(payload):
         raise ProtocolError(f"the arrays take {at} bytes but the payload has {len(payload)}")

@@ -86,6 +86,16 @@ class WrongSize(Good):
         return super().step(kappa, live)
 
 
+class NanPose(Good):
+    """Car 1's heading error turns NaN on the second step while it still drives."""
+
+    def _reply(self):
+        f, st = super()._reply()
+        if self.k >= 2:
+            st["heading_error"][1] = np.nan
+        return f, st
+
+
 class OldVersion(Good):
     def __init__(self, config, seed, frame, dt):
         super().__init__(config, seed, frame, dt)
