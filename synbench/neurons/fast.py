@@ -331,11 +331,11 @@ def _kernel_forward(u, nx, x0, idx, q, dt, unfolds, eps, mode):
 
 class _ChemSequence(torch.autograd.Function):
     """(u, NX, x0, sensory alpha, beta, sigma, mu, recurrent alpha, beta, sigma, mu, gamma, n0, d0, p) -> X (B, T, m);
-    analytic backward. NX (B, T, m) and gamma may be None (no per-frame term, no gap junctions)."""
+    analytic backward. NX (B, T, m) and gamma may be None (no per-frame term, no gap junctions); q: the same
+    parameters as the kernel's numpy views (_gathered), passed along so they are converted once."""
 
     @staticmethod
-    def forward(ctx, u, nx, x0, sa, sb, ssig, smu, ra, rb, rsig, rmu, rg, n0, d0, p, idx, dt, unfolds, eps, mode):
-        q = _numpy_params(sa, sb, ssig, smu, ra, rb, rsig, rmu, rg, n0, d0, p)
+    def forward(ctx, u, nx, x0, sa, sb, ssig, smu, ra, rb, rsig, rmu, rg, n0, d0, p, q, idx, dt, unfolds, eps, mode):
         un, (X, XU, A, P1, P2), AS = _kernel_forward(u, nx, x0, idx, q, dt, unfolds, eps, mode)
         ctx.saved = (un, X, XU, A, AS, P1, P2, idx, q, dt, mode, nx is not None, rg is not None)
         return torch.from_numpy(X).permute(2, 0, 1).contiguous()   # (B, T, m), a copy: X stays private
@@ -350,7 +350,7 @@ class _ChemSequence(torch.autograd.Function):
         T = torch.from_numpy
         return (T(gu).permute(2, 0, 1), T(gnx).permute(2, 0, 1) if has_nx else None, T(gx0).T,
                 T(gsa), T(gsb), T(gssig), T(gsmu), T(gra), T(grb), T(grsig), T(grmu), T(grg) if has_gap else None,
-                T(gn0), T(gd0), T(gp), None, None, None, None, None)
+                T(gn0), T(gd0), T(gp), None, None, None, None, None, None)
 
 
 def _synapses(cell) -> tuple:
@@ -367,8 +367,8 @@ def _gathered(cell, build, dtype) -> tuple:
     """``build(cell)`` -> dense (sensory alpha, beta, sigma, mu), (recurrent ditto), gap, sensory gap, n0, d0, p;
     returned gathered at the wiring's synapses in ``dtype``. Without autograd (the closed-loop step) the result
     is kept on the cell with a copy of every parameter's values, and reused while they are all equal to it:
-    any change (an optimiser step, load_state_dict, a write through ``.data``) rebuilds it; the cached entry
-    also holds the kernel's numpy arrays (_numpy_params) as its last item."""
+    any change (an optimiser step, load_state_dict, a write through ``.data``) rebuilds it. The last item is
+    the kernel's numpy views of the gathered values (_numpy_params)."""
     params = list(cell.parameters())
     if not torch.is_grad_enabled():
         hit = cell.__dict__.get("_fast_params")
@@ -379,8 +379,8 @@ def _gathered(cell, build, dtype) -> tuple:
     sens, rec, gap, sg, *per_neuron = build(cell)
     out = ([t[S].to(dtype) for t in sens], [t[R].to(dtype) for t in rec], None if gap is None else gap[R].to(dtype),
            None if sg is None else sg.to(dtype), *(t.to(dtype) for t in per_neuron))
+    out = (*out, _numpy_params(*out[0], *out[1], out[2], *out[4:]))
     if not torch.is_grad_enabled():
-        out = (*out, _numpy_params(*out[0], *out[1], out[2], *out[4:]))
         cell.__dict__["_fast_params"] = ((build, dtype), [q.detach().clone() for q in params], out)
     return out
 
@@ -390,14 +390,13 @@ def _run(cell, u, x0, dt, unfolds, eps, mode, build) -> torch.Tensor:
     dtype = u.dtype
     if dtype not in (torch.float32, torch.float64):
         u = u.float()
+    sens, rec, gap, sg, n0, d0, p, q = _gathered(cell, build, u.dtype)
+    nx, x0, idx = None if sg is None else u @ sg, x0.to(u.dtype).contiguous(), _synapses(cell)[0]
     if not torch.is_grad_enabled():      # the closed-loop step: no autograd node, nothing kept for a backward pass
-        *_, sg, _, _, _, q = _gathered(cell, build, u.dtype)
-        X = _kernel_forward(u, None if sg is None else u @ sg, x0.to(u.dtype), _synapses(cell)[0], q, float(dt),
-                            int(unfolds), float(eps), mode)[1][0]
+        X = _kernel_forward(u, nx, x0, idx, q, float(dt), int(unfolds), float(eps), mode)[1][0]
         return torch.from_numpy(X).permute(2, 0, 1).to(dtype)
-    sens, rec, gap, sg, n0, d0, p = _gathered(cell, build, u.dtype)
-    out = _ChemSequence.apply(u.contiguous(), None if sg is None else u @ sg, x0.to(u.dtype).contiguous(), *sens,
-                              *rec, gap, n0, d0, p, _synapses(cell)[0], float(dt), int(unfolds), float(eps), mode)
+    out = _ChemSequence.apply(u.contiguous(), nx, x0, *sens, *rec, gap, n0, d0, p, q, idx, float(dt), int(unfolds),
+                              float(eps), mode)
     return out.to(dtype)
 
 
