@@ -22,7 +22,7 @@ size: 19                # network size in neurons: 19 or 64 select the NCP prese
 season: summer          # summer | winter | all (all = both seasons, e.g. for training)
 seed: 0                 # one seed for every generator of a run
 device: auto            # auto (CUDA if present) | cpu | cuda
-threads: 2              # CPU threads for torch and OpenCV (0 = library default)
+threads: ${oc.decode:${oc.env:SYNBENCH_THREADS,2}}   # CPU threads for torch, numba and OpenCV (0 = library default; env SYNBENCH_THREADS sets the default)
 precision: ${oc.env:SYNBENCH_PRECISION,auto}   # auto (bf16 autocast where the hardware has it) | fp32 | bf16 (env SYNBENCH_PRECISION sets the default, e.g. for a bf16-forced test run)
 memory_format: auto     # auto (channels_last where it helps) | channels_last | contiguous
 root: .                 # every artifact of a run goes under this folder

@@ -1,15 +1,22 @@
 """Shared fixtures: a temporary artifact root and a CLI runner that returns (exit code, stdout, stderr)."""
 from __future__ import annotations
 
+import atexit
 import json
+import multiprocessing
 import os
 import subprocess
 import sys
+import tempfile
+import threading
+import traceback
 from pathlib import Path
 
 import pytest
 
 os.environ.setdefault("OMP_NUM_THREADS", "1")
+if os.environ.get("PYTEST_XDIST_WORKER"):   # one pytest worker per core (make test): one thread each, not two
+    os.environ.setdefault("SYNBENCH_THREADS", "1")
 
 
 @pytest.fixture
@@ -18,10 +25,64 @@ def root(tmp_path: Path) -> Path:
     return tmp_path
 
 
-def run_cli(*args: str, cwd: Path | None = None, timeout: float = 600) -> subprocess.CompletedProcess:
-    """Run ``synbench ARGS`` in a subprocess (the real entry point, exit codes and all)."""
-    return subprocess.run([sys.executable, "-m", "synbench.cli.main", *args], capture_output=True, text=True,
-                          cwd=cwd, timeout=timeout)
+#: imported once per pytest worker by the fork server: each CLI call then forks a process that has them
+PRELOAD = ["numpy", "pandas", "torch", "numba", "omegaconf", "hydra", "matplotlib", "synbench.cli.main",
+           "synbench.config", "synbench.io"]
+_FORKS = None
+
+
+def run_cli(*args: str, cwd: Path | None = None, timeout: float = 600, fresh: bool = False) -> subprocess.CompletedProcess:
+    """Run ``synbench ARGS`` in a process of its own (entry point, exit code, stdout and stderr as the command
+    line gives them). fresh: a new interpreter (``python -m synbench.cli.main``); else a fork of a server that
+    has the heavy modules imported (multiprocessing's forkserver: one process, never running torch, forks a
+    child per call), so a call does not pay the ~5 s of imports. The child gets this process's environment
+    and cwd at the call, as a subprocess would."""
+    if fresh:
+        return subprocess.run([sys.executable, "-m", "synbench.cli.main", *args], capture_output=True, text=True,
+                              cwd=cwd, timeout=timeout)
+    global _FORKS
+    if _FORKS is None:
+        _FORKS = multiprocessing.get_context("forkserver")
+        _FORKS.set_forkserver_preload(PRELOAD)
+    with tempfile.TemporaryDirectory(prefix="synbench-cli-") as tmp:
+        out, err = Path(tmp) / "stdout", Path(tmp) / "stderr"
+        child = _FORKS.Process(target=_cli_child, args=(list(map(str, args)), str(cwd or os.getcwd()),
+                                                        dict(os.environ), str(out), str(err)))
+        child.start()
+        child.join(timeout)
+        if child.is_alive():
+            child.kill()
+            child.join()
+            raise subprocess.TimeoutExpired(["synbench", *args], timeout, out.read_text(), err.read_text())
+        return subprocess.CompletedProcess(["synbench", *args], child.exitcode, out.read_text(), err.read_text())
+
+
+def _cli_child(args: list, cwd: str, env: dict, out: str, err: str) -> None:
+    """In the forked child: the caller's environment and cwd, stdout/stderr into files, then the entry point."""
+    os.environ.clear()
+    os.environ.update(env)
+    os.chdir(cwd)
+    for fd, path in ((1, out), (2, err)):
+        f = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_TRUNC)
+        os.dup2(f, fd)
+        os.close(f)
+    sys.stdout = open(1, "w", closefd=False)
+    sys.stderr = open(2, "w", closefd=False)
+    sys.argv = ["synbench", *args]
+    code = 0
+    try:
+        from synbench.cli.main import main
+        main()
+    except SystemExit as e:        # as the interpreter exits: None 0, an int itself, anything else printed and 1
+        code = e.code if isinstance(e.code, int) else 0 if e.code is None else (print(e.code, file=sys.stderr), 1)[1]
+    except BaseException:          # noqa: BLE001 - an uncaught error: its traceback and 1, as python's exit
+        traceback.print_exc()
+        code = 1
+    threading._shutdown()          # then the interpreter's exit: non-daemon threads joined (loky's executors
+    atexit._run_exitfuncs()        # stop their workers here), then atexit
+    sys.stdout.flush()
+    sys.stderr.flush()
+    os._exit(code)
 
 
 def last_json(stdout: str) -> dict:

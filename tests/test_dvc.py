@@ -20,6 +20,7 @@ import pytest
 import yaml
 
 from synbench.config import compose
+from synbench.io import read_parquet
 from synbench.jobs import plan
 
 REPO = Path(__file__).resolve().parents[1]
@@ -40,6 +41,12 @@ def test_dvc_yaml_stages_match_the_reproduce_graph():
     assert set(stages) == want
     for name, st in stages.items():   # every command is the one-job runner, reading params.yaml
         assert st["cmd"].startswith(f"python -m synbench.stages.reproduce {name} --params params.yaml"), name
+    # what reads a checkpoint depends on it, so a change of train's params reruns them (and the report, on runs/)
+    ckpt = "runs/${item.net.model}-${item.net.wiring}${item.net.size}-s${item.seed}/checkpoint.pt"
+    assert {n for n, st in stages.items() if ckpt in st.get("deps", [])} == {"evaluate", "simulate", "saliency", "vista"}
+    assert ckpt.replace("checkpoint.pt", "saliency/saliency.parquet") in stages["ssim"]["deps"]
+    assert stages["report"]["deps"] == ["runs"] and {"train"} <= set(stages["train"]["params"])
+    assert ckpt in stages["train"]["outs"]
 
 
 @pytest.mark.slow
@@ -65,8 +72,10 @@ def test_dvc_repro_dry_from_a_fresh_clone_lists_every_stage(tmp_path):
 
 
 # ------------------------------------------------------------------ dvc repro, for real, on the smoke preset
-#: the stages a change of `train.*` reaches: train's own params, then everything that reads a checkpoint
-DOWNSTREAM_OF_TRAIN = {"train", "evaluate", "simulate", "saliency", "ssim", "report"}
+#: the stages a change of `simulate.*` reaches: simulate and the references (their params), then the report (their
+#: outputs). Not a `train.*` change: that reruns 6 of the 13 jobs (~2 min); that a checkpoint's readers depend on
+#: it is checked on dvc.yaml itself (test_dvc_yaml_stages_match_the_reproduce_graph)
+DOWNSTREAM_OF_SIMULATE = {"simulate", "references", "report"}
 SMALL_NETWORKS = "[{model:ltc,wiring:ncp,size:19}]"   # one network: every stage kind, the fewest DVC jobs
 GIT_ENV = {"GIT_AUTHOR_NAME": "synbench test", "GIT_AUTHOR_EMAIL": "test@synbench.invalid",
            "GIT_COMMITTER_NAME": "synbench test", "GIT_COMMITTER_EMAIL": "test@synbench.invalid"}
@@ -133,11 +142,14 @@ def test_dvc_repro_smoke_end_to_end_then_nothing_then_exactly_the_downstream_sta
     again = sh(dvc, "repro")
     assert _ran(again) == [], again[-2000:]
 
-    # a changed train param (through DVC's Hydra composition of params.yaml): exactly train and its downstream
-    exp = sh(dvc, "exp", "run", *[f"-S{o}" for o in overrides], "-Strain.epochs=3")
+    # a changed param (through DVC's Hydra composition of params.yaml): exactly its stages and their downstream
+    episodes = compose(overrides).simulate.episodes + 1
+    exp = sh(dvc, "exp", "run", *[f"-S{o}" for o in overrides], f"-Ssimulate.episodes={episodes}")
     rerun = set(_ran(exp))
-    assert rerun == {s for s in stages if s.split("@")[0] in DOWNSTREAM_OF_TRAIN}, sorted(rerun)
-    assert all(json.loads((repo / "runs" / r / "dvc_metrics.json").read_text())["epochs"] == 3 for r in runs)
+    assert rerun == {s for s in stages if s.split("@")[0] in DOWNSTREAM_OF_SIMULATE}, sorted(rerun)
+    for run in runs:
+        per_condition = read_parquet(repo / "runs" / run / "simulate" / "episodes.parquet").groupby(["season", "noise"]).size()
+        assert (per_condition == episodes).all(), (run, per_condition)
 
     # `dvc exp show` lists each network's crash likelihoods, for the experiment's commit as well as the workspace
     shown = json.loads(sh(dvc, "exp", "show", "--json"))

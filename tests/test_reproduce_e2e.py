@@ -11,7 +11,7 @@ from synbench.report.browser import find_chromium
 
 @pytest.mark.slow
 def test_reproduce_smoke_end_to_end(root):
-    r = run_cli("reproduce", "experiment=smoke", f"root={root}", "threads=1", "--json", timeout=3600)
+    r = run_cli("reproduce", "experiment=smoke", f"root={root}", "threads=1", "--json", timeout=3600, fresh=True)   # a new interpreter, as a user runs it
     assert r.returncode == 0, r.stdout[-3000:] + r.stderr[-3000:]
     out = last_json(r.stdout)
     assert out["skipped"] == 0 and all(j["status"] == "ran" for j in out["jobs"])

@@ -41,7 +41,9 @@ def test_killed_run_resumes_to_identical_metrics(tmp_path):
     # the resumed run and an uninterrupted one (another root), side by side
     whole = subprocess.Popen([sys.executable, "-m", "synbench.cli.main", *_args(b)], env=env,
                              stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
-    resumed = run_cli(*_args(a), "--resume")
+    # a new interpreter, as the two others: bit-for-bit equality also needs the same memory layout (BLAS kernels may
+    # round differently on differently aligned inputs; a child forked from run_cli's server has another heap)
+    resumed = run_cli(*_args(a), "--resume", fresh=True)
     assert resumed.returncode == 0, resumed.stderr
     assert f"at epoch {at[0] + 1} step {at[1]}" in resumed.stderr
     assert whole.wait(timeout=600) == 0, whole.stderr.read()
