@@ -74,7 +74,11 @@ def _cli_child(args: list, cwd: str, env: dict, out: str, err: str) -> None:
         from synbench.cli.main import main
         main()
     except SystemExit as e:        # as the interpreter exits: None 0, an int itself, anything else printed and 1
-        code = e.code if isinstance(e.code, int) else 0 if e.code is None else (print(e.code, file=sys.stderr), 1)[1]
+        if e.code is None or isinstance(e.code, int):
+            code = e.code or 0
+        else:
+            print(e.code, file=sys.stderr)
+            code = 1
     except BaseException:          # noqa: BLE001 - an uncaught error: its traceback and 1, as python's exit
         traceback.print_exc()
         code = 1
@@ -93,3 +97,10 @@ def last_json(stdout: str) -> dict:
 @pytest.fixture
 def cli():
     return run_cli
+
+
+def pytest_collection_modifyitems(config, items):
+    """Files with a ``slow`` test first (stable otherwise): pytest-xdist's loadfile hands out files in this order,
+    so the end-to-end runs start at once beside the rest instead of finishing the suite alone."""
+    slow = {item.path for item in items if item.get_closest_marker("slow")}
+    items.sort(key=lambda item: item.path not in slow)

@@ -82,6 +82,7 @@ def fp32_reference(seed: int) -> tuple[float, float]:
 SEEDS = (0, 1, 2)
 
 
+@pytest.mark.slow   # bf16 forced trains at emulated speed where the CPU has no native bf16 (~100 s)
 @pytest.mark.parametrize("fast", [("auto", "auto"), ("bf16", "channels_last")])
 def test_short_training_reaches_fp32_loss(fast):
     """The fast path learns as well as fp32: its held-out MSE, averaged over 3 seeds, is at most fp32's
