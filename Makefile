@@ -22,8 +22,8 @@ reproduce: $(STAMP)
 	$(BIN)/synbench reproduce experiment=default
 
 # one pytest worker per core (pytest-xdist), a test file per worker: the suite is mostly single-threaded
-# subprocesses and small trainings, so two cores cut its wall time (16 -> 12 min on a 2-core EPYC);
-# files in collection order (tests/conftest.py puts the end-to-end ones first), not xdist's most-tests-first
+# processes and small trainings (24 min of CPU, 14 min of wall time on a 2-core EPYC); files in collection
+# order (tests/conftest.py puts the end-to-end ones first), not xdist's most-tests-first
 test: $(STAMP)
 	$(BIN)/python -m pytest -n auto --dist loadfile --no-loadscope-reorder
 
