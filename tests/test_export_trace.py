@@ -95,7 +95,9 @@ def test_vista_quaternion_gives_the_pitched_ground_normal():
 
 
 def test_vista_itself_loads_the_trace(tmp_path):
-    vista = pytest.importorskip("vista", reason="VISTA is an optional extra (pip install 'synbench[vista]')")
+    from tests.test_vista_real import _vista
+
+    vista = _vista()    # skip (fail under CI) with the reason where VISTA or ffmpeg is missing
     from synbench.stages import export_trace
     crafted_dataset(tmp_path, n=(40, 30))
     export_trace.run(compose([f"root={tmp_path}", "data.name=rec"]))
