@@ -14,7 +14,7 @@ import pytest
 import torch
 
 from synbench.perception.head import ConvHead
-from synbench.perception.precision import resolve_perf
+from synbench.perception.precision import cpu_bf16, resolve_perf
 
 SIZE = (33, 64)
 
@@ -82,7 +82,7 @@ def fp32_reference(seed: int) -> tuple[float, float]:
 SEEDS = (0, 1, 2)
 
 
-@pytest.mark.slow   # bf16 forced trains at emulated speed where the CPU has no native bf16 (~100 s)
+@pytest.mark.slow   # bf16 forced trains at emulated speed where the CPU has no native bf16 (~30 s a seed)
 @pytest.mark.parametrize("fast", [("auto", "auto"), ("bf16", "channels_last")])
 def test_short_training_reaches_fp32_loss(fast):
     """The fast path learns as well as fp32: its held-out MSE, averaged over 3 seeds, is at most fp32's
@@ -95,10 +95,15 @@ def test_short_training_reaches_fp32_loss(fast):
     between two fp32 runs of different seeds. Measured (fast - fp32) / variance, seeds 0-2, on a
     bf16-native Xeon: +0.06 %, +0.93 %, -0.08 % (mean 0.3 %); on a CPU without bf16, auto is fp32
     (difference 0). A broken fast path (no gradient through the head, features in the wrong layout)
-    stays near the variance itself, 100 times the tolerance."""
+    stays near the variance itself, 100 times the tolerance.
+
+    bf16 forced on a CPU without native bf16 (oneDNN emulates it, ~6x slower than fp32) trains seed 0 only,
+    against 2 % (twice the largest single seed measured): still 50 times below a broken path."""
     start = bar_images(128, seed=2000)[1].pow(2).mean().item()   # MSE of predicting 0, ~1/3
-    refs = [fp32_reference(s)[1] for s in SEEDS]
+    emulated = fast[0] == "bf16" and not cpu_bf16()[0]
+    seeds, tol = ((0,), 0.02) if emulated else (SEEDS, 0.01)
+    refs = [fp32_reference(s)[1] for s in seeds]
     assert max(refs) < 0.05 * start, "fp32 did not learn: the comparison would be vacuous"
-    got = [train(fast, seed=s)[1] for s in SEEDS]
-    excess = (sum(got) - sum(refs)) / len(SEEDS) / start
-    assert excess <= 0.01, f"{fast}: held-out MSE {got} vs fp32 {refs}: {excess:.2%} of the variance above fp32"
+    got = [train(fast, seed=s)[1] for s in seeds]
+    excess = (sum(got) - sum(refs)) / len(seeds) / start
+    assert excess <= tol, f"{fast}: held-out MSE {got} vs fp32 {refs}: {excess:.2%} of the variance above fp32"
