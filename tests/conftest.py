@@ -26,7 +26,8 @@ def root(tmp_path: Path) -> Path:
 
 
 #: imported once per pytest worker by the fork server: each CLI call then forks a process that has them
-PRELOAD = ["numpy", "pandas", "torch", "numba", "omegaconf", "hydra", "matplotlib", "synbench.cli.main",
+PRELOAD = ["numpy", "pandas", "torch", "torch._dynamo", "numba", "omegaconf", "hydra", "matplotlib.pyplot",
+           "synbench.cli.main", "synbench.training", "synbench.sim.closedloop",
            "synbench.config", "synbench.io"]
 _FORKS = None
 
