@@ -21,7 +21,7 @@ def test_bench_train_figures_from_known_step_times(root, monkeypatch):
         return {k: (STEP_S, STEP_S2)[len(calls) - 1][k] for k in fns}
     monkeypatch.setattr(bench_train, "interleaved_medians", fake_medians)
     cfg = compose(tiny_overrides(root, "bench.what=train", "bench.repeats=1", "train.batch_size=2", "train.seq_len=3",
-                                 "bench.train_sizes=[[16,24],[20,32]]",   # the data's size is not timed twice
+                                 "bench.train_sizes=[[16,24],[20,32]]", "bench.train_cells=[]",   # the data's size is not timed twice
                                  "networks=[{model:ctrnn,wiring:ncp,size:19},{model:eec,wiring:fully,size:8}]"))
     r = bench_train.run(cfg)
     assert calls == [set(STEP_S), set(STEP_S)] and list(r["by_size"]) == ["16x24", "20x32"]
@@ -49,7 +49,23 @@ def test_target_boundary_is_exact_safe():
 def test_bench_train_times_real_steps(root):
     make_dataset(root, size=(16, 24))
     cfg = compose(tiny_overrides(root, "bench.what=train", "bench.repeats=1", "train.batch_size=2",
-                                 "train.seq_len=3", "bench.train_sizes=[[24,40]]", "networks=[{model:ctrnn,wiring:ncp,size:19}]"))
+                                 "train.seq_len=3", "bench.train_sizes=[[24,40]]", "networks=[{model:ctrnn,wiring:ncp,size:19}]",
+                                 "bench.train_cells=[sltc]"))
     r = bench_train.run(cfg)
-    assert r["head_step_s"] > 0 and r["networks"]["ctrnn-ncp19"]["step_s"] > 0
-    assert r["by_size"]["24x40"]["networks"]["ctrnn-ncp19"]["step_s"] > 0
+    assert r["head_step_s"] > 0 and set(r["networks"]) == {"ctrnn-ncp19", "sltc-ncp19"}
+    assert all(v["step_s"] > 0 for v in r["by_size"]["24x40"]["networks"].values())
+
+
+def test_every_cell_gets_a_network_unless_the_experiment_has_one():
+    from synbench.errors import UserError
+    from synbench.neurons import CELLS
+
+    cfg = compose(["experiment=paper"])
+    nets = bench_train.bench_networks(cfg)
+    assert nets[:5] == [dict(n) for n in cfg.networks]                  # the paper's five first, as given
+    added = nets[5:]
+    assert {n["model"] for n in added} == set(CELLS.names()) - {"ltc", "ctrnn"}
+    assert all(n["wiring"] == "ncp" and n["size"] == 19 for n in added)
+    assert bench_train.bench_networks(compose(["experiment=paper", "bench.train_cells=[]"])) == nets[:5]
+    with pytest.raises(UserError, match="unknown model 'gru'; valid: cfc, ctrnn"):
+        bench_train.bench_networks(compose(["bench.train_cells=[gru]"]))

@@ -11,3 +11,4 @@ vista_episodes: 4        # bench simulate: cars (noise 0) of that VISTA grid
 vista_steps: 60          # bench simulate: steps of that VISTA grid (the trace is a roadsim recording of steps + 2 s unless sim=vista gives sim.traces)
 simulate_external: true  # bench simulate: also drive the first network through the reference roadsim worker (sim=external) and time the protocol per batched step
 train_sizes: [[48, 128], [78, 200]]  # bench train: frame sizes (H, W) timed besides the data's own ([] = the data's only)
+train_cells: all     # bench train: also one NCP-19 network of each of these cells beside the experiment's (all = every registered cell, [] = none)

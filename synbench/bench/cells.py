@@ -45,6 +45,9 @@ def _closed_loop_step(net, u1):
 
 
 def run(cfg: DictConfig) -> dict:
+    import sys
+
+    numba_at_start = "numba" in sys.modules    # every stage imports it in set_threads (~0.45 s with the scipy it loads)
     torch.manual_seed(int(cfg.seed))
     wiring = OmegaConf.load(CONF_DIR / "wiring" / "ncp.yaml")
     u = torch.randn(B, T, F)
@@ -97,9 +100,10 @@ def run(cfg: DictConfig) -> dict:
                   f"{step_ratios[f'{k}_vs_lstm64']:.2f}" if k in step_ms else "-",
                   f"{ms['ncps_ltc'] / v:.1f}" if "ncps_ltc" in ms else "-", f"{first[k]:.2f}" if k in first else "-")
     console.out.print(t)
-    console.out.print(f"first call of ltc (build + forward + backward, kernel load/compile): {first_call:.2f} s; "
+    console.out.print(f"first call of ltc (build + forward + backward, kernel load/compile): {first_call:.2f} s"
+                      f"{' (numba itself imported at start-up, as in every stage)' if numba_at_start else ''}; "
                       f"step: closed-loop inference, {STEP_B} cars x one frame")
     fast_used = ltc._fast_sequence(ltc.input_w * u[:1, :1], ltc.initial_state(1)) is not None
     return {"median_ms": ms, "ratios": ratios, "step_ms": step_ms, "step_ratios": step_ratios, "step_batch": STEP_B,
-            "first_call_s": first_call, "first_call_s_by_cell": first, "threads": torch.get_num_threads(),
+            "first_call_s": first_call, "first_call_s_by_cell": first, "numba_imported_at_start": numba_at_start, "threads": torch.get_num_threads(),
             "repeats": int(cfg.bench.repeats), "batch": B, "steps": T, "features": F, "ltc_kernel": fast_used}

@@ -1,6 +1,7 @@
 """``synbench bench train``: training throughput per network and the cell's share of a train step.
 
-For each network of the experiment preset (cfg.networks; the paper's five by default) one full train
+For each network of the experiment preset (cfg.networks; the paper's five by default), and one NCP-19
+network of each cell in bench.train_cells not among them (every cell by default), one full train
 step (head + cell forward, backward, grad clip, AdamW step) on a batch of train.batch_size x
 train.seq_len random frames, against the same step with the head alone (head -> Linear(64, 1) per
 frame, the cell removed). Timed round-robin (medians over bench.repeats), so machine noise hits all
@@ -64,7 +65,7 @@ def _time_size(cfg: DictConfig, h: int, w: int, device) -> dict:
     nhwc = (torch.rand(b * t, h, w, 3, generator=g) * 255).to(torch.uint8)
     frames = nhwc.to(device).permute(0, 3, 1, 2).float().div_(255.0).reshape(b, t, 3, h, w)
     labels = torch.randn(b, t, generator=g).to(device)
-    networks = list(cfg.get("networks") or [{"model": cfg.model.name, "wiring": cfg.wiring.name, "size": cfg.size}])
+    networks = bench_networks(cfg)
     fns, info = {}, {}
     base = OmegaConf.to_container(cfg, resolve=True)
     head_policy = None
@@ -114,6 +115,21 @@ def run(cfg: DictConfig) -> dict:
             "device": str(device), "head_path": first["head_path"], "head_step_s": first["head_step_s"],
             "head_frames_per_s": first["head_frames_per_s"], "networks": first["networks"],
             "target_cell_overhead": TARGET, "by_size": by_size}
+
+
+def bench_networks(cfg: DictConfig) -> list[dict]:
+    """cfg.networks (or the configured network), then an NCP-19 network of each cell of bench.train_cells
+    ("all" = every registered cell) whose cell is not among them yet."""
+    from synbench.neurons import CELLS
+
+    nets = [dict(n) for n in (cfg.get("networks") or [{"model": cfg.model.name, "wiring": cfg.wiring.name, "size": cfg.size}])]
+    cells = cfg.bench.get("train_cells", [])
+    cells = CELLS.names() if cells == "all" else [str(c) for c in cells or []]
+    for c in cells:
+        CELLS.get(c)                                    # an unknown name: the registry's error lists the valid ones
+        if c not in {n["model"] for n in nets}:
+            nets.append({"model": c, "wiring": "ncp", "size": 19})
+    return nets
 
 
 def _group(group: str, name: str) -> dict:
