@@ -244,9 +244,10 @@ def _chan_py(pal, c, kn, nv, nr, dark, cov, snow, on, h1, hz):
 def _shade_py(m, k0, gtab, buf, rgb, xn, yn, ds, pal, kn, geom):
     """Pass 2 of the kernel: the shading of the m ground pixels k0.. of one (car, row) from the gathered
     values buf (B_* rows), packed r | g << 8 | b << 16 into rgb[j]. One store stream and no branches,
-    so LLVM vectorises it."""
+    so LLVM vectorises it (k unsigned: a signed index gets numba's negative-index wraparound, a select
+    that makes every gtab load look like a gather, and LLVM's cost model then keeps the loop scalar)."""
     for j in range(m):
-        k = k0 + j
+        k = np.uint64(k0 + j)
         sh = buf[B_SH, j]
         ch = buf[B_CH, j]
         d = (-buf[B_DX, j]) * sh + buf[B_DY, j] * ch
