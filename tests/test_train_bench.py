@@ -21,7 +21,8 @@ def test_bench_train_figures_from_known_step_times(root, monkeypatch):
         return {k: (STEP_S, STEP_S2)[len(calls) - 1][k] for k in fns}
     monkeypatch.setattr(bench_train, "interleaved_medians", fake_medians)
     cfg = compose(tiny_overrides(root, "bench.what=train", "bench.repeats=1", "train.batch_size=2", "train.seq_len=3",
-                                 "bench.train_sizes=[[16,24],[20,32]]", "bench.train_cells=[]",   # the data's size is not timed twice
+                                 "bench.train_sizes=[[16,24],[20,32]]",   # the data's size is not timed twice
+                                 "bench.train_cells=[]",
                                  "networks=[{model:ctrnn,wiring:ncp,size:19},{model:eec,wiring:fully,size:8}]"))
     r = bench_train.run(cfg)
     assert calls == [set(STEP_S), set(STEP_S)] and list(r["by_size"]) == ["16x24", "20x32"]

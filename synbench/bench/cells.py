@@ -3,6 +3,7 @@ timed round-robin in one process with ncps's LTC (NCP-19) and torch.nn.LSTM(64, 
 step (inference mode, batch 125 cars, one frame, the state carried) of each. Medians in ms and ratios."""
 from __future__ import annotations
 
+import sys
 import time
 
 import torch
@@ -45,8 +46,6 @@ def _closed_loop_step(net, u1):
 
 
 def run(cfg: DictConfig) -> dict:
-    import sys
-
     numba_at_start = "numba" in sys.modules    # every stage imports it in set_threads (~0.45 s with the scipy it loads)
     torch.manual_seed(int(cfg.seed))
     wiring = OmegaConf.load(CONF_DIR / "wiring" / "ncp.yaml")

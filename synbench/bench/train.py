@@ -125,10 +125,12 @@ def bench_networks(cfg: DictConfig) -> list[dict]:
     nets = [dict(n) for n in (cfg.get("networks") or [{"model": cfg.model.name, "wiring": cfg.wiring.name, "size": cfg.size}])]
     cells = cfg.bench.get("train_cells", [])
     cells = CELLS.names() if cells == "all" else [str(c) for c in cells or []]
+    have = {n["model"] for n in nets}
     for c in cells:
         CELLS.get(c)                                    # an unknown name: the registry's error lists the valid ones
-        if c not in {n["model"] for n in nets}:
+        if c not in have:
             nets.append({"model": c, "wiring": "ncp", "size": 19})
+            have.add(c)
     return nets
 
 
