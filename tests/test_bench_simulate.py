@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import types
 
+import numpy as np
 import pandas as pd
 import pytest
 
@@ -33,7 +34,8 @@ def test_bench_simulate_counts_the_grid(cli, root):
     (3, 20, 320.0, "projection", True, False),    # ... over the 300 s target of a CPU with native bf16
     (3, 10, 640.0, "projection", False, True),    # 1 car-step/s -> 640 s, under the 900 s target without bf16
     (3, 5, 1280.0, "projection", False, False),   # 0.5 car-steps/s -> 1280 s, over it
-    ("null", 10, 640.0, "measurement", True, True),  # full-length episodes: the measured 20 s is judged
+    ("null", 320, 20.0, "measurement", True, True),  # every car drove every step: the measured 20 s is judged
+    ("null", 10, 640.0, "projection", False, True),  # full length, but cars crashed early: still a projection
 ])
 def test_bench_simulate_rates_and_target_on_a_known_drive(root, monkeypatch, steps, car_steps, projected,
                                                           judged_on, bf16, meets):
@@ -56,6 +58,34 @@ def test_bench_simulate_rates_and_target_on_a_known_drive(root, monkeypatch, ste
     assert out["projected_full_length_s"] == pytest.approx(projected)
     assert out["target_judged_on"] == judged_on and out["meets_target"] is meets
     assert out["target_s"] == (300.0 if bf16 else 900.0)
+
+
+def test_steered_policies_compute_their_commands_on_the_experts_trajectory(root):
+    """bench.steer=expert: the cars follow the noise-free expert exactly (same trajectory as the expert
+    alone, no crash in 20 s), while every policy step still runs and its neurons are recorded."""
+    from synbench.policy import build_policy
+    from synbench.roadsim import Camera, Fleet, make_roads
+    from synbench.sim.closedloop import drive
+    from synbench.sim.reference import ReferenceDriver
+
+    cfg = compose(["experiment=smoke", f"root={root}"])
+    rc = cfg.roadsim
+    cam = Camera.from_cfg(rc.camera)
+    size = (int(cam.height), int(cam.width))
+    policy = build_policy(cfg, size).eval()
+    rollouts = {}
+    for name, driver in (("expert", ReferenceDriver("expert", size)),
+                         ("steered", bench_simulate.Steered(policy, ReferenceDriver("expert", size)))):
+        fleet = Fleet(make_roads(rc, "test", 3, seed=0) * 2, cam, rc, season="summer", seed=0,
+                      episodes=np.tile(np.arange(3), 2))
+        parts: dict = {}
+        rollouts[name] = drive(fleet, driver, [0.0, 0.1], 3, 200, 0.1, 0, parts=parts)
+    e, s = rollouts["expert"], rollouts["steered"]
+    np.testing.assert_array_equal(s.fields["x"], e.fields["x"])
+    np.testing.assert_array_equal(s.kappa_pred, e.kappa_pred)
+    assert (s.crash_step < 0).all() and s.alive.all() and s.alive.shape == (200, 6)
+    assert s.states.shape == (200, 6, policy.net.neurons) and np.isfinite(s.states).all() and s.states.std() > 0
+    assert parts["head"] > 0 and parts["cell"] > 0 and policy.timer is None     # timed as the policy's, then unset
 
 
 def test_unknown_network_is_one_line(cli, root):

@@ -6,6 +6,7 @@ head_width: 200        # bench head: frame width (px)
 head_repeats: null     # bench head: timed repetitions (null = repeats)
 head_bf16: false       # bench head: also time forced bf16 autocast + channels_last (slow where bf16 is emulated)
 head_policy_batch: 125 # bench head: cars in the closed-loop policy-step timing (0 = skip it)
+steer: expert           # bench simulate: who steers the cars | expert: roadsim's noise-free expert, while each policy computes its command on the same frames (no car leaves the road, so every episode runs its full length) | policy: the (untrained) policies, which crash within seconds
 simulate_vista: auto     # bench simulate: the first network in roadsim, VISTA in-process and VISTA's worker (sim=external) on a small grid | auto: where VISTA imports (else one line why) | true: required | false: never
 vista_episodes: 4        # bench simulate: cars (noise 0) of that VISTA grid
 vista_steps: 60          # bench simulate: steps of that VISTA grid (the trace is a roadsim recording of steps + 2 s unless sim=vista gives sim.traces)

@@ -2,13 +2,18 @@
 
 Drives untrained policies of the preset's networks (``networks`` of the experiment; weights do not
 change the cost of a step) through exactly what ``synbench simulate`` computes — batched render,
-policy and vehicle steps, and every metric — without writing files. ``experiment=paper`` gives
+policy and vehicle steps, and every metric — without writing files. An untrained policy leaves the
+road within seconds and a crashed car's steps are not driven, so by default (``bench.steer=expert``)
+each car follows roadsim's noise-free expert while its policy computes its command on the same frames
+(:class:`Steered`): every episode runs its full length, the grid's worst case, which trained policies
+approach; ``bench.steer=policy`` lets the policies steer. ``experiment=paper`` gives
 the paper grid: 5 networks x 2 seasons x 3 noise levels x 125 episodes at 78x200. Reports the wall
 time per network and in total, episodes/s and car-steps/s, and whether it meets the target: 5 minutes on a
 CPU with native bf16 (or a GPU), 15 without (the head then runs in float32).
 With ``simulate.steps`` set (short episodes, a quick measurement) ``projected_full_length_s`` is the
 time of the same grid at full length (simulate.seconds / dt steps, no early crashes) at the measured
-car-steps/s — a projection, labelled as such, never a measurement. With another world given
+car-steps/s — a projection, labelled as such, never a measurement; so is a full-length run in which
+some car crashed or ended early (it drove fewer car-steps than the grid has). With another world given
 (``sim=vista sim.traces=[...]``) each network is also driven there, in the same run, and timed
 beside roadsim (``other_sims``: car-steps/s in each; totals stay roadsim's). ``bench.simulate_vista`` (auto: where
 VISTA imports, else one line saying why) adds ``vista``: the first network on a small grid in roadsim, in VISTA
@@ -38,6 +43,29 @@ def target_s(device) -> tuple[float, str]:
         return TARGET_S["bf16"], "GPU"
     native, why = cpu_bf16()
     return TARGET_S["bf16" if native else "fp32"], why
+
+
+class Steered:
+    """A closed-loop driver that runs ``policy`` every step (input, head, cell: all timed as the policy's)
+    and hands the world ``reference``'s command instead (a synbench.sim.reference.ReferenceDriver): the
+    cost of driving the policy, on a trajectory that stays on the road. Anything else is the policy's."""
+
+    def __init__(self, policy, reference):
+        self.__dict__.update(policy=policy, reference=reference)
+
+    def __getattr__(self, name):
+        return getattr(self.policy, name)
+
+    def __setattr__(self, name, value):       # drive() sets ``timer``: the policy's
+        setattr(self.policy, name, value)
+
+    def for_group(self, world, group: int, episodes: int) -> "Steered":
+        return Steered(self.policy.for_group(world, group, episodes), self.reference.for_group(world, group, episodes))
+
+    def step(self, frames, noise_std: float = 0.0, generators=None):
+        """-> the reference's kappa (B,) 1/m, the policy's state (B, neurons)."""
+        _, x = self.policy.step(frames, noise_std=noise_std, generators=generators)
+        return self.reference.step(frames)[0], x
 
 
 def network_cfg(cfg: DictConfig, model: str, wiring: str, size: int) -> DictConfig:
@@ -76,8 +104,12 @@ def run(cfg: DictConfig) -> dict:
     from synbench.policy import build_policy
     from synbench.roadsim import Camera
     from synbench.sim.closedloop import simulate_policy
+    from synbench.sim.reference import ReferenceDriver
 
     seed_everything(int(cfg.seed))
+    steer = str(cfg.bench.get("steer", "expert"))
+    if steer not in ("expert", "policy"):
+        raise UserError(f"config key bench.steer={steer!r}; valid: expert, policy")
     device = resolve_device(str(cfg.device))
     cam = Camera.from_cfg(cfg.roadsim.camera)
     networks = list(cfg.get("networks") or [{"model": cfg.model.name, "wiring": cfg.wiring.name, "size": cfg.size}])
@@ -90,10 +122,11 @@ def run(cfg: DictConfig) -> dict:
         ncfg = network_cfg(cfg, str(net["model"]), str(net["wiring"]), int(net["size"]))
         ncfg.sim.name = "roadsim"
         policy = build_policy(ncfg, (int(cam.height), int(cam.width)), device=device).eval()
+        driver = Steered(policy, ReferenceDriver("expert", policy.input_size)) if steer == "expert" else policy
         parts: dict = {}
         t0 = time.perf_counter()
         with torch.inference_mode():
-            _, eps, conds, timing = simulate_policy(ncfg, policy, device, parts)
+            _, eps, conds, timing = simulate_policy(ncfg, driver, device, parts)
         wall = time.perf_counter() - t0
         c_s = float(timing.get("compile_s") or 0.0)
         parts["head"] = parts.get("head", 0.0) - c_s      # the compile is reported on its own
@@ -128,11 +161,11 @@ def run(cfg: DictConfig) -> dict:
     dt = float(cfg.roadsim.dt)
     full_steps = max(1, int(round(float(sc.seconds) / dt)))     # episode length without simulate.steps
     full_car_steps = episodes * full_steps                        # upper bound: no car crashes or ends early
-    truncated = bool(sc.steps) and int(sc.steps) < full_steps
+    truncated = car_steps < full_car_steps          # short episodes, or cars that crashed or ended early
     expected_s = full_car_steps / (car_steps / total) if truncated else total   # projection when episodes were cut short
     target, target_why = target_s(device)
     grid = f"{len(networks)} networks x {len(sc.seasons)} seasons x {len(sc.noise_levels)} noise x {int(sc.episodes)} episodes"
-    summary = {"grid": grid, "networks": rows, "wall_s": total, "episodes": episodes, "car_steps": car_steps,
+    summary = {"grid": grid, "steer": steer, "full_length_car_steps": full_car_steps, "networks": rows, "wall_s": total, "episodes": episodes, "car_steps": car_steps,
                "episodes_per_s": episodes / total, "car_steps_per_s": car_steps / total,
                "steps_per_episode": int(sc.steps) if sc.steps else full_steps,
                # what the same grid with full-length episodes (simulate.seconds) would take at the measured rate
@@ -146,7 +179,8 @@ def run(cfg: DictConfig) -> dict:
                "other_sims": others}
     console.out.print(f"[bold]per step[/] (all networks, world steps of every car at once): {parts_line(parts_all)}; "
                       f"slowest: [bold]{slowest(parts_all)}[/]; compile {compile_s:.1f} s in all", soft_wrap=True)
-    console.out.print(f"[bold]grid[/] {grid} at {cam.height}x{cam.width} on {device}: {total:.1f} s, "
+    console.out.print(f"[bold]grid[/] {grid} at {cam.height}x{cam.width} on {device}, steered by the "
+                      f"{'expert' if steer == 'expert' else 'policies'}: {total:.1f} s, {car_steps} of {full_car_steps} car-steps, "
                       f"{episodes / total:.1f} episodes/s, {car_steps / total:.0f} car-steps/s "
                       f"(target < {target:.0f} s for full-length episodes, {target_why}: "
                       f"{'met' if expected_s < target else 'missed'}"
