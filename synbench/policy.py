@@ -23,8 +23,8 @@ from torch import nn
 
 from synbench.errors import UserError
 from synbench.neurons import build_network
-from synbench.perception.head import ConvHead, frames_to_tensor
-from synbench.perception.noise import add_noise
+from synbench.perception.head import ConvHead
+from synbench.perception.noise import noisy_frames
 from synbench.perception.precision import Perf, resolve_perf
 
 DEFAULT_LABEL_SCALE = 1000.0
@@ -137,8 +137,7 @@ class Policy(nn.Module):
         p = next(self.net.parameters())
         timer = self.timer
         t0 = time.perf_counter() if timer is not None else 0.0
-        x = frames_to_tensor(frames, device=p.device)
-        x = add_noise(x, float(noise_std), generators)
+        x = noisy_frames(frames, float(noise_std), generators, device=p.device)
         if timer is not None:
             t0b = time.perf_counter()
             timer["input"] = timer.get("input", 0.0) + (t0b - t0)

@@ -223,3 +223,24 @@ def test_shared_step_noise_equals_one_generator_per_group_and_episode():
             assert torch.equal(add_noise(x.clone(), std, shared), add_noise(x.clone(), std, gens))
     with pytest.raises(ValueError, match="same step"):
         shared.draw(torch.zeros(2, 3, 4, 5))
+
+
+@pytest.mark.parametrize("std", [0.0, 0.05, 0.3])
+def test_fused_noisy_frames_equal_the_torch_path_bit_for_bit(std):
+    """Policy.step's one-pass uint8 -> noisy float frames equals frames_to_tensor + add_noise exactly,
+    for shared step noise and per-row streams, at clipping levels too, and keeps the channels-last layout."""
+    from synbench.perception.head import frames_to_tensor
+    from synbench.perception.noise import noisy_frames
+
+    frames = np.random.default_rng(3).integers(0, 256, (5, 7, 9, 3), dtype=np.uint8)
+    frames[0] = 0
+    frames[1] = 255                                  # noise pushes these past both clip bounds
+    shared, ref_shared = StepNoise(2, 5), StepNoise(2, 5)
+    for gens, ref_gens in ((shared, ref_shared),
+                           ([episode_generator(4, e) for e in range(5)], [episode_generator(4, e) for e in range(5)])):
+        got = noisy_frames(frames, std, gens)
+        ref = add_noise(frames_to_tensor(frames), std, ref_gens)
+        assert torch.equal(got, ref) and got.dtype == torch.float32
+        assert got.stride() == ref.stride() == (7 * 9 * 3, 1, 9 * 3, 3)
+        if std == 0.3:
+            assert (got == 0).any() and (got == 1).any() and ((got > 0) & (got < 1)).any()
