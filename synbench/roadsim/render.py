@@ -314,8 +314,9 @@ def _kernel2_py(out, height, gtab, gpix, row_k, sky_pix, row_s, tree_pix, row_t,
                 continue
             hi = count[n] - 1
             xn, yn, cn, sn, s0 = px[n], py[n], pc[n], ps[n], s_hint[n]
-            # pass 1: gathers. All ITERS foot-point iterations run, as in numpy (once the sample repeats, the
-            # rest repeat it exactly); with no branch the out-of-order core overlaps consecutive pixels.
+            # pass 1: gathers. The foot-point iterations stop once the sample index repeats: the rest would
+            # repeat it exactly, so this gives numpy's ITERS iterations bit for bit (and was 1.23x faster
+            # than running all of them branch-free, 375 cars at 78x200, measured on one and two threads).
             # int() truncates where numpy floors: both give the same index after the clamp to >= 0
             # (they differ only on (-1, 0), which the clamp sends to 0), for |s| / ds < 2**62
             rn = road[n]
@@ -330,8 +331,12 @@ def _kernel2_py(out, height, gtab, gpix, row_k, sky_pix, row_s, tree_pix, row_t,
                 dx = 0.0
                 dy = 0.0
                 t = 0.0
+                prev = -1
                 for _ in range(ITERS):
                     i = min(max(int(s * inv_ds + 0.5), 0), hi)
+                    if i == prev:
+                        break
+                    prev = i
                     u = np.uint64(i)   # unsigned: no negative-index wraparound in the address arithmetic
                     dx = wx - rn[u, 0]
                     dy = wy - rn[u, 1]
