@@ -50,3 +50,9 @@ def test_cli_json(cli, root):
         assert row["fwd_fps"] > 0 and row["fwd_bwd_fps"] > 0
     assert out["speedup_auto"]["fwd_bwd"] > 0 and out["policy_step"]["batch"] == 2
     assert out["policy_step"]["auto"]["steps_per_s"] > 0
+    auto = out["paths"]["auto"]                     # bf16 autocast where the CPU has it natively, else fp32
+    pk = out["peak"]["bf16_gflops" if auto["path"].startswith("bf16") else "fp32_gflops"]
+    for kind in ("fwd", "fwd_bwd"):                 # the most a compiled head could give: frames/s at the peak / auto's
+        at_peak = pk * 1e3 / out["mflop_per_frame"][kind] / auto[f"{kind}_fps"]
+        assert out["compiled_vs_auto_at_peak"][kind] == pytest.approx(at_peak, rel=1e-9)
+        assert at_peak * auto[f"{kind}_fraction_of_peak"] == pytest.approx(1.0)

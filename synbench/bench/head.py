@@ -224,16 +224,21 @@ def run(cfg: DictConfig) -> dict:
                           + (f"  ({100 * frac:4.1f} % of peak)" if frac else "") + f"  [{row['path']}]")
     speed = {k: rows["auto"][f"{k}_fps"] / rows["plain"][f"{k}_fps"] for k in ("fwd", "fwd_bwd")}
     console.out.print(f"auto / plain: fwd {speed['fwd']:.2f}x  fwd+bwd {speed['fwd_bwd']:.2f}x; peak {peak['how']}")
-    comp = None
+    comp = ceiling = None
     if "compiled" in rows:
         comp = {k: rows["compiled"][f"{k}_fps"] / rows["auto"][f"{k}_fps"] for k in ("fwd", "fwd_bwd")}
+        # the most any compiled graph could give over auto: frames/s at the peak of the compiled path's precision
+        pk = peak["bf16_gflops"] if paths["compiled"].dtype is not None and peak["bf16_gflops"] else peak["fp32_gflops"]
+        ceiling = {k: pk * 1e9 / flop[k] / rows["auto"][f"{k}_fps"] for k in ("fwd", "fwd_bwd")} if pk else None
+        at_peak = (f"; at the peak at most fwd {ceiling['fwd']:.2f}x, fwd+bwd {ceiling['fwd_bwd']:.2f}x"
+                   if ceiling else "")
         console.out.print(f"compiled / auto: fwd {comp['fwd']:.2f}x (target 3x)  fwd+bwd {comp['fwd_bwd']:.2f}x "
-                          f"(target 1.5x); compile (first call, not in the medians): fwd {compile_s['fwd']:.1f} s, "
-                          f"fwd+bwd {compile_s['fwd_bwd']:.1f} s")
+                          f"(target 1.5x){at_peak}; compile (first call, not in the medians): fwd "
+                          f"{compile_s['fwd']:.1f} s, fwd+bwd {compile_s['fwd_bwd']:.1f} s")
     out = {"input_size": list(size), "batch": b, "repeats": reps, "threads": threads, "device": str(device),
            "mflop_per_frame": {k: v / 1e6 for k, v in flop.items()}, "peak": peak, "paths": rows,
            "speedup_auto": speed, "target_speedup_fwd_bwd": 3.0, "meets_target": speed["fwd_bwd"] >= 3.0,
-           "speedup_compiled_vs_auto": comp, "compile_s": compile_s or None,
+           "speedup_compiled_vs_auto": comp, "compiled_vs_auto_at_peak": ceiling, "compile_s": compile_s or None,
            "compiled_meets_target": None if comp is None else (comp["fwd"] >= 3.0 and comp["fwd_bwd"] >= 1.5)}
     if int(cfg.bench.head_policy_batch) > 0:
         out["policy_step"] = policy_steps(cfg, device, size, reps)
