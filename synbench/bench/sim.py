@@ -9,7 +9,8 @@ gives frames/s per mode and the ratios parallel/v1, parallel/serial and parallel
 Backends are timed round-robin (synbench.bench.timing.interleaved_medians) so machine noise hits
 them alike; medians of wall time are reported, with the load average at the start because the
 machine may be shared, and for the closed loop also car-steps per CPU-second (process time summed
-over threads: multiply by the idle cores for what an unshared machine gives). The target of issue 3: >= 1000 car-steps/s for 125 cars at 78x200.
+over threads: multiply by the idle cores for what an unshared machine gives). Targets: >= 1000 car-steps/s for 125 cars at 78x200
+(issue 3), and >= 10 000 frames/s rendered at 78x200 (issue 17; ``meets_target`` in that row).
 """
 from __future__ import annotations
 
@@ -25,6 +26,10 @@ from synbench import console
 from synbench.bench.timing import interleaved_medians
 from synbench.roadsim import Camera, Fleet, make_roads
 from synbench.roadsim.render import numba
+
+
+#: the renderer's target (issue 17): frames/s at 78x200 on 2 cores, by the fastest mode
+RENDER_TARGET_SIZE, RENDER_TARGET_FPS = (78, 200), 10000.0
 
 
 def _with(rc, **changes):
@@ -82,10 +87,15 @@ def run(cfg: DictConfig) -> dict:
             row["numba_over_numpy"] = med["numpy"] / med["numba_parallel"]
             row["parallel_over_v1"] = med["numba_v1"] / med["numba_parallel"]
             row["parallel_over_serial"] = med["numba_serial"] / med["numba_parallel"]
+        best = max(v for k, v in row.items() if k.endswith("_frames_per_s"))
+        if (int(h), int(w)) == RENDER_TARGET_SIZE:
+            row["target_frames_per_s"], row["meets_target"] = RENDER_TARGET_FPS, best >= RENDER_TARGET_FPS
         out["render"].append(row)
         console.out.print(f"render {h}x{w}: " + ", ".join(f"{m} {batch / t:.0f}" for m, t in med.items()) + " frames/s"
                           + (f"; parallel/v1 {row['parallel_over_v1']:.2f}x, parallel/serial "
-                             f"{row['parallel_over_serial']:.2f}x on {threads} threads" if numba is not None else ""))
+                             f"{row['parallel_over_serial']:.2f}x on {threads} threads" if numba is not None else "")
+                          + (f" (target >= {RENDER_TARGET_FPS:.0f} frames/s: {'met' if row['meets_target'] else 'missed'})"
+                             if "meets_target" in row else ""))
 
     # closed loop at the last (largest) resolution with the fastest backend
     be = backends[-1]
