@@ -182,7 +182,7 @@ augment:
   figure: true
   figure_snippets: 4
 train:
-  epochs: 7
+  epochs: 10
   max_steps_per_epoch: null
   seq_len: 16
   batch_size: 16
@@ -296,6 +296,21 @@ bench:
   head_repeats: null
   head_bf16: false
   head_policy_batch: 125
+  steer: expert
+  simulate_vista: auto
+  vista_episodes: 4
+  vista_steps: 60
+  simulate_external: true
+  train_sizes:
+  - - 48
+    - 128
+  - - 78
+    - 200
+  train_cells: all
+perf:
+  compile: auto
+  auto_min_frames: 20000
+  cache_dir: null
 source: sim
 path: null
 size: 19
@@ -349,9 +364,23 @@ reproduce:
   - train
   - evaluate
   - simulate
+  - trace
+  - vista
   - references
   - saliency
   - ssim
   - report
   dry_run: false
   progress: true
+  jobs: auto
+  vista:
+    run: auto
+    seeds:
+    - 0
+    seasons:
+    - summer
+    episodes: 10
+    seconds: 10.0
+    noise_levels:
+    - 0.0
+    - 0.2

@@ -49,6 +49,18 @@ def test_dvc_yaml_stages_match_the_reproduce_graph():
     assert ckpt in stages["train"]["outs"]
 
 
+def test_committed_params_yaml_is_the_default_config(tmp_path, monkeypatch):
+    """dvc.yaml's params.yaml is the composed default config as `... reproduce params experiment=default`
+    writes it now, so `dvc repro` runs the study `synbench reproduce` runs (it had gone stale: 7 epochs
+    against the default's 10, and no VISTA step)."""
+    from synbench.stages.reproduce import write_params
+
+    monkeypatch.delenv("SYNBENCH_COMPILE", raising=False)
+    fresh = write_params(["experiment=default"], tmp_path / "params.yaml")
+    assert (REPO / "params.yaml").read_text() == fresh.read_text(), \
+        "params.yaml is stale: run `python -m synbench.stages.reproduce params experiment=default`"
+
+
 @pytest.mark.slow
 def test_dvc_repro_dry_from_a_fresh_clone_lists_every_stage(tmp_path):
     dvc = _dvc()
