@@ -377,6 +377,10 @@ reproduce:
     run: auto
     seeds:
     - 0
+    - 1
+    - 2
+    - 3
+    - 4
     seasons:
     - summer
     episodes: 10

@@ -20,7 +20,7 @@ reproduce:                  # `synbench reproduce`
   jobs: auto                # training runs at once, each in a process with threads // jobs CPU threads (auto: one per thread of `threads`, the CPU budget) | N
   vista:                    # the cross-simulator step (stages trace, vista): the same policies in VISTA on roadsim's held-out recording
     run: auto                # auto: when `import vista` works (else the report says why) | true: VISTA required | false: never
-    seeds: [0]               # training seeds driven in VISTA (a subset of seeds); [] drops the step (dvc.yaml too)
+    seeds: [0, 1, 2, 3, 4]   # training seeds driven in VISTA (a subset of seeds: a claim about a network needs several instances); [] drops the step (dvc.yaml too)
     seasons: [summer]        # recording exported: data/<source>-<season>, its val episodes (roads training never saw); one season, or [] for none
     episodes: 4              # VISTA episodes per noise level and seed (cars spread over the traces)
     seconds: 10.0            # VISTA episode length, s (start frames are chosen so it fits in its trace)
