@@ -55,7 +55,8 @@ def test_committed_params_yaml_is_the_default_config(tmp_path, monkeypatch):
     against the default's 10, and no VISTA step)."""
     from synbench.stages.reproduce import write_params
 
-    monkeypatch.delenv("SYNBENCH_COMPILE", raising=False)
+    for var in ("SYNBENCH_COMPILE", "SYNBENCH_THREADS"):     # defaults read from the environment (pytest-xdist sets threads)
+        monkeypatch.delenv(var, raising=False)
     fresh = write_params(["experiment=default"], tmp_path / "params.yaml")
     assert (REPO / "params.yaml").read_text() == fresh.read_text(), \
         "params.yaml is stale: run `python -m synbench.stages.reproduce params experiment=default`"

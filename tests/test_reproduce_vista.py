@@ -27,18 +27,19 @@ def _jobs(cfg, stage):
     return [j for j in plan(cfg) if j.stage == stage]
 
 
-def test_smoke_plans_no_vista_step_and_default_plans_one_per_network(root):
+def test_smoke_plans_no_vista_step_and_default_plans_one_per_network_and_seed(root):
     assert not _jobs(_cfg(root), "trace") and not _jobs(_cfg(root), "vista")        # smoke: off
     default = compose(["experiment=default", f"root={root}"])
     assert [j.name for j in _jobs(default, "trace")] == ["trace sim-summer-vista"]
     vista = _jobs(default, "vista")
-    assert [j.name for j in vista] == [f"vista {n}-s0" for n in
-                                       ("ltc-ncp19", "ltc-fully19", "ctrnn-ncp19", "ctrnn-ncp64", "ctrnn-fully64")]
+    assert [j.name for j in vista] == [f"vista {n}-s{s}" for n in
+                                       ("ltc-ncp19", "ltc-fully19", "ctrnn-ncp19", "ctrnn-ncp64", "ctrnn-fully64")
+                                       for s in range(5)]          # every trained instance
     (refs,) = _jobs(default, "vista-references")      # the reference drivers at the same seeds, traces and settings
-    assert refs.name == "vista references" and "seeds=[0]" in refs.overrides
+    assert refs.name == "vista references" and "seeds=[0,1,2,3,4]" in refs.overrides
     assert set(vista[0].overrides) - set(_net({"model": "ltc", "wiring": "ncp", "size": 19}, 0)) < set(refs.overrides)
     assert refs.outputs[0] == root / "runs" / "references-vista" / "expert-s0" / "simulate-vista" / "episodes.parquet"
-    assert len(refs.outputs) == 2 * 3 and refs.inputs == (root / "data" / "sim-summer-vista" / "export.json",)
+    assert len(refs.outputs) == 2 * 3 * 5 and refs.inputs == (root / "data" / "sim-summer-vista" / "export.json",)
     stages = [j.stage for j in plan(default)]
     assert stages.index("trace") > max(i for i, s in enumerate(stages) if s == "train")   # after every checkpoint
     assert stages.index("report") > max(i for i, s in enumerate(stages) if s == "vista")
