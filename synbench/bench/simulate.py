@@ -165,7 +165,8 @@ def run(cfg: DictConfig) -> dict:
     expected_s = full_car_steps / (car_steps / total) if truncated else total   # projection when episodes were cut short
     target, target_why = target_s(device)
     grid = f"{len(networks)} networks x {len(sc.seasons)} seasons x {len(sc.noise_levels)} noise x {int(sc.episodes)} episodes"
-    summary = {"grid": grid, "steer": steer, "full_length_car_steps": full_car_steps, "networks": rows, "wall_s": total, "episodes": episodes, "car_steps": car_steps,
+    summary = {"grid": grid, "steer": steer, "full_length_car_steps": full_car_steps, "networks": rows,
+               "wall_s": total, "episodes": episodes, "car_steps": car_steps,
                "episodes_per_s": episodes / total, "car_steps_per_s": car_steps / total,
                "steps_per_episode": int(sc.steps) if sc.steps else full_steps,
                # what the same grid with full-length episodes (simulate.seconds) would take at the measured rate
@@ -180,7 +181,8 @@ def run(cfg: DictConfig) -> dict:
     console.out.print(f"[bold]per step[/] (all networks, world steps of every car at once): {parts_line(parts_all)}; "
                       f"slowest: [bold]{slowest(parts_all)}[/]; compile {compile_s:.1f} s in all", soft_wrap=True)
     console.out.print(f"[bold]grid[/] {grid} at {cam.height}x{cam.width} on {device}, steered by the "
-                      f"{'expert' if steer == 'expert' else 'policies'}: {total:.1f} s, {car_steps} of {full_car_steps} car-steps, "
+                      f"{'expert' if steer == 'expert' else 'policies'}: {total:.1f} s, "
+                      f"{car_steps} of {full_car_steps} car-steps, "
                       f"{episodes / total:.1f} episodes/s, {car_steps / total:.0f} car-steps/s "
                       f"(target < {target:.0f} s for full-length episodes, {target_why}: "
                       f"{'met' if expected_s < target else 'missed'}"

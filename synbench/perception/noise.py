@@ -79,9 +79,9 @@ def noisy_frames(frames, std: float = 0.0, generators: list[torch.Generator] | S
     """uint8 RGB frames (B, H, W, 3) -> float32 (B, 3, H, W) in [0, 1] plus N(0, std^2), clipped to [0, 1]
     (channels-last in memory): ``add_noise(frames_to_tensor(frames, device), std, generators)`` bit for bit.
 
-    For a numpy batch on the CPU with std > 0 and seeded streams, the noise is drawn as add_noise draws it and added in one
-    numba pass over the frames (uint8 -> /255 -> + float32(std) * eps -> clip, the same float32 operations
-    in the same order). torch's path makes three passes and adds an NCHW draw to a channels-last frame:
+    For a numpy batch on the CPU with std > 0 and seeded streams, the noise is drawn as add_noise draws it
+    and added in one numba pass over the frames (uint8 -> /255 -> + float32(std) * eps -> clip, the same
+    float32 operations in the same order). torch's path makes three passes and adds an NCHW draw to a channels-last frame:
     at 125 frames of 78x200 it took 8-40 ms against ~3 ms (2 threads, measured). Elsewhere: the torch path."""
     from synbench.perception.head import frames_to_tensor
 
