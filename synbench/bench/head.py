@@ -212,7 +212,7 @@ def run(cfg: DictConfig) -> dict:
     rows = {}
     for name, perf in paths.items():
         pk = peak["bf16_gflops"] if perf.dtype is not None and peak["bf16_gflops"] else peak["fp32_gflops"]
-        row = {"path": perf.describe() + (", compiled" if name == "compiled" else "")}
+        row = {"path": perf.describe() + (", compiled" if name == "compiled" else ""), "peak_gflops": pk}
         for kind in ("fwd", "fwd_bwd"):
             fps = b / med[f"{name}/{kind}"]
             row[f"{kind}_fps"] = fps
@@ -228,7 +228,7 @@ def run(cfg: DictConfig) -> dict:
     if "compiled" in rows:
         comp = {k: rows["compiled"][f"{k}_fps"] / rows["auto"][f"{k}_fps"] for k in ("fwd", "fwd_bwd")}
         # the most any compiled graph could give over auto: frames/s at the peak of the compiled path's precision
-        pk = peak["bf16_gflops"] if paths["compiled"].dtype is not None and peak["bf16_gflops"] else peak["fp32_gflops"]
+        pk = rows["compiled"]["peak_gflops"]
         ceiling = {k: pk * 1e9 / flop[k] / rows["auto"][f"{k}_fps"] for k in ("fwd", "fwd_bwd")} if pk else None
         at_peak = (f"; at the peak at most fwd {ceiling['fwd']:.2f}x, fwd+bwd {ceiling['fwd_bwd']:.2f}x"
                    if ceiling else "")

@@ -87,9 +87,9 @@ def run(cfg: DictConfig) -> dict:
             row["numba_over_numpy"] = med["numpy"] / med["numba_parallel"]
             row["parallel_over_v1"] = med["numba_v1"] / med["numba_parallel"]
             row["parallel_over_serial"] = med["numba_serial"] / med["numba_parallel"]
-        best = max(v for k, v in row.items() if k.endswith("_frames_per_s"))
-        if (int(h), int(w)) == RENDER_TARGET_SIZE:
-            row["target_frames_per_s"], row["meets_target"] = RENDER_TARGET_FPS, best >= RENDER_TARGET_FPS
+        if (int(h), int(w)) == RENDER_TARGET_SIZE:      # judged on the fastest mode
+            row["target_frames_per_s"] = RENDER_TARGET_FPS
+            row["meets_target"] = batch / min(med.values()) >= RENDER_TARGET_FPS
         out["render"].append(row)
         console.out.print(f"render {h}x{w}: " + ", ".join(f"{m} {batch / t:.0f}" for m, t in med.items()) + " frames/s"
                           + (f"; parallel/v1 {row['parallel_over_v1']:.2f}x, parallel/serial "

@@ -5,6 +5,8 @@ from __future__ import annotations
 import numpy as np
 import torch
 
+from synbench.perception.head import frames_to_tensor
+
 try:  # a core dependency (pyproject); the torch path stands in where it does not import
     from numba import njit, prange
 except ImportError:  # pragma: no cover - exercised where numba is absent
@@ -57,6 +59,15 @@ def _draw(x: torch.Tensor, generators: list[torch.Generator]) -> torch.Tensor:
     return torch.stack([torch.randn(x.shape[1:], generator=g, device=x.device, dtype=x.dtype) for g in generators])
 
 
+def _eps(like: torch.Tensor, generators: list[torch.Generator] | StepNoise | None) -> torch.Tensor:
+    """The N(0, 1) draw shaped like ``like`` (B, 3, H, W): unseeded, the step's shared draw, or one stream per row."""
+    if generators is None:
+        return torch.randn_like(like)
+    if isinstance(generators, StepNoise):
+        return generators.draw(like)
+    return _draw(like, generators)
+
+
 def add_noise(x: torch.Tensor, std: float, generators: list[torch.Generator] | StepNoise | None = None) -> torch.Tensor:
     """x (B, 3, H, W) in [0, 1] plus N(0, std^2), clipped to [0, 1].
 
@@ -65,13 +76,7 @@ def add_noise(x: torch.Tensor, std: float, generators: list[torch.Generator] | S
     """
     if std == 0:
         return x
-    if generators is None:
-        eps = torch.randn_like(x)
-    elif isinstance(generators, StepNoise):
-        eps = generators.draw(x)
-    else:
-        eps = _draw(x, generators)
-    return (x + std * eps).clamp_(0.0, 1.0)
+    return (x + std * _eps(x, generators)).clamp_(0.0, 1.0)
 
 
 def noisy_frames(frames, std: float = 0.0, generators: list[torch.Generator] | StepNoise | None = None,
@@ -81,18 +86,16 @@ def noisy_frames(frames, std: float = 0.0, generators: list[torch.Generator] | S
 
     For a numpy batch on the CPU with std > 0 and seeded streams, the noise is drawn as add_noise draws it
     and added in one numba pass over the frames (uint8 -> /255 -> + float32(std) * eps -> clip, the same
-    float32 operations in the same order). torch's path makes three passes and adds an NCHW draw to a channels-last frame:
-    at 125 frames of 78x200 it took 8-40 ms against ~3 ms (2 threads, measured). Elsewhere: the torch path."""
-    from synbench.perception.head import frames_to_tensor
-
+    float32 operations in the same order). torch's path makes three passes and adds an NCHW draw to a
+    channels-last frame: at 125 frames of 78x200 it took 8-40 ms against ~3 ms (2 threads, measured).
+    Elsewhere: the torch path."""
     if std == 0 or generators is None or njit is None or not isinstance(frames, np.ndarray) \
             or frames.dtype != np.uint8 or torch.device(device or "cpu").type != "cpu":
         return add_noise(frames_to_tensor(frames, device=device), float(std), generators)
     b, h, w, c = frames.shape
     like = torch.empty((b, c, h, w))            # only its shape and dtype are read: no pass over memory
-    eps = generators.draw(like) if isinstance(generators, StepNoise) else _draw(like, generators)
     out = np.empty(frames.shape, np.float32)
-    _unit_plus_noise(np.ascontiguousarray(frames), eps.contiguous().numpy(), np.float32(std), out)
+    _unit_plus_noise(np.ascontiguousarray(frames), _eps(like, generators).contiguous().numpy(), np.float32(std), out)
     return torch.from_numpy(out).permute(0, 3, 1, 2)
 
 
