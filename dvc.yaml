@@ -122,6 +122,7 @@ stages:
     cmd: python -m synbench.stages.reproduce trace --params params.yaml
     deps:
       - data/${source}-${item.season}
+    params: [data.trace]
     outs:
       - data/${source}-${item.season}-vista
 

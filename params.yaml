@@ -81,6 +81,10 @@ data:
     episodes: null
     split: null
     codec: MJPG
+    margin:
+      lateral_m: 1.5
+      yaw_rad: 0.15
+      forward_m: null
   ncp_h5:
     images_key: camera_front
     time_key: timestamp

@@ -5,6 +5,12 @@ Reads data/<name>/frames.parquet (name = data.name or <source>-<season>); writes
 camera_front.csv, speed.csv, imu.csv, params.xml and (when the frames carry lateral_offset and
 heading_error) synbench_lane.csv (see synbench.data.vista_trace), so the same
 world can be driven in VISTA (``sim=vista``) or read back with ``source=vista``.
+
+VISTA can only show what the recording saw: a car off the recorded pose sees black where the recorded
+camera did not look. A roadsim recording is therefore exported, by default, from a wider camera (same
+focal length, ``data.trace.margin`` px around the recorded frame: roadsim's renders at the recorded
+poses, whose centre is checked to be the recorded frame bit for bit), and synbench_view.json says where
+the recorded frame lies, so sim=vista hands the policy that part of VISTA's render.
 """
 from __future__ import annotations
 
@@ -14,6 +20,8 @@ import numpy as np
 from omegaconf import DictConfig
 
 from synbench import console
+from synbench.data.gpl import can_render, episode_road
+from synbench.data.synthesis import view_margin
 from synbench.data.vista_trace import write_trace
 from synbench.errors import UserError
 from synbench.io import atomic_path, provenance, read_frames, read_parquet, refuse_overwrite, write_json
@@ -45,6 +53,7 @@ def run(cfg: DictConfig) -> dict:
         episodes = [e for e in episodes if e in keep]
     if not episodes:
         raise UserError(f"{src}: no episode to export (data.trace.episodes / data.trace.split select none)")
+    wide = wide_camera(cfg, src, images.shape[1:3], df, meta, episodes, intr)
     written = []
     with atomic_path(out) as tmp:
         tmp.mkdir()
@@ -60,11 +69,71 @@ def run(cfg: DictConfig) -> dict:
             folder = tmp / f"episode_{e:04d}"
             lane = (tuple(df[k].to_numpy()[rows] for k in ("lateral_offset", "heading_error"))
                     if {"lateral_offset", "heading_error"} <= set(df.columns) else None)
-            write_trace(folder, images[rows], t, df["speed"].to_numpy()[rows], df["curvature"].to_numpy()[rows],
-                        {k: float(intr[k]) for k in INTRINSICS}, fps=1.0 / float(np.median(dt)), codec=str(tc.codec),
-                        lane=lane)
+            frames, cam_intr, view = images[rows], {k: float(intr[k]) for k in INTRINSICS}, None
+            if wide is not None:
+                frames, cam_intr, view = wide.frames(src, e, rows, images)
+            write_trace(folder, frames, t, df["speed"].to_numpy()[rows], df["curvature"].to_numpy()[rows],
+                        cam_intr, fps=1.0 / float(np.median(dt)), codec=str(tc.codec), lane=lane, view=view)
             written.append(folder.name)
-        write_json({"source": str(src), "episodes": episodes, **provenance(cfg)}, tmp / "export.json")
+        write_json({"source": str(src), "episodes": episodes, "margin_px": None if wide is None else list(wide.margin),
+                    **provenance(cfg)}, tmp / "export.json")
     console.out.print(f"[green]exported[/] {len(written)} VISTA traces -> {out}")
     return {"traces": str(out), "episodes": len(written), "frames": int(df["episode"].isin(episodes).sum()),
-            "codec": str(tc.codec)}
+            "codec": str(tc.codec), "margin_px": None if wide is None else list(wide.margin)}
+
+
+class WideCamera:
+    """roadsim's camera widened by margin (rows, columns) px on each side at the same focal length."""
+
+    def __init__(self, rc, eps, df, margin: tuple[int, int], covers: dict):
+        from synbench.roadsim import Camera
+
+        self.rc, self.eps, self.df, self.margin, self.covers = rc, eps, df, margin, covers
+        c0 = Camera.from_cfg(rc.camera)
+        self.hw = (c0.height, c0.width)
+        w = c0.width + 2 * margin[1]
+        self.cam = Camera(c0.height + 2 * margin[0], w, float(np.degrees(2 * np.arctan(w / 2 / c0.fx))),
+                          c0.pitch_deg, c0.height_m, c0.max_dist_m)
+
+    def frames(self, src, e: int, rows: np.ndarray, images: np.ndarray):
+        """(uint8 (N, H', W', 3) renders at episode e's recorded poses, their intrinsics, synbench_view.json)."""
+        from synbench.roadsim import render_views
+
+        row = self.eps.loc[e]
+        road = episode_road(self.rc, row)
+        x, y, yaw = (self.df[k].to_numpy()[rows] for k in ("x", "y", "yaw"))
+        out = np.concatenate([render_views([road] * len(c), self.cam, x[c], y[c], yaw[c], str(row["season"]), self.rc)
+                              for c in np.array_split(np.arange(len(rows)), max(1, len(rows) // 256))])
+        (mv, mh), (h, w) = self.margin, self.hw
+        same = (out[:, mv:mv + h, mh:mh + w] == images[rows]).all(axis=(1, 2, 3))
+        if not same.all():
+            i = int(np.flatnonzero(~same)[0])
+            raise UserError(f"{src}: episode {e}, frame {int(self.df['frame'].to_numpy()[rows][i])}: the recorded frame is "
+                            "not roadsim's render at its recorded pose (edited or augmented frames?), so no margin can "
+                            "be rendered around it; export the frames as recorded with data.trace.margin=null")
+        intr = {k: float(v) for k, v in self.cam.intrinsics().items()}
+        view = {"box": [mh, mv, mh + w, mv + h], "recorded_hw": [h, w], "margin_px": [mv, mh], "covers": self.covers}
+        return out, intr, view
+
+
+def wide_camera(cfg, src, hw, df, meta, episodes, intr) -> WideCamera | None:
+    """The camera data.trace.margin asks for, or None (margin null, or a recording roadsim cannot re-render:
+    said in one line)."""
+    from omegaconf import OmegaConf
+
+    m = cfg.data.trace.get("margin")
+    if m is None:
+        return None
+    eps = read_parquet(src.parent / "episodes.parquet")
+    if not can_render(meta, eps) or not {"x", "y", "yaw", "frame"} <= set(df.columns):
+        console.out.print(f"[yellow]no margin[/]: {src} is not a roadsim recording, so nothing can be rendered around "
+                          "its frames: in VISTA a car off the recorded pose sees black where the recording did not look")
+        return None
+    fwd = m.get("forward_m")
+    if fwd is None:     # half the longest step between frames: the farthest a car can be from its nearest frame
+        step = [np.max(df["speed"].to_numpy()[r][:-1] * np.diff(df["t"].to_numpy()[r]), initial=0.0)
+                for r in (np.flatnonzero(df["episode"].to_numpy() == e) for e in episodes)]
+        fwd = max(step) / 2
+    covers = {"lateral_m": float(m.lateral_m), "yaw_rad": float(m.yaw_rad), "forward_m": float(fwd)}
+    margin = view_margin(intr, int(hw[0]), int(hw[1]), **covers)
+    return WideCamera(OmegaConf.create(meta["roadsim"]), eps.set_index("episode"), df, margin, covers)

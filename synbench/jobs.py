@@ -37,8 +37,11 @@ SHAPING = {
     "references": ("seeds", "simulate", "sim", "roadsim"),
     "vista-references": ("seeds", "simulate", "sim", "roadsim"),
     "saliency": ("seed", "saliency"),
+    "trace": ("source", "season", "seed", "roadsim", "data"),
 }
-VOLATILE = {"train": ("progress",)}  # keys inside a shaping group that do not change the output
+#: per stage, keys inside a shaping group that do not change its output (data.trace shapes the traces only)
+VOLATILE = {"ingest": {"data": ("trace",)}, "augment": {"data": ("trace",)},
+            "train": {"train": ("progress",), "data": ("trace",)}}
 
 
 @dataclass
@@ -133,7 +136,8 @@ def plan(cfg: DictConfig) -> list[Job]:
             for season in vista_step(cfg)[2]:
                 d = trace_dir(cfg, season)
                 jobs.append(Job(stage, f"trace {d.name}", (f"season={season}", "data.trace.split=val"),
-                                (d / "export.json",), (data / f"{src}-{season}" / "frames.parquet",)))
+                                (d / "export.json",), (data / f"{src}-{season}" / "frames.parquet",),
+                                config_file=d / "export.json"))
         elif stage == "vista":
             mode, vseeds, vseasons = vista_step(cfg)
             for season in vseasons:
@@ -243,7 +247,7 @@ def stored_config(path: Path) -> dict | None:
 
 def _shaping(stage: str, c: dict) -> dict:
     out = {k: c.get(k) for k in SHAPING[stage]}
-    for group, keys in VOLATILE.items():
+    for group, keys in VOLATILE.get(stage, {}).items():
         if isinstance(out.get(group), dict):
             out[group] = {k: v for k, v in out[group].items() if k not in keys}
     return out

@@ -108,3 +108,47 @@ def test_vista_itself_loads_the_trace(tmp_path):
     _RENDERERS.append(cam.view_synthesis._renderer)   # freed, pyrender's EGL clean-up would end later tests' renders
     world.reset()
     assert car.observations["camera_front"].shape[:2] == (fx.H, fx.W)
+
+
+def test_roadsim_recording_is_exported_with_a_rendered_margin(tmp_path):
+    """A roadsim recording's trace is a wider camera at the same focal length: its centre is the recorded
+    frame bit for bit (FFV1), its margin view_margin's for data.trace.margin, synbench_view.json says where the
+    recorded frame is; frames that are not roadsim's renders at their poses get no margin but an error."""
+    import cv2
+
+    from synbench.data.synthesis import view_margin
+    from synbench.data.vista_trace import read_view
+    from synbench.io import read_frames
+    from synbench.stages import export_trace, ingest
+    base = ["experiment=smoke", "roadsim.dataset.train_episodes=1", "roadsim.dataset.val_episodes=1",
+            "roadsim.dataset.frames=30", f"root={tmp_path}"]
+    ingest.run(compose(base))
+    out = export_trace.run(compose(base + ["data.name=sim-summer", "data.trace.codec=FFV1"]))
+    images, df, meta = read_frames(tmp_path / "data" / "sim-summer" / "frames.parquet")
+    h, w = images.shape[1:3]
+    speed_step = max(np.max(g["speed"].to_numpy()[:-1] * np.diff(g["t"].to_numpy())) for _, g in df.groupby("episode"))
+    mv, mh = view_margin(meta["camera"], h, w, 1.5, 0.15, speed_step / 2)
+    assert out["margin_px"] == [mv, mh] and mh > 0 and mv > 0
+    trace = tmp_path / "data" / "sim-summer-vista" / "episode_0001"
+    p = read_params(trace / "params.xml")
+    assert (p["height"], p["width"]) == (h + 2 * mv, w + 2 * mh) and p["fx"] == pytest.approx(meta["camera"]["fx"])
+    assert read_view(trace, (p["height"], p["width"])) == (mh, mv, mh + w, mv + h)
+    cap = cv2.VideoCapture(str(trace / "camera_front.avi"))
+    got = []
+    while True:
+        ok, f = cap.read()
+        if not ok:
+            break
+        got.append(f[mv:mv + h, mh:mh + w, ::-1])
+    assert np.array_equal(np.stack(got), images[df["episode"].to_numpy() == 1])
+    # an edited frame: no margin can be rendered around it
+    edited = images.copy()
+    edited[5, 0, 0] ^= 1
+    write_frames(tmp_path / "data" / "sim-summer" / "frames.parquet", edited,
+                 {k: df[k].to_numpy() for k in df.columns}, meta)
+    with pytest.raises(UserError, match="episode 0, frame 5: the recorded frame is not roadsim's render"):
+        export_trace.run(compose(base + ["data.name=sim-summer", f"data.trace.out={tmp_path / 'b'}"]))
+    assert not (tmp_path / "b").exists()
+    out = export_trace.run(compose(base + ["data.name=sim-summer", f"data.trace.out={tmp_path / 'b'}",
+                                           "data.trace.margin=null"]))
+    assert out["margin_px"] is None and not (tmp_path / "b" / "episode_0000" / "synbench_view.json").exists()

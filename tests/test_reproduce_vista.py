@@ -140,6 +140,11 @@ def test_reproduce_runs_the_vista_step_for_real_then_skips_it(root):
     job = [j for j in plan(cfg) if j.stage == "vista"][0]
     assert status(job, reproduce.Composer("smoke", reproduce.passthrough_overrides(
         cfg, compose(["experiment=smoke"])))(job))[0] == "skip"
+    # another margin re-exports the traces (and so re-drives VISTA); the recording and training stay valid
+    wider = compose(["experiment=smoke", f"root={root}", *TINY, "data.trace.margin.lateral_m=2.0"])
+    compose_job = reproduce.Composer("smoke", reproduce.passthrough_overrides(wider, compose(["experiment=smoke"])))
+    st = {j.stage: status(j, compose_job(j)) for j in plan(wider) if j.stage in ("ingest", "train", "trace")}
+    assert st["trace"] == ("rerun", "config changed (data)") and st["ingest"][0] == st["train"][0] == "skip", st
 
 
 def test_dvc_jobs_of_the_step_run_as_reproduce_plans_them(root, monkeypatch, tmp_path):

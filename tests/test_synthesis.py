@@ -7,7 +7,7 @@ where the roadsim wing's ``render_views`` exists, roadsim's own exact renders.
 import numpy as np
 import pytest
 
-from synbench.data.synthesis import ground_homography, horizon_row, synthesize_view
+from synbench.data.synthesis import ground_homography, horizon_row, synthesize_view, view_margin
 
 H, W = 66, 200
 INTR = {"fx": 115.0, "fy": 115.0, "cx": W / 2, "cy": H / 2, "height_m": 1.4, "pitch_rad": 0.06}
@@ -143,3 +143,30 @@ def test_against_roadsim_render_views(lateral, yaw):
     below = slice(int(horizon_row(intr)) + 6, h)
     diff = np.abs(exact[below].astype(int) - synth[below].astype(int)).max(axis=-1)
     assert np.mean(diff[inside[below]] > 40) < 0.03
+
+
+def project(intr, X, Y):
+    """Pixel (u, v) of ground point (X forward, Y left) m in the camera at the origin (ground_points' inverse)."""
+    th, h = intr["pitch_rad"], intr["height_m"]
+    z = X * np.cos(th) + h * np.sin(th)                  # depth along the optical axis
+    return intr["cx"] + intr["fx"] * (-Y / z), intr["cy"] + intr["fy"] * ((-X * np.sin(th) + h * np.cos(th)) / z)
+
+
+def test_view_margin_covers_every_offset_view_and_no_more():
+    """With the margin around the recorded frame, every ground pixel of a view within the cover lands inside
+    the wider recorded camera (ray cast, independent of the homography algebra); one pixel less does not."""
+    lat, yaw = 1.2, 0.1
+    mv, mh = view_margin(INTR, H, W, lat, yaw)
+    # a lateral offset alone moves the bottom row fx * lat / depth px, depth = h / (y cos p + sin p)
+    y = (H - 0.5 - INTR["cy"]) / INTR["fy"]
+    depth = INTR["height_m"] / (y * np.cos(INTR["pitch_rad"]) + np.sin(INTR["pitch_rad"]))
+    assert view_margin(INTR, H, W, lat, 0.0)[1] == int(np.ceil(INTR["fx"] * lat / depth - 0.5))
+    worst = 0.0
+    below = np.arange(H) + 0.5 > horizon_row(INTR) + 1.0
+    for a in (-lat, lat):
+        for b in (-yaw, yaw):
+            X, Y = ground_points(INTR, a, b)
+            u, v = project(INTR, X[below], Y[below])
+            worst = max(worst, -u.min(), u.max() - W, v.max() - H)
+            assert (u >= -mh).all() and (u <= W + mh).all() and (v <= H + mv).all()
+    assert mh - 1 < worst <= mh

@@ -171,6 +171,13 @@ def test_frame_geometry_follows_the_training_crop_and_resize():
     # a real recording's box and resize, in the trace's px, scale with the render
     c = {"crop": [10, 20, 90, 52], "resize": {"size": [16, 40], "interpolation": "linear"}}
     assert frame_geometry((60, 100), (16, 40), c, 2) == ((120, 200), (20, 40, 180, 104), "linear")
+    # a trace exported with a margin: the recorded 32x80 frame at (mx, my) = (40, 6) of a 44x160 camera;
+    # the policy's crop is in the recorded frame's px
+    assert frame_geometry((44, 160), (32, 80), None, 2, view=(40, 6, 120, 38)) == ((88, 320), (80, 12, 240, 76), "area")
+    c = {"crop": [10, 4, 70, 28], "resize": {"size": [12, 30], "interpolation": "area"}}
+    assert frame_geometry((44, 160), (12, 30), c, 1, view=(40, 6, 120, 38)) == ((44, 160), (50, 10, 110, 34), "area")
+    with pytest.raises(UserError, match="does not fit the 80x32 recorded"):
+        frame_geometry((44, 160), (32, 80), {"crop": [0, 0, 81, 32]}, 1, view=(40, 6, 120, 38))
     with pytest.raises(UserError, match="after the training crop"):
         frame_geometry((48, 128), (32, 80), None, 1)      # another size and nothing in the contract resizes it
     with pytest.raises(UserError, match="does not fit"):

@@ -7,6 +7,7 @@ where VISTA or ffmpeg cannot be had; under CI=true it fails instead.
 """
 from __future__ import annotations
 
+import json
 import os
 import shutil
 
@@ -91,8 +92,29 @@ def test_view_at_the_recorded_pose_is_the_recorded_frame(rec):
     assert errs[2] < 9.0 and errs[2] < 0.8 * errs[1]
 
 
+def _exact(root, car, lateral, yaw):
+    """roadsim's exact render (32x80) at the pose `lateral` m left of and `yaw` rad from the recorded pose
+    at VISTA car `car`'s place on its trace (trace i is val episode i of the recording)."""
+    from omegaconf import OmegaConf
+
+    from synbench.data.gpl import episode_road
+    from synbench.roadsim import Camera, render_views
+    _, df, meta = read_frames(root / "data" / "sim-summer" / "frames.parquet", with_images=False)
+    row = read_parquet(root / "data" / "sim-summer" / "episodes.parquet").iloc[int(car.trace_index)]
+    f = df[df["episode"].to_numpy() == int(row["episode"])]
+    x, y, h = (float(np.interp(car.timestamp, f["t"], f[k])) for k in ("x", "y", "yaw"))
+    rc = OmegaConf.create(meta["roadsim"])
+    return render_views([episode_road(rc, row)], Camera.from_cfg(rc.camera), [x - lateral * np.sin(h)],
+                        [y + lateral * np.cos(h)], [h + yaw], "summer", rc)[0]
+
+
+def _dark(frame):
+    """Fraction of pixels darker than 8 in every channel (VISTA fills what the recording did not see black)."""
+    return float((frame.max(axis=-1) < 8).mean())
+
+
 def test_lateral_sign_matches_roadsim_and_the_exact_view(rec):
-    _, traces, images, df = rec
+    root, traces, _, df = rec
     lat = np.array([0.0, 0.5, -0.5])
     w = _world(traces, 3, lateral=lat, starts=[(0, 0, 40)] * 3)
     st = w.state()
@@ -102,13 +124,41 @@ def test_lateral_sign_matches_roadsim_and_the_exact_view(rec):
     np.testing.assert_allclose(st["lateral_offset"], rec_lat + lat, atol=2e-6)
     np.testing.assert_allclose([c.relative_state.x for c in w.cars], -lat, atol=1e-9)   # VISTA's x: + right
     frames = w.observe()
-    intr = read_params(__import__("pathlib").Path(traces[0]) / "params.xml")
     for i in (1, 2):
-        right = synthesize_view(frames[:1], intr, lat[i:i + 1], np.zeros(1))[0]
-        wrong = synthesize_view(frames[:1], intr, -lat[i:i + 1], np.zeros(1))[0]
-        rows = slice(12, 31)     # ground rows below the horizon (row 7), above VISTA's black last row
-        # measured 8.5-9.5 against the exact view and 20+ against the mirrored one
-        assert _mae(frames[i][rows], right[rows]) < 0.6 * _mae(frames[i][rows], wrong[rows])
+        right, wrong = _exact(root, w.cars[i], lat[i], 0.0), _exact(root, w.cars[i], -lat[i], 0.0)
+        g = slice(12, None)          # the ground, below the horizon (row 7)
+        # measured 6.4 against the exact view and 11.4 against the mirrored one (grey levels)
+        assert _mae(frames[i][g], right[g]) < 0.7 * _mae(frames[i][g], wrong[g])
+
+
+def test_the_exported_margin_keeps_offset_views_whole(rec, tmp_path):
+    """Off the recorded pose VISTA can only show what the recorded camera saw and paints the rest black: the
+    policy then sees a black wedge that grows as it leaves the path (in the study every network drifted
+    into it and left the road to the left). export-trace's default margin renders a wider camera around the
+    recorded frame, so views within its cover (data.trace.margin: 1.5 m, 0.15 rad) are whole."""
+    root, traces, images, df = rec
+    from synbench.data.vista_trace import read_view
+    out = json.loads((root / "data" / "sim-summer-vista" / "export.json").read_text())
+    mv, mh = out["margin_px"]
+    intr = read_params(__import__("pathlib").Path(traces[0]) / "params.xml")
+    assert (intr["height"], intr["width"]) == (32 + 2 * mv, 80 + 2 * mh) and mh > 20
+    assert read_view(traces[0], (intr["height"], intr["width"])) == (mh, mv, mh + 80, mv + 32)
+    r = run_cli("export-trace", *SMOKE, f"root={root}", "data.name=sim-summer", "data.trace.margin=null",
+                f"data.trace.out={tmp_path / 'bare'}", "--json")
+    assert r.returncode == 0, r.stderr
+    bare = sorted(str(p) for p in (tmp_path / "bare").glob("episode_*"))
+    poses = [(1.0, 0.1), (-1.0, -0.1), (1.5, 0.0), (0.0, 0.15), (-1.5, 0.0)]
+    lat, yaw = (np.array(v) for v in zip(*poses))
+    err = {}
+    for name, tr in (("margin", traces), ("bare", bare)):
+        w = _world(tr, len(poses), lateral=lat, yaw=yaw, starts=[(0, 0, 40)] * len(poses))
+        frames = w.observe()
+        err[name] = [(_dark(f), _mae(f, _exact(root, c, a, b))) for f, c, a, b in zip(frames, w.cars, lat, yaw)]
+    # measured: with the margin no dark pixel and 6.6-7.3 grey levels from the exact view (MJPG, VISTA's
+    # parallax); without it 12-26 % of the pixels black and 17-35 grey levels
+    for (dark, mae), (dark_bare, mae_bare) in zip(err["margin"], err["bare"]):
+        assert dark == 0.0 and dark_bare > 0.05
+        assert mae < 9.0 and mae < 0.5 * mae_bare
 
 
 def test_episodes_fit_in_their_trace_and_too_long_ones_are_refused(rec):

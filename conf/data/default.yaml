@@ -40,6 +40,10 @@ trace:                       # `synbench export-trace`: data/<name>/frames.parqu
   episodes: null             # episode ids to export (null: all)
   split: null                # export only episodes of this split: train | val | test (null: any)
   codec: MJPG                # camera_front.avi codec: MJPG (VISTA's usual, lossy) | FFV1 (lossless)
+  margin:                    # roadsim recordings: export a wider camera (same focal length) around the recorded frame, so VISTA can render the policy's view off the recorded pose instead of black (null: the frames as recorded)
+    lateral_m: 1.5           # offset from the recorded path the margin covers, m
+    yaw_rad: 0.15            # heading difference from the recorded one it covers, rad
+    forward_m: null          # distance to the nearest recorded frame it covers, m (null: half the longest step between frames)
 ncp_h5:
   images_key: camera_front   # h5 dataset of uint8 (N, H, W, 3) frames
   time_key: timestamp        # h5 dataset of timestamps, s

@@ -129,7 +129,7 @@ def rendered_views(meta: dict, episodes, season_of: Callable[[int], str]) -> Vie
     (rebuilt from the recording's roadsim config, road_seed and road_id)."""
     from omegaconf import OmegaConf
 
-    from synbench.roadsim import Camera, make_roads, render_views
+    from synbench.roadsim import Camera, render_views
 
     rc = OmegaConf.create(meta["roadsim"])
     cam = Camera.from_cfg(rc.camera)
@@ -138,12 +138,18 @@ def rendered_views(meta: dict, episodes, season_of: Callable[[int], str]) -> Vie
 
     def fn(sn: Snippet) -> np.ndarray:
         if sn.episode not in cache:
-            row = by_ep.loc[sn.episode]
-            cache[sn.episode] = make_roads(rc, str(row["split"]), 1, int(row["road_seed"]), start=int(row["road_id"]))[0]
+            cache[sn.episode] = episode_road(rc, by_ep.loc[sn.episode])
         road = cache[sn.episode]
         n = len(sn.x)
         return render_views([road] * n, cam, sn.x, sn.y, sn.yaw, season_of(sn.episode), rc)
     return fn
+
+
+def episode_road(rc, row):
+    """The road of a roadsim recording's episode, rebuilt from its row (split, road_seed, road_id) of
+    episodes.parquet and the recording's roadsim config rc."""
+    from synbench.roadsim import make_roads
+    return make_roads(rc, str(row["split"]), 1, int(row["road_seed"]), start=int(row["road_id"]))[0]
 
 
 def can_render(meta: dict, episodes) -> bool:

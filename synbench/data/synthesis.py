@@ -33,17 +33,18 @@ def vehicle_to_camera(pitch_rad: float) -> np.ndarray:
                      [c, 0.0, -s]])          # z forward, tilted down
 
 
-def ground_homography(intr: dict, lateral: float, yaw: float) -> np.ndarray:
-    """H (3, 3) mapping source pixels (recorded pose) to target pixels (pose offset by lateral, yaw).
+def ground_homography(intr: dict, lateral: float, yaw: float, forward: float = 0.0) -> np.ndarray:
+    """H (3, 3) mapping source pixels (recorded pose) to target pixels (pose offset by lateral, yaw and
+    forward, m along the recorded heading).
 
-    Target vehicle frame: P' = Rz(-yaw) (P - [0, lateral, 0]); the camera is at height d = height_m
+    Target vehicle frame: P' = Rz(-yaw) (P - [forward, lateral, 0]); the camera is at height d = height_m
     above the origin of each vehicle frame, so the ground plane is n^T X = d in camera coords.
     """
     A = vehicle_to_camera(float(intr["pitch_rad"]))
     cz, sz = np.cos(yaw), np.sin(yaw)
     rz_inv = np.array([[cz, sz, 0.0], [-sz, cz, 0.0], [0.0, 0.0, 1.0]])      # Rz(-yaw)
     R = A @ rz_inv @ A.T
-    T = -A @ rz_inv @ np.array([0.0, lateral, 0.0])
+    T = -A @ rz_inv @ np.array([forward, lateral, 0.0])
     n = -A @ np.array([0.0, 0.0, 1.0])        # ground normal (pointing down) in camera coords
     d = float(intr["height_m"])
     K = intrinsic_matrix(intr)
@@ -62,6 +63,35 @@ def rotation_homography(intr: dict, yaw: float) -> np.ndarray:
 def horizon_row(intr: dict) -> float:
     """Image row (px) of the horizon: rays above it never meet the ground."""
     return float(intr["cy"] - intr["fy"] * np.tan(float(intr["pitch_rad"])))
+
+
+def source_points(intr: dict, height: int, width: int, lateral: float, yaw: float, forward: float = 0.0) -> np.ndarray:
+    """(2, H*W) where each pixel centre of the view from the offset pose lies in the recorded camera's image
+    (continuous px, row-major): ground rows through :func:`ground_homography`, rows at or above the horizon
+    + 1 px as a pure rotation (:func:`rotation_homography`), as :func:`synthesize_view` warps them."""
+    u, v = np.meshgrid(np.arange(width) + 0.5, np.arange(height) + 0.5)
+    target = np.stack([u.ravel(), v.ravel(), np.ones(height * width)])
+    src = np.linalg.inv(ground_homography(intr, lateral, yaw, forward)) @ target
+    sky = v.ravel() <= horizon_row(intr) + 1.0
+    src[:, sky] = np.linalg.inv(rotation_homography(intr, yaw)) @ target[:, sky]
+    return src[:2] / src[2]
+
+
+def view_margin(intr: dict, height: int, width: int, lateral_m: float, yaw_rad: float,
+                forward_m: float = 0.0) -> tuple[int, int]:
+    """(rows, columns) px to add on each side of a height x width recorded frame so that every view from a
+    pose within +-lateral_m m, +-yaw_rad rad and +-forward_m m of the recorded one sees only what the wider
+    recording saw (flat ground; the extreme poses bound it: a pixel's source moves monotonically with each
+    offset). A view synthesiser (VISTA) fills what the recording did not see with black."""
+    lo, hi = np.full(2, np.inf), np.full(2, -np.inf)
+    for lat in (-lateral_m, 0.0, lateral_m):
+        for yaw in (-yaw_rad, 0.0, yaw_rad):
+            for fwd in (-forward_m, 0.0, forward_m):
+                p = source_points(intr, height, width, lat, yaw, fwd)
+                lo, hi = np.minimum(lo, p.min(axis=1)), np.maximum(hi, p.max(axis=1))
+    cols = max(0.0, -lo[0], hi[0] - width)
+    rows = max(0.0, -lo[1], hi[1] - height)
+    return int(np.ceil(rows - 1e-9)), int(np.ceil(cols - 1e-9))
 
 
 def synthesize_view(frames: np.ndarray, intrinsics: dict, lateral: np.ndarray, yaw: np.ndarray,

@@ -10,12 +10,16 @@ Layout (what vista 2.0.6 reads, see docs/references.md):
   synbench_lane.csv  (synbench's own, VISTA ignores it) header ``t,lateral_offset,heading_error``: where
                      the recorded car was in its lane (m, + left of the lane centre; rad), so sim=vista can
                      measure from the lane centre as roadsim does, not from the recorded path
+  synbench_view.json (synbench's own) {"box": [x0, y0, x1, y1], ...}: where the recording's own frame lies
+                     in a trace exported with a margin around it (px of the trace's camera, x1/y1
+                     exclusive), so sim=vista gives the policy that part of VISTA's render
 Timestamps are written gap-free (VISTA splits segments at gaps >= 0.2 s and mishandles several).
 The camera pose is VISTA's: position "0, height, 0" (y down) and a quaternion (x, y, z, w) whose
 ground-plane normal (VISTA's formula) is the pitched-down camera's (0, cos p, sin p).
 """
 from __future__ import annotations
 
+import json
 import math
 import xml.etree.ElementTree as ET
 from pathlib import Path
@@ -27,6 +31,7 @@ from synbench.errors import UserError
 
 CAMERA = "camera_front"
 LANE_FILE = "synbench_lane.csv"
+VIEW_FILE = "synbench_view.json"
 CODECS = ("MJPG", "FFV1")
 
 
@@ -95,10 +100,13 @@ def read_params(path: Path) -> dict:
 
 
 def write_trace(folder: Path, images: np.ndarray, t: np.ndarray, speed: np.ndarray, curvature: np.ndarray,
-                intr: dict, fps: float, codec: str = "MJPG", lane: tuple[np.ndarray, np.ndarray] | None = None) -> None:
+                intr: dict, fps: float, codec: str = "MJPG", lane: tuple[np.ndarray, np.ndarray] | None = None,
+                view: dict | None = None) -> None:
     """Write one trace: images uint8 (N, H, W, 3) RGB; t (N,) s (gap-free, increasing); speed (N,) m/s;
     curvature (N,) 1/m (written as yaw rate = curvature * speed); intr at this resolution; lane: the
-    recorded (lateral_offset (N,) m + left, heading_error (N,) rad) from the lane centre, or None."""
+    recorded (lateral_offset (N,) m + left, heading_error (N,) rad) from the lane centre, or None; view:
+    synbench_view.json's content ({"box": [x0, y0, x1, y1], ...}) when the images hold a margin around the
+    recording's frame, or None."""
     if codec not in CODECS:
         raise UserError(f"data.trace.codec={codec!r} is not valid; valid: {', '.join(CODECS)}")
     n, h, w, _ = images.shape
@@ -120,6 +128,8 @@ def write_trace(folder: Path, images: np.ndarray, t: np.ndarray, speed: np.ndarr
         lat, head = (np.asarray(v, np.float64) for v in lane)
         (folder / LANE_FILE).write_text("t,lateral_offset,heading_error\n" + "".join(
             f"{t[i]:.6f},{lat[i]:.6f},{head[i]:.9f}\n" for i in range(n)))
+    if view is not None:
+        (folder / VIEW_FILE).write_text(json.dumps(view, indent=1) + "\n")
 
 
 def read_lane(folder: Path) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
@@ -134,3 +144,20 @@ def read_lane(folder: Path) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
     if a.shape[1] != 3 or len(a) < 2 or not np.isfinite(a).all() or (np.diff(a[:, 0]) <= 0).any():
         raise UserError(f"{p}: needs >= 2 rows of finite t,lateral_offset,heading_error with increasing t")
     return a[:, 0], a[:, 1], a[:, 2]
+
+
+def read_view(folder: Path, size: tuple[int, int]) -> tuple[int, int, int, int] | None:
+    """The box (x0, y0, x1, y1) px of a trace's synbench_view.json inside its size (H, W) camera, or None
+    if it has none (the whole frame is the recording's)."""
+    p = Path(folder) / VIEW_FILE
+    if not p.is_file():
+        return None
+    try:
+        box = json.loads(p.read_text())["box"]
+        x0, y0, x1, y1 = (int(v) for v in box)
+    except (ValueError, KeyError, TypeError) as e:
+        raise UserError(f"{p}: not a synbench view file with a box [x0, y0, x1, y1] ({e})") from None
+    h, w = size
+    if not (0 <= x0 < x1 <= w and 0 <= y0 < y1 <= h):
+        raise UserError(f"{p}: box {[x0, y0, x1, y1]} does not fit the trace's {w}x{h} camera")
+    return x0, y0, x1, y1

@@ -46,7 +46,7 @@ from pathlib import Path
 
 import numpy as np
 
-from synbench.data.vista_trace import read_lane, read_params
+from synbench.data.vista_trace import VIEW_FILE, read_lane, read_params, read_view
 from synbench.errors import UserError
 from synbench.roadsim.expert import expert_command
 from synbench.seeding import spawn_offsets
@@ -128,14 +128,16 @@ def vista_missing() -> str | None:
     return None
 
 
-def frame_geometry(raw_hw, input_size, contract: dict | None, render_scale: int, camera_size=None):
+def frame_geometry(raw_hw, input_size, contract: dict | None, render_scale: int, camera_size=None, view=None):
     """How a VISTA render becomes the policy's frame.
 
     raw_hw: (H, W) px of the trace's camera (params.xml); input_size: the policy's (H, W);
-    contract: the checkpoint's world contract (its crop box is in raw px, its resize names the
-    interpolation); camera_size: an explicit render size (sim.camera_size) or None for
-    render_scale x raw. Returns (render (H, W), crop box (x0, y0, x1, y1) in render px, interpolation
-    name). A crop whose size is not the input size with no resize in the contract is a UserError.
+    contract: the checkpoint's world contract (its crop box is in the recording's px, its resize names the
+    interpolation); camera_size: an explicit render size (sim.camera_size) or None for render_scale x raw;
+    view: the recording's frame (x0, y0, x1, y1) inside a trace exported with a margin around it
+    (synbench_view.json), None for the whole frame. Returns (render (H, W), crop box (x0, y0, x1, y1) in
+    render px, interpolation name). A crop whose size is not the input size with no resize in the contract
+    is a UserError.
     """
     hr, wr = (int(v) for v in raw_hw)
     h, w = (int(v) for v in input_size)
@@ -143,15 +145,17 @@ def frame_geometry(raw_hw, input_size, contract: dict | None, render_scale: int,
     render = ((int(camera_size[0]), int(camera_size[1])) if camera_size else
               (hr * int(render_scale), wr * int(render_scale)))
     sy, sx = render[0] / hr, render[1] / wr
-    box = contract.get("crop") or [0, 0, wr, hr]
+    vx, vy, vx1, vy1 = (int(v) for v in (view or (0, 0, wr, hr)))
+    box = contract.get("crop") or [0, 0, vx1 - vx, vy1 - vy]
     x0, y0, x1, y1 = (int(v) for v in box)
-    if not (0 <= x0 < x1 <= wr and 0 <= y0 < y1 <= hr):
-        raise UserError(f"the checkpoint's crop {list(box)} does not fit the {wr}x{hr} trace frames")
+    if not (0 <= x0 < x1 <= vx1 - vx and 0 <= y0 < y1 <= vy1 - vy):
+        raise UserError(f"the checkpoint's crop {list(box)} does not fit the {vx1 - vx}x{vy1 - vy} recorded frames")
     resize = contract.get("resize")
     if resize is None and not camera_size and (y1 - y0, x1 - x0) != (h, w):
         raise UserError(f"the trace frames are {y1 - y0}x{x1 - x0} (after the training crop) but the policy takes "
                         f"{h}x{w}: export the trace from the policy's training data, or set sim.camera_size")
     interp = str(resize["interpolation"]) if resize else "area"
+    x0, x1, y0, y1 = x0 + vx, x1 + vx, y0 + vy, y1 + vy
     return render, (round(x0 * sx), round(y0 * sy), round(x1 * sx), round(y1 * sy)), interp
 
 
@@ -197,10 +201,11 @@ class VistaWorld:
         if len(sizes) > 1 and self.frames:
             raise UserError(f"sim.traces: the traces' cameras differ in size ({sorted(sizes)}); VISTA renders one size")
         raw_hw = sizes.pop() if sizes else self.input_size
+        self.view = trace_view(traces, raw_hw)
         self.render = self.box = self.interp = None
         if self.frames:
             self.render, self.box, self.interp = frame_geometry(raw_hw, self.input_size, contract,
-                                                                int(sc.render_scale), sc.get("camera_size"))
+                                                                int(sc.render_scale), sc.get("camera_size"), self.view)
         self.world = vista.World([str(p) for p in traces], trace_config={"road_width": float(sc.road_width)})
         self.lanes = [read_lane(Path(p)) for p in traces]
         car_cfg = {"length": float(sc.car_length), "width": float(sc.car_width), "wheel_base": float(sc.wheel_base),
@@ -326,6 +331,15 @@ class VistaWorld:
                 "road_curvature": np.array([k.human_curvature for k in c], float),
                 "crashed": self.crashed.copy(), "crashed_vista": self.crashed_vista.copy(),
                 "cut_short": self.cut_short.copy(), "distance": self.dist.copy(), "done": self.done.copy()}
+
+
+def trace_view(traces, raw_hw) -> tuple[int, int, int, int] | None:
+    """The recording's frame inside the traces' camera (synbench_view.json, the same in every trace), or None."""
+    views = {read_view(Path(p), raw_hw) for p in traces}
+    if len(views) > 1:
+        raise UserError(f"sim.traces: the traces place the recorded frame differently ({VIEW_FILE}: "
+                        f"{sorted(views, key=str)}); export them with one data.trace.margin")
+    return views.pop()
 
 
 def _offset_fn(lateral: float, yaw: float):

@@ -81,6 +81,7 @@ class World:
         params = self.traces[0] / "params.xml"
         intr = read_params(params) if params.is_file() else None
         raw = None if intr is None else (int(intr["height"]), int(intr["width"]))
+        view = None if raw is None else va.trace_view(self.traces, raw)
         if config.get("frame") is not None or frame is not None:
             self.frame = tuple(int(v) for v in (config.get("frame") or frame))
         elif self.contract["resize"] is not None:
@@ -88,12 +89,14 @@ class World:
         elif self.contract["crop"] is not None:
             x0, y0, x1, y1 = self.contract["crop"]
             self.frame = (y1 - y0, x1 - x0)
+        elif view is not None:
+            self.frame = (view[3] - view[1], view[2] - view[0])
         elif raw is not None:
             self.frame = raw
         else:
             raise UserError("sim.config.frame: the traces have no params.xml to take the frame size from; give [H, W]")
         if raw is not None:       # the in-process checks, now rather than at the first reset
-            va.frame_geometry(raw, self.frame, self.contract, int(self.sc.render_scale), self.sc.get("camera_size"))
+            va.frame_geometry(raw, self.frame, self.contract, int(self.sc.render_scale), self.sc.get("camera_size"), view)
         self.world = None
 
     def info(self) -> dict:
