@@ -131,7 +131,7 @@ def test_lateral_sign_matches_roadsim_and_the_exact_view(rec):
         assert _mae(frames[i][g], right[g]) < 0.7 * _mae(frames[i][g], wrong[g])
 
 
-def test_the_exported_margin_keeps_offset_views_whole(rec, tmp_path):
+def test_the_exported_margin_keeps_offset_views_whole(rec, tmp_path, capsys):
     """Off the recorded pose VISTA can only show what the recorded camera saw and paints the rest black: the
     policy then sees a black wedge that grows as it leaves the path (in the study every network drifted
     into it and left the road to the left). export-trace's default margin renders a wider camera around the
@@ -150,15 +150,21 @@ def test_the_exported_margin_keeps_offset_views_whole(rec, tmp_path):
     poses = [(1.0, 0.1), (-1.0, -0.1), (1.5, 0.0), (0.0, 0.15), (-1.5, 0.0)]
     lat, yaw = (np.array(v) for v in zip(*poses))
     err = {}
-    for name, tr in (("margin", traces), ("bare", bare)):
-        w = _world(tr, len(poses), lateral=lat, yaw=yaw, starts=[(0, 0, 40)] * len(poses))
+    for name, tr, only in (("margin", traces, True), ("full", traces, False), ("bare", bare, True)):
+        capsys.readouterr()
+        w = _world(tr, len(poses), lateral=lat, yaw=yaw, starts=[(0, 0, 40)] * len(poses), render_view_only=only)
+        said = " ".join(capsys.readouterr().out.split())
+        assert ("paints black where the recording did not look" in said) == (name == "bare")
         frames = w.observe()
         err[name] = [(_dark(f), _mae(f, _exact(root, c, a, b))) for f, c, a, b in zip(frames, w.cars, lat, yaw)]
-    # measured: with the margin no dark pixel and 6.6-7.3 grey levels from the exact view (MJPG, VISTA's
-    # parallax); without it 12-26 % of the pixels black and 17-35 grey levels
+    # measured: with the margin no dark pixel and 5.8-6.9 grey levels from the exact view (MJPG, VISTA's
+    # resampling); without it 12-26 % of the pixels black and 17-35 grey levels
     for (dark, mae), (dark_bare, mae_bare) in zip(err["margin"], err["bare"]):
         assert dark == 0.0 and dark_bare > 0.05
         assert mae < 9.0 and mae < 0.5 * mae_bare
+    # rendering only the recorded view's window (sim.render_view_only, the default) meshes the trace frame at the
+    # ground's depth, not VISTA's depth / 1.1: measured 5.8-6.9 grey levels against 6.6-7.3 rendering it all
+    assert np.mean([m for _, m in err["margin"]]) < np.mean([m for _, m in err["full"]])
 
 
 def test_episodes_fit_in_their_trace_and_too_long_ones_are_refused(rec):

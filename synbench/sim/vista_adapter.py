@@ -202,10 +202,27 @@ class VistaWorld:
             raise UserError(f"sim.traces: the traces' cameras differ in size ({sorted(sizes)}); VISTA renders one size")
         raw_hw = sizes.pop() if sizes else self.input_size
         self.view = trace_view(traces, raw_hw)
+        if self.frames and self.view is None and raw:
+            from synbench import console
+            console.out.print(f"[yellow]warning[/] sim.traces: no {VIEW_FILE}, so the traces are exactly the recorded "
+                              "view: off the recorded pose VISTA paints black where the recording did not look, and "
+                              "policies steer into it (docs/vista.md); export roadsim recordings with data.trace.margin")
         self.render = self.box = self.interp = None
         if self.frames:
             self.render, self.box, self.interp = frame_geometry(raw_hw, self.input_size, contract,
                                                                 int(sc.render_scale), sc.get("camera_size"), self.view)
+        self.window = None      # (H, W) render px: VISTA renders only this centred window (the recorded view)
+        if self.frames and self.view is not None and bool(sc.get("render_view_only", True)):
+            x0, y0, x1, y1 = self.view
+            if x0 + x1 == raw_hw[1] and y0 + y1 == raw_hw[0]:        # centred, as export-trace writes it
+                sy, sx = self.render[0] / raw_hw[0], self.render[1] / raw_hw[1]
+                self.window = (round((y1 - y0) * sy), round((x1 - x0) * sx))
+                ox, oy = (self.render[1] - self.window[1]) // 2, (self.render[0] - self.window[0]) // 2
+                if ox * 2 + self.window[1] == self.render[1] and oy * 2 + self.window[0] == self.render[0]:
+                    bx0, by0, bx1, by1 = self.box
+                    self.box = (bx0 - ox, by0 - oy, bx1 - ox, by1 - oy)
+                else:
+                    self.window = None
         self.world = vista.World([str(p) for p in traces], trace_config={"road_width": float(sc.road_width)})
         self.lanes = [read_lane(Path(p)) for p in traces]
         car_cfg = {"length": float(sc.car_length), "width": float(sc.car_width), "wheel_base": float(sc.wheel_base),
@@ -217,6 +234,8 @@ class VistaWorld:
                 cam = car.spawn_camera({"name": str(sc.camera), "size": self.render})
                 if getattr(cam, "view_synthesis", None) is not None:
                     _RENDERERS.append(cam.view_synthesis._renderer)
+                    if self.window is not None:
+                        _RENDERERS.append(narrow_camera(cam, self.window))
             self.cars.append(car)
         self.dt = float(sc.dt)
         need_s = self.steps * self.dt + END_MARGIN_S
@@ -331,6 +350,22 @@ class VistaWorld:
                 "road_curvature": np.array([k.human_curvature for k in c], float),
                 "crashed": self.crashed.copy(), "crashed_vista": self.crashed_vista.copy(),
                 "cut_short": self.cut_short.copy(), "distance": self.dist.copy(), "done": self.done.copy()}
+
+
+def narrow_camera(cam, window):
+    """Make VISTA camera ``cam`` (spawned at the trace camera's render size) render only the centred ``window``
+    (H, W) px of it, at the same focal length: its virtual camera shrinks to the window and its view synthesis
+    is rebuilt without VISTA's own background mesh, so that Camera.reset meshes the trace camera's whole frame
+    (the margin stays visible to the car) at the ground plane's depth (VISTA's own mesh, from the virtual
+    camera, sits at depth / 1.1: its lateral parallax over-shoots ~10 %). Returns the new renderer."""
+    from vista.entities.sensors.camera_utils.ViewSynthesis import ViewSynthesis
+
+    vc = cam._virtual_cam
+    vc._height, vc._width = int(window[0]), int(window[1])
+    vc._cx, vc._cy = window[1] / 2, window[0] / 2
+    vc._CameraParams__compute_other_forms()
+    cam._view_synthesis = ViewSynthesis(vc, cam._config, init_with_bg_mesh=False)
+    return cam._view_synthesis._renderer
 
 
 def trace_view(traces, raw_hw) -> tuple[int, int, int, int] | None:
