@@ -141,6 +141,10 @@ def test_roadsim_recording_is_exported_with_a_rendered_margin(tmp_path):
             break
         got.append(f[mv:mv + h, mh:mh + w, ::-1])
     assert np.array_equal(np.stack(got), images[df["episode"].to_numpy() == 1])
+    # read back as a recording: the recorded frames, not the margin (synbench_view.json's box is the crop)
+    rec = get_reader("vista")(compose(["source=vista", f"path={trace}", "data.size=null"]))
+    assert np.array_equal(rec.images, images[df["episode"].to_numpy() == 1])
+    assert rec.meta["camera"]["cx"] == pytest.approx(meta["camera"]["cx"]) and "synbench_view.json" in rec.meta["report"]["view"]
     # an edited frame: no margin can be rendered around it
     edited = images.copy()
     edited[5, 0, 0] ^= 1

@@ -3,7 +3,8 @@
 Curvature = yaw rate (imu.csv column 6) / speed, both interpolated linearly to the frame times,
 as VISTA does; frames slower than data.vista.min_speed_mps or with |curvature| >= max_curvature
 are dropped (VISTA drops them too), which may split the trace into episodes. Intrinsics come
-from params.xml (data.camera is used when the file lacks them).
+from params.xml (data.camera is used when the file lacks them). A trace exported with a margin around
+the recorded frame (synbench_view.json) is read as that frame (its box is data.crop unless one is given).
 """
 from __future__ import annotations
 
@@ -15,7 +16,7 @@ import numpy as np
 from synbench.data.readers_common import (FrameSink, check_increasing, check_unique, file_rows, limit, make_recording,
                                           numeric_column, read_csv, recording_path, require_columns)
 from synbench.data.recording import Recording
-from synbench.data.vista_trace import CAMERA, read_params
+from synbench.data.vista_trace import CAMERA, VIEW_FILE, read_params, read_view
 from synbench.errors import UserError
 
 
@@ -48,6 +49,10 @@ def read(cfg: Any) -> Recording:
                         f"{v.min_speed_mps} m/s with |curvature| < {v.max_curvature})")
     params = folder / "params.xml"
     intr_raw = read_params(params) if params.is_file() else None
+    view = read_view(folder, (intr_raw["height"], intr_raw["width"])) if intr_raw else None
+    if view is not None and cfg.data.get("crop") is None:   # exported with a margin: the recorded frame is the box
+        from omegaconf import OmegaConf
+        cfg = OmegaConf.merge(cfg, {"data": {"crop": list(view)}})
     sel = np.flatnonzero(keep)
     sink = FrameSink(cfg, len(sel), str(folder))
     _decode(folder / f"{CAMERA}.avi", frame_num[sel], sink)
@@ -60,6 +65,8 @@ def read(cfg: Any) -> Recording:
     report = {"dropped": {"count": int(dropped.size), "first_rows": [int(r) for r in rows[dropped[:5]]],
                           "why": f"speed <= data.vista.min_speed_mps={v.min_speed_mps} m/s or |curvature| >= "
                                  f"data.vista.max_curvature={v.max_curvature} 1/m (as VISTA)"}} if dropped.size else {}
+    if view is not None:
+        report["view"] = f"data.crop={list(cfg.data.crop)} ({VIEW_FILE}'s box: the recorded frame {VIEW_FILE} places)"
     return make_recording(sink.images, t[sel], kappa[sel], speed[sel], cfg, str(folder), intr,
                           {"layout": "vista trace", "report": report}, rows[sel])
 
