@@ -150,11 +150,11 @@ def test_stage_writes_the_three_tables_figures_and_refuses_overwrite(root, monke
     eps = read_parquet(out / "episodes.parquet")
     conds = read_parquet(out / "conditions.parquet")
     assert list(eps.columns) == ["season", "noise", "episode", "crashed", "steps", "time_s", "distance_m",
-                                 "lipschitz", "lipschitz_warm", "similarity", "position_gap_m", "activity_corr",
+                                 "lipschitz", "lipschitz_warm", "offset_rms_m", "similarity", "position_gap_m", "activity_corr",
                                  "activity_corr_inter", "activity_corr_motor", "seed"]
     assert list(conds.columns) == ["season", "noise", "episodes", "crashes", "crash_rate", "wilson_lo", "wilson_hi",
                                    "lipschitz_mean", "lipschitz_std", "lipschitz_warm_mean", "lipschitz_warm_std",
-                                   "similarity_mean", "similarity_std",
+                                   "offset_rms_m_mean", "offset_rms_m_std", "similarity_mean", "similarity_std",
                                    "activity_corr_mean", "activity_corr_std"]
     assert len(conds) == 4 and (conds["episodes"] == 5).all() and (conds["crashes"] == 0).all()
     assert len(read_parquet(out / "steps.parquet")) == 2 * 2 * 5 * 25
@@ -209,6 +209,16 @@ def test_lipschitz_warmup_drops_the_first_steps():
     assert e["lipschitz_warm"].tolist() == pytest.approx([1e-4 / DT] * 2)         # after the first step
     _, none = episode_rows(ro, "summer", [0.0], 2, 0)
     assert none["lipschitz_warm"].tolist() == none["lipschitz"].tolist()
+
+
+def test_offset_rms_is_the_lane_offset_of_a_constant_arc():
+    """A constant command k from the lane centre of a straight road: y(t) = (1 - cos(k V t)) / k at the
+    start of each step, so the episode's RMS is known in closed form."""
+    k = 0.002
+    ro = drive(FakeWorld(2), FakePolicy(bias=k, follow=False), [0.0], 2, 30, DT, seed=0)
+    _, e = episode_rows(ro, "summer", [0.0], 2, 0)
+    y = (1 - np.cos(k * V * DT * np.arange(30))) / k
+    assert e["offset_rms_m"].tolist() == pytest.approx([np.sqrt(np.mean(y ** 2))] * 2, rel=1e-9)
 
 
 def test_shared_step_noise_equals_one_generator_per_group_and_episode():

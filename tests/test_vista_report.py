@@ -36,6 +36,18 @@ def test_cross_sim_table_pools_the_same_seeds_and_leaves_cut_short_episodes_out(
     assert (r.vista_wilson_lo, r.vista_wilson_hi) == pytest.approx(wilson_interval(1, 3))
     assert disp.iloc[0]["VISTA crash likelihood"].startswith("0.33 (1/3)")
     assert disp.iloc[0]["VISTA cut short"] == "1"
+    # older outputs have no offset_rms_m: a gap, never a number from part of the episodes
+    assert disp.iloc[0]["VISTA lane offset rms, m"] == "—" and np.isnan(r.roadsim_offset_rms)
+
+
+def test_cross_sim_lane_offset_is_the_mean_episode_rms_of_the_episodes_counted():
+    a = RunData("ltc-ncp19", 0, Path("a"), episodes=_eps([False, False], [100.0, 100.0], offset_rms_m=[0.1, 0.3]),
+                vista_episodes=_eps([False, False], [50.0, 50.0], offset_rms_m=[0.2, 0.9], crashed_vista=[False] * 2,
+                                    cut_short=[False, True]))
+    num, disp = T.table_cross_sim({"ltc-ncp19": [a]})
+    r = num.iloc[0]
+    assert r.roadsim_offset_rms == pytest.approx(0.2) and r.vista_offset_rms == pytest.approx(0.2)   # cut short: out
+    assert disp.iloc[0]["roadsim lane offset rms, m"] == "0.200"
 
 
 def test_cross_sim_table_is_empty_without_vista_runs():

@@ -318,6 +318,7 @@ def _crash_cells(eps: list[pd.DataFrame], noise: float, season: str | None, flag
     flagged cut_short, the recording ended first, are left out and counted)."""
     k = n = cut = 0
     km = 0.0
+    offsets: list | None = []     # offset_rms_m of every episode; None once a run lacks it (older outputs)
     for df in eps:
         if df is None or flag not in df.columns:
             continue
@@ -327,9 +328,11 @@ def _crash_cells(eps: list[pd.DataFrame], noise: float, season: str | None, flag
         d = d[~short]
         k, n = k + int(d[flag].astype(bool).sum()), n + len(d)
         km += float(d["distance_m"].sum()) / 1000.0 if "distance_m" in d.columns else math.nan
+        offsets = offsets + d["offset_rms_m"].tolist() if offsets is not None and "offset_rms_m" in d.columns else None
     lo, hi = wilson_interval(k, n) if n else (math.nan, math.nan)
     return {"crashes": k, "episodes": n, "rate": k / n if n else math.nan, "wilson_lo": lo, "wilson_hi": hi,
-            "km": km, "per_km": k / km if n and km > 0 else math.nan, "cut_short": cut}
+            "km": km, "per_km": k / km if n and km > 0 else math.nan, "cut_short": cut,
+            "offset_rms": float(np.mean(offsets)) if offsets else math.nan}
 
 
 def table_cross_sim(data) -> tuple[pd.DataFrame, pd.DataFrame]:
@@ -339,7 +342,8 @@ def table_cross_sim(data) -> tuple[pd.DataFrame, pd.DataFrame]:
     labelled with (no roadsim cells when it never drove them). The two worlds' episodes differ in length
     (km per episode is shown): crashes per km is the comparable figure. VISTA's columns count synbench's
     rule (lane centre, as roadsim) and, beside it, VISTA's own (recorded path) up to synbench's crash,
-    where a car stops driving. ``data`` may hold the reference drivers too (synbench.report.collect.load_references:
+    where a car stops driving. Lane keeping: the mean over episodes of each episode's RMS offset from the
+    lane centre (offset_rms_m, m; recovery from the spawn included). ``data`` may hold the reference drivers too (synbench.report.collect.load_references:
     roadsim's references as episodes, VISTA's as vista_episodes): they are rows like a network's. Empty when no
     VISTA run exists."""
     rows = []
@@ -358,7 +362,7 @@ def table_cross_sim(data) -> tuple[pd.DataFrame, pd.DataFrame]:
             vrule = _crash_cells(veps, lv, None, "crashed_vista")
             rows.append({"network": net, "season": ",".join(seasons), "noise": lv, "seeds": len(both), **road,
                          **{f"vista_{k}": v for k, v in vis.items()},
-                         **{f"vista_rule_{k}": v for k, v in vrule.items() if k != "cut_short"}})
+                         **{f"vista_rule_{k}": v for k, v in vrule.items() if k not in ("cut_short", "offset_rms")}})
     num = pd.DataFrame(rows)
 
     def rate(r, p):
@@ -373,8 +377,10 @@ def table_cross_sim(data) -> tuple[pd.DataFrame, pd.DataFrame]:
     disp = pd.DataFrame([{"network": label(r["network"]), "noise": f"{r['noise']:g}", "seeds": str(int(r["seeds"])),
                           "roadsim crash likelihood": rate(r, "roadsim"), "roadsim km/episode": km_per_episode(r, "roadsim"),
                           "roadsim crashes/km": _f(r["roadsim_per_km"], 2),
+                          "roadsim lane offset rms, m": _f(r["roadsim_offset_rms"], 3),
                           "VISTA crash likelihood": rate(r, "vista"), "VISTA km/episode": km_per_episode(r, "vista"),
                           "VISTA crashes/km": _f(r["vista_per_km"], 2),
+                          "VISTA lane offset rms, m": _f(r["vista_offset_rms"], 3),
                           "VISTA, VISTA's rule": rate(r, "vista_rule"),
                           "crashes/km, VISTA's rule": _f(r["vista_rule_per_km"], 2),
                           "VISTA cut short": str(int(r["vista_cut_short"]))} for _, r in num.iterrows()])

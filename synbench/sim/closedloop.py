@@ -162,7 +162,9 @@ def episode_rows(ro: Rollout, season: str, noise_levels, episodes: int, seed: in
     frames.parquet's curvature is the expert's command; Lipschitz is taken over the same series, twice:
     ``lipschitz`` over the whole episode (the paper's definition, docs/science.md §5) and ``lipschitz_warm`` after
     its first ``lipschitz_warmup`` steps (the network starts from a zero state, and its first outputs
-    can jump while the state settles; NaN when fewer than 2 steps remain).
+    can jump while the state settles; NaN when fewer than 2 steps remain). ``offset_rms_m`` is how well the
+    car kept its lane: the RMS of its lateral offset from the lane centre (m) over the episode's steps, the
+    recovery from its spawn offset included (every driver starts from the same spawns).
     """
     levels = [float(v) for v in noise_levels]
     clean = levels.index(0.0) if 0.0 in levels else None
@@ -180,6 +182,7 @@ def episode_rows(ro: Rollout, season: str, noise_levels, episodes: int, seed: in
             row = {"season": season, "noise": level, "episode": e, "crashed": bool(ro.crash_step[i] >= 0),
                    "steps": int(rows.size), "time_s": rows.size * ro.dt, "distance_m": float(ro.distance[i]),
                    "lipschitz": lipschitz(kp, ro.dt), "lipschitz_warm": lipschitz(kp[lipschitz_warmup:], ro.dt),
+                   "offset_rms_m": lane_offset_rms(ro.fields["lateral_offset"][rows, i]),
                    "similarity": np.nan, "position_gap_m": np.nan}
             row.update({k: bool(v[i]) for k, v in ro.flags.items()})
             if clean is not None:
@@ -198,6 +201,12 @@ def episode_rows(ro: Rollout, season: str, noise_levels, episodes: int, seed: in
             step_frames.append(pd.DataFrame(cols))
     steps = pd.concat(step_frames, ignore_index=True) if step_frames else pd.DataFrame()
     return steps, pd.DataFrame(ep_rows)
+
+
+def lane_offset_rms(offsets: np.ndarray) -> float:
+    """RMS (m) of lateral offsets (m) from the lane centre; NaN for none."""
+    offsets = np.asarray(offsets, np.float64)
+    return float(np.sqrt(np.mean(offsets ** 2))) if offsets.size else math.nan
 
 
 def conditions_table(episodes: pd.DataFrame) -> pd.DataFrame:
@@ -220,7 +229,7 @@ def conditions_table(episodes: pd.DataFrame) -> pd.DataFrame:
             v = crash_likelihood(full["crashed_vista"].to_numpy(bool))
             row.update({f"{k}_vista": v[k] for k in ("crashes", "crash_rate", "wilson_lo", "wilson_hi")})
             row["crashes_per_km_vista"] = v["crashes"] / km if km > 0 else math.nan
-        for m in ("lipschitz", "lipschitz_warm", "similarity", "activity_corr"):
+        for m in ("lipschitz", "lipschitz_warm", "offset_rms_m", "similarity", "activity_corr"):
             mean, std, _ = mean_std(d[m].to_numpy())
             row[f"{m}_mean"], row[f"{m}_std"] = mean, std
         out.append(row)
