@@ -66,7 +66,7 @@ def read(cfg: Any) -> Recording:
                           "why": f"speed <= data.vista.min_speed_mps={v.min_speed_mps} m/s or |curvature| >= "
                                  f"data.vista.max_curvature={v.max_curvature} 1/m (as VISTA)"}} if dropped.size else {}
     if view is not None:
-        report["view"] = f"data.crop={list(cfg.data.crop)} ({VIEW_FILE}'s box: the recorded frame {VIEW_FILE} places)"
+        report["view"] = f"data.crop={list(cfg.data.crop)}: the recorded frame inside the trace's margin ({VIEW_FILE})"
     return make_recording(sink.images, t[sel], kappa[sel], speed[sel], cfg, str(folder), intr,
                           {"layout": "vista trace", "report": report}, rows[sel])
 
