@@ -16,10 +16,10 @@ rather than keep a second copy of its logic. Its ``sim.config`` (all optional bu
   ``render_scale``, ``camera_size``, ``speed``, ``dt``, ``road_width``, ``max_heading_rad``, ``season`` ...;
 - ``overrides``: config overrides composed before those (e.g. ``["platform=small_robot"]``, whose lane width
   the vista.yaml defaults take);
-- ``frame`` [H, W], ``crop`` [x0, y0, x1, y1] (px of the trace's frames) and ``resize`` {size, interpolation}:
+- ``frame`` [H, W], ``crop`` [x0, y0, x1, y1] (px of the recorded frames) and ``resize`` {size, interpolation}:
   the policy's input size and its training data's crop and resize (the world contract, synbench.contract;
-  in-process sim=vista reads them from the checkpoint). Defaults: the hello's frame, else the trace's frame
-  size after crop / resize; no crop, no resize. The hello declares frame, dt, crop and resize, so synbench
+  in-process sim=vista reads them from the checkpoint). Defaults: the hello's frame, else the recorded frame's
+  size after crop / resize (a margin trace's synbench_view.json box, else the trace's frames); no crop, no resize. The hello declares frame, dt, crop and resize, so synbench
   refuses a checkpoint trained on other frames.
 
 Each ``reset`` builds one VISTA world of N = G x E cars (car g*E + e drives episode e, as synbench sends
