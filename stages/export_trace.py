@@ -102,15 +102,17 @@ class WideCamera:
         row = self.eps.loc[e]
         road = episode_road(self.rc, row)
         x, y, yaw = (self.df[k].to_numpy()[rows] for k in ("x", "y", "yaw"))
-        out = np.concatenate([render_views([road] * len(c), self.cam, x[c], y[c], yaw[c], str(row["season"]), self.rc)
-                              for c in np.array_split(np.arange(len(rows)), max(1, len(rows) // 256))])
+        chunks = np.array_split(np.arange(len(rows)), max(1, len(rows) // 256))
+        out = np.concatenate([render_views([road] * len(c), self.cam, x[c], y[c], yaw[c], str(row["season"]),
+                                           self.rc) for c in chunks])
         (mv, mh), (h, w) = self.margin, self.hw
         same = (out[:, mv:mv + h, mh:mh + w] == images[rows]).all(axis=(1, 2, 3))
         if not same.all():
             i = int(np.flatnonzero(~same)[0])
-            raise UserError(f"{src}: episode {e}, frame {int(self.df['frame'].to_numpy()[rows][i])}: the recorded frame is "
-                            "not roadsim's render at its recorded pose (edited or augmented frames?), so no margin can "
-                            "be rendered around it; export the frames as recorded with data.trace.margin=null")
+            frame = int(self.df["frame"].to_numpy()[rows][i])
+            raise UserError(f"{src}: episode {e}, frame {frame}: the recorded frame is not roadsim's render at its "
+                            "recorded pose (edited or augmented frames?), so no margin can be rendered around it; "
+                            "export the frames as recorded with data.trace.margin=null")
         intr = {k: float(v) for k, v in self.cam.intrinsics().items()}
         view = {"box": [mh, mv, mh + w, mv + h], "recorded_hw": [h, w], "margin_px": [mv, mh], "covers": self.covers}
         return out, intr, view
@@ -126,8 +128,9 @@ def wide_camera(cfg, src, hw, df, meta, episodes, intr) -> WideCamera | None:
         return None
     eps = read_parquet(src.parent / "episodes.parquet")
     if not can_render(meta, eps) or not {"x", "y", "yaw", "frame"} <= set(df.columns):
-        console.out.print(f"[yellow]no margin[/]: {src} is not a roadsim recording, so nothing can be rendered around "
-                          "its frames: in VISTA a car off the recorded pose sees black where the recording did not look")
+        console.out.print(f"[yellow]no margin[/]: {src} is not a roadsim recording, so nothing can be rendered "
+                          "around its frames: in VISTA a car off the recorded pose sees black where the recording "
+                          "did not look")
         return None
     fwd = m.get("forward_m")
     if fwd is None:     # half the longest step between frames: the farthest a car can be from its nearest frame

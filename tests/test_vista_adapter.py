@@ -13,7 +13,7 @@ from synbench.config import compose
 from synbench.errors import UserError
 from synbench.sim import vista_adapter
 from synbench.sim.closedloop import conditions_table, drive, episode_rows
-from synbench.sim.vista_adapter import VistaWorld, frame_geometry, vista_missing
+from synbench.sim.vista_adapter import VistaWorld, frame_geometry, view_window, vista_missing
 from tests.conftest import last_json
 
 H, W = 6, 8
@@ -180,6 +180,16 @@ def test_frame_geometry_follows_the_training_crop_and_resize():
         frame_geometry((44, 160), (32, 80), {"crop": [0, 0, 81, 32]}, 1, view=(40, 6, 120, 38))
     with pytest.raises(UserError, match="after the training crop"):
         frame_geometry((48, 128), (32, 80), None, 1)      # another size and nothing in the contract resizes it
+
+
+def test_view_window_renders_only_a_centred_recorded_view():
+    # the 32x80 recorded frame centred in a 44x160 camera, rendered at 2x: VISTA renders the 64x160 window,
+    # and the policy's box (render px) moves by the margin
+    render, box, _ = frame_geometry((44, 160), (32, 80), None, 2, view=(40, 6, 120, 38))
+    assert view_window((44, 160), render, (40, 6, 120, 38), box) == ((64, 160), (0, 0, 160, 64))
+    # off-centre (a hand-written view file) or a render that does not scale to whole pixels: render it all
+    assert view_window((44, 160), render, (30, 6, 110, 38), (60, 12, 220, 76)) == (None, (60, 12, 220, 76))
+    assert view_window((44, 160), (45, 160), (40, 6, 120, 38), box) == (None, box)
     with pytest.raises(UserError, match="does not fit"):
         frame_geometry((32, 80), (32, 80), {"crop": [0, 0, 81, 32]}, 1)
 

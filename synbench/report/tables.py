@@ -343,9 +343,9 @@ def table_cross_sim(data) -> tuple[pd.DataFrame, pd.DataFrame]:
     (km per episode is shown): crashes per km is the comparable figure. VISTA's columns count synbench's
     rule (lane centre, as roadsim) and, beside it, VISTA's own (recorded path) up to synbench's crash,
     where a car stops driving. Lane keeping: the mean over episodes of each episode's RMS offset from the
-    lane centre (offset_rms_m, m; recovery from the spawn included). ``data`` may hold the reference drivers too (synbench.report.collect.load_references:
-    roadsim's references as episodes, VISTA's as vista_episodes): they are rows like a network's. Empty when no
-    VISTA run exists."""
+    lane centre (offset_rms_m, m; recovery from the spawn included). ``data`` may hold the reference drivers
+    too (synbench.report.collect.load_references: roadsim's references as episodes, VISTA's as vista_episodes):
+    they are rows like a network's. Empty when no VISTA run exists."""
     rows = []
     for net, runs in data.items():
         both = [r for r in runs if r.vista_episodes is not None]
@@ -362,7 +362,8 @@ def table_cross_sim(data) -> tuple[pd.DataFrame, pd.DataFrame]:
             vrule = _crash_cells(veps, lv, None, "crashed_vista")
             rows.append({"network": net, "season": ",".join(seasons), "noise": lv, "seeds": len(both), **road,
                          **{f"vista_{k}": v for k, v in vis.items()},
-                         **{f"vista_rule_{k}": v for k, v in vrule.items() if k not in ("cut_short", "offset_rms")}})
+                         **{f"vista_rule_{k}": v for k, v in vrule.items()
+                            if k not in ("cut_short", "offset_rms")}})
     num = pd.DataFrame(rows)
 
     def rate(r, p):

@@ -204,25 +204,17 @@ class VistaWorld:
         self.view = trace_view(traces, raw_hw)
         if self.frames and self.view is None and raw:
             from synbench import console
-            console.out.print(f"[yellow]warning[/] sim.traces: no {VIEW_FILE}, so the traces are exactly the recorded "
-                              "view: off the recorded pose VISTA paints black where the recording did not look, and "
-                              "policies steer into it (docs/vista.md); export roadsim recordings with data.trace.margin")
+            console.out.print(f"[yellow]warning[/] sim.traces: no {VIEW_FILE}, so the traces are exactly the "
+                              "recorded view: off the recorded pose VISTA paints black where the recording did not "
+                              "look, and policies steer into it (docs/vista.md); export roadsim recordings with "
+                              "data.trace.margin")
         self.render = self.box = self.interp = None
+        self.window = None      # (H, W) render px: VISTA renders only this centred window (the recorded view)
         if self.frames:
             self.render, self.box, self.interp = frame_geometry(raw_hw, self.input_size, contract,
                                                                 int(sc.render_scale), sc.get("camera_size"), self.view)
-        self.window = None      # (H, W) render px: VISTA renders only this centred window (the recorded view)
-        if self.frames and self.view is not None and bool(sc.get("render_view_only", True)):
-            x0, y0, x1, y1 = self.view
-            if x0 + x1 == raw_hw[1] and y0 + y1 == raw_hw[0]:        # centred, as export-trace writes it
-                sy, sx = self.render[0] / raw_hw[0], self.render[1] / raw_hw[1]
-                self.window = (round((y1 - y0) * sy), round((x1 - x0) * sx))
-                ox, oy = (self.render[1] - self.window[1]) // 2, (self.render[0] - self.window[0]) // 2
-                if ox * 2 + self.window[1] == self.render[1] and oy * 2 + self.window[0] == self.render[0]:
-                    bx0, by0, bx1, by1 = self.box
-                    self.box = (bx0 - ox, by0 - oy, bx1 - ox, by1 - oy)
-                else:
-                    self.window = None
+            if self.view is not None and bool(sc.get("render_view_only", True)):
+                self.window, self.box = view_window(raw_hw, self.render, self.view, self.box)
         self.world = vista.World([str(p) for p in traces], trace_config={"road_width": float(sc.road_width)})
         self.lanes = [read_lane(Path(p)) for p in traces]
         car_cfg = {"length": float(sc.car_length), "width": float(sc.car_width), "wheel_base": float(sc.wheel_base),
@@ -350,6 +342,17 @@ class VistaWorld:
                 "road_curvature": np.array([k.human_curvature for k in c], float),
                 "crashed": self.crashed.copy(), "crashed_vista": self.crashed_vista.copy(),
                 "cut_short": self.cut_short.copy(), "distance": self.dist.copy(), "done": self.done.copy()}
+
+
+def view_window(raw_hw, render, view, box):
+    """(window (H, W) render px, box in the window's px) when the recorded view is centred in the trace camera
+    and its render scales to whole pixels on each side (as export-trace writes it); else (None, box)."""
+    x0, y0, x1, y1 = view
+    pad = [(render[k] - (b - a) * render[k] / raw_hw[k]) / 2 for k, (a, b) in enumerate(((y0, y1), (x0, x1)))]
+    if x0 + x1 != raw_hw[1] or y0 + y1 != raw_hw[0] or any(p != int(p) for p in pad):
+        return None, box
+    oy, ox = (int(p) for p in pad)
+    return (render[0] - 2 * oy, render[1] - 2 * ox), (box[0] - ox, box[1] - oy, box[2] - ox, box[3] - oy)
 
 
 def narrow_camera(cam, window):

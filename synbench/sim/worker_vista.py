@@ -19,8 +19,9 @@ rather than keep a second copy of its logic. Its ``sim.config`` (all optional bu
 - ``frame`` [H, W], ``crop`` [x0, y0, x1, y1] (px of the recorded frames) and ``resize`` {size, interpolation}:
   the policy's input size and its training data's crop and resize (the world contract, synbench.contract;
   in-process sim=vista reads them from the checkpoint). Defaults: the hello's frame, else the recorded frame's
-  size after crop / resize (a margin trace's synbench_view.json box, else the trace's frames); no crop, no resize. The hello declares frame, dt, crop and resize, so synbench
-  refuses a checkpoint trained on other frames.
+  size after crop / resize (a margin trace's synbench_view.json box, else the trace's frames); no crop, no
+  resize. The hello declares frame, dt, crop and resize, so synbench refuses a checkpoint trained on other
+  frames.
 
 Each ``reset`` builds one VISTA world of N = G x E cars (car g*E + e drives episode e, as synbench sends
 them) for ``spawn_steps`` steps; ``spawn_s`` is ignored (VISTA's start frames are drawn as in-process) and so is
@@ -96,7 +97,8 @@ class World:
         else:
             raise UserError("sim.config.frame: the traces have no params.xml to take the frame size from; give [H, W]")
         if raw is not None:       # the in-process checks, now rather than at the first reset
-            va.frame_geometry(raw, self.frame, self.contract, int(self.sc.render_scale), self.sc.get("camera_size"), view)
+            va.frame_geometry(raw, self.frame, self.contract, int(self.sc.render_scale), self.sc.get("camera_size"),
+                              view)
         self.world = None
 
     def info(self) -> dict:
