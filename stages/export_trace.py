@@ -15,12 +15,13 @@ the recorded frame lies, so sim=vista hands the policy that part of VISTA's rend
 from __future__ import annotations
 
 from pathlib import Path
+from types import SimpleNamespace
 
 import numpy as np
 from omegaconf import DictConfig
 
 from synbench import console
-from synbench.data.gpl import can_render, episode_road
+from synbench.data.gpl import can_render, rendered_views
 from synbench.data.synthesis import view_margin
 from synbench.data.vista_trace import write_trace
 from synbench.errors import UserError
@@ -83,33 +84,31 @@ def run(cfg: DictConfig) -> dict:
 
 
 class WideCamera:
-    """roadsim's camera widened by margin (rows, columns) px on each side at the same focal length."""
+    """roadsim's camera widened by margin (rows, columns) px on each side at the same focal length, and its
+    renders at a recording's poses."""
 
-    def __init__(self, rc, eps, df, margin: tuple[int, int], covers: dict):
+    def __init__(self, meta, eps, df, margin: tuple[int, int], covers: dict):
+        from omegaconf import OmegaConf
+
         from synbench.roadsim import Camera
 
-        self.rc, self.eps, self.df, self.margin, self.covers = rc, eps, df, margin, covers
-        c0 = Camera.from_cfg(rc.camera)
-        self.hw = (c0.height, c0.width)
+        c0 = Camera.from_cfg(OmegaConf.create(meta["roadsim"]).camera)
         w = c0.width + 2 * margin[1]
         self.cam = Camera(c0.height + 2 * margin[0], w, float(np.degrees(2 * np.arctan(w / 2 / c0.fx))),
                           c0.pitch_deg, c0.height_m, c0.max_dist_m)
+        season = eps.set_index("episode")["season"]
+        self.views = rendered_views(meta, eps, lambda e: str(season.loc[e]), self.cam)
+        self.df, self.margin, self.covers, self.hw = df, margin, covers, (c0.height, c0.width)
 
     def frames(self, src, e: int, rows: np.ndarray, images: np.ndarray):
         """(uint8 (N, H', W', 3) renders at episode e's recorded poses, their intrinsics, synbench_view.json)."""
-        from synbench.roadsim import render_views
-
-        row = self.eps.loc[e]
-        road = episode_road(self.rc, row)
         x, y, yaw = (self.df[k].to_numpy()[rows] for k in ("x", "y", "yaw"))
         chunks = np.array_split(np.arange(len(rows)), max(1, len(rows) // 256))
-        out = np.concatenate([render_views([road] * len(c), self.cam, x[c], y[c], yaw[c], str(row["season"]),
-                                           self.rc) for c in chunks])
+        out = np.concatenate([self.views(SimpleNamespace(episode=e, x=x[c], y=y[c], yaw=yaw[c])) for c in chunks])
         (mv, mh), (h, w) = self.margin, self.hw
         same = (out[:, mv:mv + h, mh:mh + w] == images[rows]).all(axis=(1, 2, 3))
         if not same.all():
-            i = int(np.flatnonzero(~same)[0])
-            frame = int(self.df["frame"].to_numpy()[rows][i])
+            frame = int(self.df["frame"].to_numpy()[rows][int(np.flatnonzero(~same)[0])])
             raise UserError(f"{src}: episode {e}, frame {frame}: the recorded frame is not roadsim's render at its "
                             "recorded pose (edited or augmented frames?), so no margin can be rendered around it; "
                             "export the frames as recorded with data.trace.margin=null")
@@ -121,8 +120,6 @@ class WideCamera:
 def wide_camera(cfg, src, hw, df, meta, episodes, intr) -> WideCamera | None:
     """The camera data.trace.margin asks for, or None (margin null, or a recording roadsim cannot re-render:
     said in one line)."""
-    from omegaconf import OmegaConf
-
     m = cfg.data.trace.get("margin")
     if m is None:
         return None
@@ -138,5 +135,4 @@ def wide_camera(cfg, src, hw, df, meta, episodes, intr) -> WideCamera | None:
                 for r in (np.flatnonzero(df["episode"].to_numpy() == e) for e in episodes)]
         fwd = max(step) / 2
     covers = {"lateral_m": float(m.lateral_m), "yaw_rad": float(m.yaw_rad), "forward_m": float(fwd)}
-    margin = view_margin(intr, int(hw[0]), int(hw[1]), **covers)
-    return WideCamera(OmegaConf.create(meta["roadsim"]), eps.set_index("episode"), df, margin, covers)
+    return WideCamera(meta, eps, df, view_margin(intr, int(hw[0]), int(hw[1]), **covers), covers)

@@ -7,15 +7,17 @@ where VISTA or ffmpeg cannot be had; under CI=true it fails instead.
 """
 from __future__ import annotations
 
+import functools
 import json
 import os
 import shutil
+from pathlib import Path
+from types import SimpleNamespace
 
 import numpy as np
 import pytest
 
 from synbench.config import compose
-from synbench.data.synthesis import synthesize_view
 from synbench.data.vista_trace import read_params
 from synbench.errors import UserError
 from synbench.io import read_frames, read_parquet
@@ -92,20 +94,23 @@ def test_view_at_the_recorded_pose_is_the_recorded_frame(rec):
     assert errs[2] < 9.0 and errs[2] < 0.8 * errs[1]
 
 
+@functools.lru_cache(maxsize=None)
+def _exact_views(root):
+    """roadsim's exact views of the recording (gpl.rendered_views) and its frame table."""
+    from synbench.data.gpl import rendered_views
+    _, df, meta = read_frames(root / "data" / "sim-summer" / "frames.parquet", with_images=False)
+    eps = read_parquet(root / "data" / "sim-summer" / "episodes.parquet")
+    return rendered_views(meta, eps, lambda e: "summer"), df, eps
+
+
 def _exact(root, car, lateral, yaw):
     """roadsim's exact render (32x80) at the pose `lateral` m left of and `yaw` rad from the recorded pose
     at VISTA car `car`'s place on its trace (trace i is val episode i of the recording)."""
-    from omegaconf import OmegaConf
-
-    from synbench.data.gpl import episode_road
-    from synbench.roadsim import Camera, render_views
-    _, df, meta = read_frames(root / "data" / "sim-summer" / "frames.parquet", with_images=False)
-    row = read_parquet(root / "data" / "sim-summer" / "episodes.parquet").iloc[int(car.trace_index)]
-    f = df[df["episode"].to_numpy() == int(row["episode"])]
+    views, df, eps = _exact_views(root)
+    e = int(eps["episode"].iloc[int(car.trace_index)])
+    f = df[df["episode"].to_numpy() == e]
     x, y, h = (float(np.interp(car.timestamp, f["t"], f[k])) for k in ("x", "y", "yaw"))
-    rc = OmegaConf.create(meta["roadsim"])
-    return render_views([episode_road(rc, row)], Camera.from_cfg(rc.camera), [x - lateral * np.sin(h)],
-                        [y + lateral * np.cos(h)], [h + yaw], "summer", rc)[0]
+    return views(SimpleNamespace(episode=e, x=[x - lateral * np.sin(h)], y=[y + lateral * np.cos(h)], yaw=[h + yaw]))[0]
 
 
 def _dark(frame):
@@ -136,11 +141,11 @@ def test_the_exported_margin_keeps_offset_views_whole(rec, tmp_path, capsys):
     policy then sees a black wedge that grows as it leaves the path (in the study every network drifted
     into it and left the road to the left). export-trace's default margin renders a wider camera around the
     recorded frame, so views within its cover (data.trace.margin: 1.5 m, 0.15 rad) are whole."""
-    root, traces, images, df = rec
+    root, traces, _, _ = rec
     from synbench.data.vista_trace import read_view
     out = json.loads((root / "data" / "sim-summer-vista" / "export.json").read_text())
     mv, mh = out["margin_px"]
-    intr = read_params(__import__("pathlib").Path(traces[0]) / "params.xml")
+    intr = read_params(Path(traces[0]) / "params.xml")
     assert (intr["height"], intr["width"]) == (32 + 2 * mv, 80 + 2 * mh) and mh > 20
     assert read_view(traces[0], (intr["height"], intr["width"])) == (mh, mv, mh + 80, mv + 32)
     r = run_cli("export-trace", *SMOKE, f"root={root}", "data.name=sim-summer", "data.trace.margin=null",

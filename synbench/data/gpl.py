@@ -124,32 +124,27 @@ def synthesised_views(images: np.ndarray, intrinsics: dict) -> ViewFn:
     return fn
 
 
-def rendered_views(meta: dict, episodes, season_of: Callable[[int], str]) -> ViewFn:
+def rendered_views(meta: dict, episodes, season_of: Callable[[int], str], cam=None) -> ViewFn:
     """Views for roadsim recordings: exact renders at the car's world pose on the episode's own road
-    (rebuilt from the recording's roadsim config, road_seed and road_id)."""
+    (rebuilt from the recording's roadsim config, road_seed and road_id), by the recording's camera or
+    ``cam`` (a synbench.roadsim.Camera). The returned fn takes anything with episode, x, y, yaw (m, m, rad)."""
     from omegaconf import OmegaConf
 
-    from synbench.roadsim import Camera, render_views
+    from synbench.roadsim import Camera, make_roads, render_views
 
     rc = OmegaConf.create(meta["roadsim"])
-    cam = Camera.from_cfg(rc.camera)
+    cam = cam or Camera.from_cfg(rc.camera)
     by_ep = episodes.set_index("episode")
     cache: dict[int, Any] = {}
 
     def fn(sn: Snippet) -> np.ndarray:
         if sn.episode not in cache:
-            cache[sn.episode] = episode_road(rc, by_ep.loc[sn.episode])
+            row = by_ep.loc[sn.episode]
+            cache[sn.episode] = make_roads(rc, str(row["split"]), 1, int(row["road_seed"]), start=int(row["road_id"]))[0]
         road = cache[sn.episode]
         n = len(sn.x)
         return render_views([road] * n, cam, sn.x, sn.y, sn.yaw, season_of(sn.episode), rc)
     return fn
-
-
-def episode_road(rc, row):
-    """The road of a roadsim recording's episode, rebuilt from its row (split, road_seed, road_id) of
-    episodes.parquet and the recording's roadsim config rc."""
-    from synbench.roadsim import make_roads
-    return make_roads(rc, str(row["split"]), 1, int(row["road_seed"]), start=int(row["road_id"]))[0]
 
 
 def can_render(meta: dict, episodes) -> bool:

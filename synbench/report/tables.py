@@ -328,7 +328,10 @@ def _crash_cells(eps: list[pd.DataFrame], noise: float, season: str | None, flag
         d = d[~short]
         k, n = k + int(d[flag].astype(bool).sum()), n + len(d)
         km += float(d["distance_m"].sum()) / 1000.0 if "distance_m" in d.columns else math.nan
-        offsets = offsets + d["offset_rms_m"].tolist() if offsets is not None and "offset_rms_m" in d.columns else None
+        if "offset_rms_m" not in d.columns:
+            offsets = None
+        elif offsets is not None:
+            offsets += d["offset_rms_m"].tolist()
     lo, hi = wilson_interval(k, n) if n else (math.nan, math.nan)
     return {"crashes": k, "episodes": n, "rate": k / n if n else math.nan, "wilson_lo": lo, "wilson_hi": hi,
             "km": km, "per_km": k / km if n and km > 0 else math.nan, "cut_short": cut,
