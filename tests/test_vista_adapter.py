@@ -2,6 +2,8 @@
 tests/test_vista_real.py)."""
 from __future__ import annotations
 
+import importlib.util
+
 import math
 import types
 
@@ -14,7 +16,7 @@ from synbench.errors import UserError
 from synbench.sim import vista_adapter
 from synbench.sim.closedloop import conditions_table, drive, episode_rows
 from synbench.sim.vista_adapter import VistaWorld, frame_geometry, view_window, vista_missing
-from tests.conftest import last_json
+from tests.conftest import last_json, path_without
 
 H, W = 6, 8
 
@@ -194,12 +196,14 @@ def test_view_window_renders_only_a_centred_recorded_view():
         frame_geometry((32, 80), (32, 80), {"crop": [0, 0, 81, 32]}, 1)
 
 
-@pytest.mark.skipif(vista_missing() is None, reason="VISTA is installed here")
-def test_cli_skips_with_one_line_when_vista_is_missing(cli, root):
+def test_cli_skips_with_one_line_when_vista_cannot_run(cli, root, tmp_path, monkeypatch):
+    monkeypatch.setenv("PATH", path_without(("ffmpeg",), tmp_path / "bin"))    # a machine without ffmpeg
     r = cli("simulate", "sim=vista", f"root={root}", "--json")
     assert r.returncode == 0, r.stderr
     lines = [l for l in r.stdout.splitlines() if l.strip()]
-    assert len(lines) == 2 and lines[0].startswith("skipped sim=vista: VISTA is not importable")
+    why = ("ffmpeg is not on the PATH" if importlib.util.find_spec("vista") else
+           "VISTA is not installed (no module named 'vista')")
+    assert len(lines) == 2 and lines[0].startswith(f"skipped sim=vista: {why}")
     assert last_json(r.stdout)["skipped"] is True
     assert not (root / "runs").exists()
 

@@ -10,7 +10,6 @@ from __future__ import annotations
 import functools
 import json
 import os
-import shutil
 from pathlib import Path
 from types import SimpleNamespace
 
@@ -30,8 +29,7 @@ SMOKE = ["experiment=smoke", "roadsim.dataset.train_episodes=1", "roadsim.datase
 
 
 def _vista():
-    why = va.vista_missing() or (None if shutil.which("ffmpeg") else "ffmpeg is not on the PATH (VISTA decodes "
-                                 "its traces with it; apt-get install ffmpeg)")
+    why = va.vista_missing()       # the extra, ffmpeg, EGL
     if why:
         if os.environ.get("CI"):
             pytest.fail(f"CI: {why} (.ci/run installs the vista extra, ffmpeg and Mesa EGL)")

@@ -28,7 +28,7 @@ from omegaconf import DictConfig, OmegaConf
 
 from synbench import console
 from synbench.config import CONF_DIR
-from synbench.errors import UserError
+from synbench.errors import UserError, environment_problem, one_line
 from synbench.networks import network_id
 from synbench.perception.precision import cpu_bf16
 from synbench.seeding import resolve_device, seed_everything
@@ -193,7 +193,13 @@ def run(cfg: DictConfig) -> dict:
     if mode not in ("auto", "true", "false"):
         raise UserError(f"config key bench.simulate_vista={mode!r}; valid: auto, true, false")
     if mode != "false":
-        summary["vista"] = vista_rows(cfg, networks[0], device, required=mode == "true")
+        try:
+            summary["vista"] = vista_rows(cfg, networks[0], device, required=mode == "true")
+        except Exception as e:   # auto: VISTA passed its check, yet the machine failed it (a full disk, ...)
+            if mode == "true" or not environment_problem(e):
+                raise
+            console.out.print(f"[yellow]skipped[/] VISTA in bench simulate: {one_line(e)}", soft_wrap=True)
+            summary["vista"] = {"skipped": True, "reason": one_line(e)}
     return summary
 
 

@@ -3,8 +3,8 @@
 VISTA is an optional extra with constraints of its own (see docs/references.md §3): ffmpeg on the
 PATH, ``PYOPENGL_PLATFORM=egl`` for head-less rendering (Mesa llvmpipe works without a GPU), and
 numpy < 1.24 or the shims ``np.int = int`` / ``np.fromstring -> np.frombuffer``; its package declares
-no dependencies (the ``vista`` extra lists them). When ``import vista`` fails the stage prints one
-line and skips.
+no dependencies (the ``vista`` extra lists them). :func:`vista_missing` checks all of it in seconds;
+where VISTA cannot run, the stage prints one line and skips (reproduce.vista.run=true: an error).
 
 VISTA's built-in LaneFollowing task is broken in 2.0.6 (``.theta``), so this adapter drives the
 cars directly; what it changes against VISTA's defaults, and why (docs/references.md §3):
@@ -40,6 +40,7 @@ cars directly; what it changes against VISTA's defaults, and why (docs/reference
 """
 from __future__ import annotations
 
+import functools
 import os
 import sys
 from pathlib import Path
@@ -111,20 +112,86 @@ def patch_logging(vlog=None) -> bool:
     return True
 
 
+#: what a machine needs for VISTA besides the vista extra (the README and the skip reasons name it)
+NEEDS = "the vista extra (`pip install synbench[vista]`), ffmpeg on the PATH and Mesa's EGL (apt-get install ffmpeg libegl1 libegl-mesa0 libgl1-mesa-dri)"
+
+#: a child process that makes an EGL context through pyrender's off-screen renderer and draws one empty frame
+#: (a broken EGL can abort the process that tries it, so it is never tried in this one)
+_EGL_PROBE = """
+import os, sys
+os.environ["PYOPENGL_PLATFORM"] = "egl"
+import numpy as np, pyrender
+r = pyrender.OffscreenRenderer(8, 8)
+scene = pyrender.Scene(bg_color=[0, 0, 0])
+scene.add(pyrender.PerspectiveCamera(yfov=1.0))
+color, _ = r.render(scene)
+r.delete()
+sys.exit(0 if color.shape[:2] == (8, 8) else 3)
+"""
+
+
+@functools.lru_cache(maxsize=None)
 def vista_missing() -> str | None:
-    """None if ``import vista`` works, else the one-line reason to skip."""
+    """None if VISTA can run here, else the one-line reason it cannot: ``vista`` is installed, ffmpeg is on
+    the PATH and decodes a tiny clip written as export-trace writes its traces (MJPG .avi), ``import vista``
+    works, and an EGL context can be made (in a child process). Each is what a VISTA run needs; found out
+    in seconds (about 3 s, most of it the EGL child) and once per process."""
     import importlib.util
     if importlib.util.find_spec("vista") is None:    # not installed: no shims, no environment changes
-        return ("VISTA is not importable (no module named 'vista'); install the optional extra "
-                "`pip install synbench[vista]` (needs ffmpeg, PYOPENGL_PLATFORM=egl, numpy<1.24 or shims)")
+        return f"VISTA is not installed (no module named 'vista'); it needs {NEEDS}"
+    why = ffmpeg_missing()
+    if why:
+        return why
     os.environ.setdefault("PYOPENGL_PLATFORM", "egl")   # must be set before pyrender is imported
     numpy_shims()
     try:
         import vista  # noqa: F401
     except Exception as e:  # noqa: BLE001 - any failure to import means "not usable here"
-        return (f"VISTA is not importable ({type(e).__name__}: {' '.join(str(e).split())[:120]}); "
-                "install the optional extra `pip install synbench[vista]` (needs ffmpeg, PYOPENGL_PLATFORM=egl, "
-                "numpy<1.24 or shims)")
+        return f"VISTA is not importable ({type(e).__name__}: {' '.join(str(e).split())[:120]}); it needs {NEEDS}"
+    return egl_missing()
+
+
+def ffmpeg_missing(timeout_s: float = 20.0) -> str | None:
+    """None if ffmpeg is on the PATH and decodes a 3-frame 16x16 MJPG .avi to raw RGB, else why not."""
+    import shutil
+    import subprocess
+    import tempfile
+
+    import cv2
+
+    exe = shutil.which("ffmpeg")
+    if exe is None:
+        return "ffmpeg is not on the PATH (VISTA decodes its traces with it; apt-get install ffmpeg)"
+    with tempfile.TemporaryDirectory(prefix="synbench-ffmpeg-") as tmp:
+        clip = Path(tmp) / "clip.avi"
+        vw = cv2.VideoWriter(str(clip), cv2.VideoWriter_fourcc(*"MJPG"), 10.0, (16, 16))
+        for k in range(3):
+            vw.write(np.full((16, 16, 3), 40 * k, np.uint8))
+        vw.release()
+        try:
+            r = subprocess.run([exe, "-v", "error", "-nostdin", "-i", str(clip), "-f", "rawvideo", "-pix_fmt", "rgb24",
+                                "-"], capture_output=True, timeout=timeout_s)
+        except (OSError, subprocess.TimeoutExpired) as e:
+            return f"ffmpeg ({exe}) cannot be run: {type(e).__name__}: {' '.join(str(e).split())[:120]}"
+    if r.returncode != 0 or len(r.stdout) != 3 * 16 * 16 * 3:
+        err = " ".join(r.stderr.decode(errors="replace").split())[:120]
+        return f"ffmpeg ({exe}) cannot decode an MJPG .avi (exit {r.returncode}: {err or 'no message'})"
+    return None
+
+
+def egl_missing(timeout_s: float = 60.0) -> str | None:
+    """None if a child process can make an EGL context and render a frame with pyrender, else why not."""
+    import subprocess
+
+    env = {**os.environ, "PYOPENGL_PLATFORM": "egl"}
+    try:
+        r = subprocess.run([sys.executable, "-c", _EGL_PROBE], capture_output=True, timeout=timeout_s, env=env)
+    except (OSError, subprocess.TimeoutExpired) as e:
+        return f"no EGL context could be made for VISTA's renderer ({type(e).__name__}); it needs {NEEDS}"
+    if r.returncode != 0:
+        lines = [x for x in r.stderr.decode(errors="replace").splitlines() if x.strip()]
+        last = " ".join(lines[-1].split())[:120] if lines else f"exit {r.returncode}"
+        return f"no EGL context could be made for VISTA's renderer ({last}); it needs {NEEDS}"
     return None
 
 
