@@ -73,7 +73,10 @@ def _no_vista_why(cfg: DictConfig) -> str:
         return "reproduce.vista is off (run=false, or no seeds / seasons)"
     from synbench.sim.vista_adapter import vista_missing
     why = vista_missing()
-    return f"VISTA cannot run here ({why})" if why else "reproduce's vista stage has not run for these runs"
+    failed = [n for n in cfg.report.get("notes", ()) if str(n).split(" ", 1)[0] in ("trace", "vista")]
+    return (f"VISTA cannot run here ({why})" if why else
+            f"the step's jobs failed ({failed[0]}; see \"Missing from this run\")" if failed else
+            "reproduce's vista stage has not run for these runs")
 
 
 def run(cfg: DictConfig) -> dict:
@@ -208,6 +211,8 @@ def _document(cfg, st, data, seasons, levels, t1, t2, t3, t4l, t4s, t5, t6, t6ab
               "published numbers of Farsang et al., shown for comparison only. Our world (roadsim) is not the "
               "paper's (VISTA on real recordings), so absolute values differ; the claims section tests the "
               "paper's orderings on our data."),
+        *([("h", 2, "Missing from this run"), ("ul", [str(n) for n in cfg.report.notes])]
+          if cfg.report.get("notes") else []),
         ("h", 2, "Claims"),
         ("p", f"Rule: a test supports a claim when its {1 - alpha:.0%} interval of the difference A − B excludes 0 on "
               "the claimed side (closed-loop metrics: two-level bootstrap over seeds, then episodes or frames; "

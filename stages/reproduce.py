@@ -42,11 +42,16 @@ from rich.table import Table
 
 from synbench import console
 from synbench.config import compose, group_options
-from synbench.errors import UserError
-from synbench.jobs import Job, passthrough_overrides, plan, status
+from synbench.errors import UserError, environment_problem, one_line
+from synbench.jobs import Job, passthrough_overrides, plan, status, vista_step
 
 #: stages whose jobs reproduce.jobs runs side by side (each writes only its own run folder)
 PARALLEL = ("train",)
+#: stages whose failure does not sink the study (figures, the cross-simulator step): the jobs that need their
+#: outputs are not run, every other job runs, and the report says what is missing and why
+OPTIONAL = ("render", "wiring", "trace", "vista", "vista-references")
+#: the cross-simulator step's stages, skipped together where VISTA cannot run (reproduce.vista.run=auto)
+VISTA_STAGES = ("trace", "vista", "vista-references")
 
 MODULES = {"ingest": "ingest", "augment": "augment", "render": "render", "wiring": "wiring", "train": "train",
            "evaluate": "evaluate", "simulate": "simulate", "trace": "export_trace",
@@ -81,51 +86,106 @@ def run(cfg: DictConfig) -> dict:
     passthrough = passthrough_overrides(cfg, compose([f"experiment={exp}"]))
     jobs = plan(cfg)
     make = Composer(exp, passthrough)
+    no_vista = vista_unavailable(cfg, jobs)
+    if no_vista:
+        console.err.print(f"[yellow]reproduce[/]: the VISTA step is skipped: {no_vista}", soft_wrap=True)
     if bool(cfg.reproduce.dry_run):
-        return _dry_run(jobs, make)
+        return _dry_run(jobs, make, no_vista)
     n_jobs = jobs_of(cfg)
+    logs = Path(cfg.paths.runs) / "logs"
     rows: list[dict] = []
+    lost: dict[Path, str] = {}      # an output of a job that failed or did not run -> which job, and why
+    notes = [f"the cross-simulator step (trace, vista): VISTA cannot run here: {no_vista}"] if no_vista else []
+    #  ^ what the report lacks and why: the step skipped, the optional jobs that failed
     t_all = time.perf_counter()
     columns = (SpinnerColumn(), TextColumn("[bold]reproduce[/] {task.description}"), BarColumn(),
                MofNCompleteColumn(), TimeElapsedColumn())
-    error: BaseException | None = None
+    error: tuple[Job, BaseException, str] | None = None     # the first failed job that the study needs
     with Progress(*columns, console=console.err, disable=not bool(cfg.reproduce.progress)) as bar:
         task = bar.add_task("", total=len(jobs))
         i = 0
         while i < len(jobs):
             job = jobs[i]
-            if error is not None:
-                rows.append({"job": job.name, "status": "not run", "seconds": 0.0, "why": "an earlier job failed"})
+            need = [p for p in job.inputs if p in lost]
+            skip = (("not run", "an earlier job failed") if error is not None else
+                    ("skipped", f"VISTA cannot run here: {no_vista}") if no_vista and job.stage in VISTA_STAGES else
+                    ("not run", f"needs {need[0].name} from {lost[need[0]]}") if need else None)
+            if skip is not None:
+                rows.append({"job": job.name, "status": skip[0], "seconds": 0.0, "why": skip[1]})
+                lost.update({p: lost[need[0]] if need else f"{job.name}, which did not run" for p in job.outputs})
                 bar.advance(task)
                 i += 1
                 continue
             if job.stage in PARALLEL and n_jobs > 1:
-                batch = list(itertools.takewhile(lambda j: j.stage == job.stage, jobs[i:]))
-                error = _run_parallel(batch, make, n_jobs, int(cfg.threads), Path(cfg.paths.runs) / "logs",
-                                      rows, bar, task)
+                batch = list(itertools.takewhile(lambda j: j.stage == job.stage and not set(j.inputs) & set(lost),
+                                                 jobs[i:]))
+                failed = _run_parallel(batch, make, n_jobs, int(cfg.threads), logs, rows, bar, task)
+                error = failed or error
                 i += len(batch)
                 continue
             bar.update(task, description=job.name)
             t0 = time.perf_counter()
             try:
                 c = make(job)
+                if job.stage == "report":
+                    c.report.notes = [*c.report.notes, *notes]
                 mode, why = status(job, c)
                 if mode != "skip":
                     mode, why = _execute(job, c, mode, why)
-            except BaseException as e:  # noqa: BLE001 - summarised, then re-raised below
-                error = e
-                mode, why = "failed", f"{type(e).__name__}: {e}"
+            except BaseException as e:  # noqa: BLE001 - summarised, then re-raised below unless optional
+                if isinstance(e, KeyboardInterrupt):
+                    raise
+                mode, why = "failed", _failure(job, e, logs)
+                lost.update({p: f"{job.name}, which failed" for p in job.outputs})
+                if job.stage in OPTIONAL:
+                    notes.append(f"{job.name} failed: {why}")
+                    console.err.print(f"[red]{job.name} failed[/] (optional: the study goes on without it): {why}",
+                                      soft_wrap=True, highlight=False)
+                else:
+                    error = (job, e, why)
             rows.append(_row(job, mode, why, time.perf_counter() - t0))
             bar.advance(task)
             i += 1
     wall = time.perf_counter() - t_all
     _print_summary(rows, wall, exp)
     if error is not None:
-        raise error
+        job, e, why = error
+        if isinstance(e, UserError) or environment_problem(e):
+            raise UserError(f"{job.name} failed: {why}") from None
+        raise e
     res = Path(cfg.paths.results)
     return {"experiment": exp, "wall_s": wall, "jobs": rows, "ran": sum(r["status"] == "ran" for r in rows),
             "skipped": sum(r["status"] == "skipped" for r in rows), "report": str(res / "report.md"),
-            "passthrough": passthrough}
+            "passthrough": passthrough, "failed_optional": notes}
+
+
+def vista_unavailable(cfg: DictConfig, jobs: list[Job]) -> str | None:
+    """Why the VISTA jobs of ``jobs`` cannot run on this machine (synbench.sim.vista_adapter.vista_missing), or
+    None when they can or there are none; found out before any job runs. reproduce.vista.run=true makes it an
+    error (exit 2, before any training)."""
+    if not any(j.stage in ("vista", "vista-references") for j in jobs):
+        return None
+    from synbench.sim.vista_adapter import vista_missing
+
+    why = vista_missing()
+    if why and vista_step(cfg)[0] == "true":
+        raise UserError(f"reproduce.vista.run=true but VISTA cannot run here: {why}")
+    return why
+
+
+def _failure(job: Job, e: BaseException, logs: Path) -> str:
+    """One line for the summary: the error, and the log file that holds its traceback (not for a UserError,
+    whose line is the whole story)."""
+    why = one_line(e)
+    if isinstance(e, UserError):
+        return why
+    try:
+        logs.mkdir(parents=True, exist_ok=True)
+        log = logs / f"{job.name.replace(' ', '-')}.log"
+        log.write_text("".join(traceback.format_exception(e)), encoding="utf-8")
+        return f"{why} (traceback: {log})"
+    except OSError:   # e.g. the disk that is full: the line alone
+        return why
 
 
 def cpu_budget(threads: int) -> int:
@@ -182,10 +242,11 @@ def _child(job: Job, cfg: dict, mode: str, why: str, threads: int, log: str) -> 
 
 
 def _run_parallel(batch: list[Job], make: Composer, n_jobs: int, threads: int, logs: Path, rows: list[dict],
-                  bar, task) -> BaseException | None:
+                  bar, task) -> tuple[Job, BaseException, str] | None:
     """The jobs of one PARALLEL stage, up to n_jobs at a time, each in a spawned process with
-    max(1, threads // n_jobs) threads; rows appended in the batch's order. Returns the first error
-    (the jobs not yet started are not run; those running finish, their outputs are atomic or resumable)."""
+    max(1, threads // n_jobs) threads; rows appended in the batch's order. Returns the first failure as (job,
+    error, one line naming its log) (the jobs not yet started are not run; those running finish, their outputs
+    are atomic or resumable)."""
     todo, done, error = [], {}, None
     for job in batch:
         c = make(job)
@@ -229,11 +290,13 @@ def _run_parallel(batch: list[Job], make: Composer, n_jobs: int, threads: int, l
                         console.err.print(f"{job.name}: {done[job.name]['status']} in {seconds:.0f} s (log {log})",
                                           soft_wrap=True)
                     except BaseException as e:  # noqa: BLE001 - summarised, then re-raised by run()
-                        error = error or e
-                        done[job.name] = _row(job, "failed", f"{type(e).__name__}: {e}", 0.0)
-                        tail = log.read_text(errors="replace").splitlines()[-15:] if log.exists() else []
-                        console.err.print(f"[red]{job.name} failed[/]; the last lines of {log}:", soft_wrap=True)
-                        console.err.print("\n".join(tail), soft_wrap=True, markup=False, highlight=False)
+                        why = f"{one_line(e)} (log {log})"
+                        error = error or (job, e, why)
+                        done[job.name] = _row(job, "failed", why, 0.0)
+                        console.err.print(f"[red]{job.name} failed[/]: {why}", soft_wrap=True, highlight=False)
+                        if not (isinstance(e, UserError) or environment_problem(e)):   # a bug: its traceback
+                            tail = log.read_text(errors="replace").splitlines()[-15:] if log.exists() else []
+                            console.err.print("\n".join(tail), soft_wrap=True, markup=False, highlight=False)
                     bar.advance(task)
     finally:
         if env["OMP_NUM_THREADS"] is None:
@@ -244,12 +307,17 @@ def _run_parallel(batch: list[Job], make: Composer, n_jobs: int, threads: int, l
     return error
 
 
-def _dry_run(jobs: list[Job], make: Composer) -> dict:
-    """What would run: a job runs if its own outputs are not valid or if a job it reads from runs."""
+def _dry_run(jobs: list[Job], make: Composer, no_vista: str | None = None) -> dict:
+    """What would run: a job runs if its own outputs are not valid or if a job it reads from runs; the VISTA
+    step's jobs are skipped where VISTA cannot run (``no_vista``: why)."""
     producers = {p: j.name for j in jobs for p in j.outputs}
     will: set[str] = set()
     rows = []
     for job in jobs:
+        if no_vista and job.stage in VISTA_STAGES:
+            rows.append({"job": job.name, "status": "would skip", "seconds": 0.0,
+                         "why": f"VISTA cannot run here: {no_vista}"})
+            continue
         mode, why = status(job, make(job))
         up = sorted({producers[p] for p in job.inputs if producers.get(p) in will})
         if mode == "skip" and up:
@@ -308,7 +376,7 @@ def dvc_job(argv: list[str]) -> int:
         head = [f"experiment={exp}", *passthrough_overrides(OmegaConf.to_container(given, resolve=True),
                                                              compose([f"experiment={exp}"]))]
     if stage in ("trace", "vista", "vista-references"):   # the job's own overrides, from params.yaml's reproduce.vista
-        from synbench.jobs import vista_overrides, vista_references_overrides, vista_step
+        from synbench.jobs import vista_overrides, vista_references_overrides
         full = OmegaConf.to_container(given if params is not None and params.exists() else compose(head), resolve=True)
         mode, _, seasons = vista_step(full)
         if not seasons:

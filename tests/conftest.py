@@ -32,6 +32,17 @@ PRELOAD = ["numpy", "pandas", "torch", "torch._dynamo", "numba", "omegaconf", "h
 _FORKS = None
 
 
+def path_without(programs, folder: Path) -> str:
+    """A PATH that finds every program of this one but ``programs`` (a machine without them): ``folder``, made
+    here, of links to every other program on the PATH."""
+    folder.mkdir()
+    for d in os.environ.get("PATH", "").split(os.pathsep):
+        for p in Path(d).glob("*") if Path(d).is_dir() else ():
+            if p.name not in programs and not (folder / p.name).exists() and os.access(p, os.X_OK):
+                (folder / p.name).symlink_to(p)
+    return str(folder)
+
+
 def run_cli(*args: str, cwd: Path | None = None, timeout: float = 600, fresh: bool = False) -> subprocess.CompletedProcess:
     """Run ``synbench ARGS`` in a process of its own (entry point, exit code, stdout and stderr as the command
     line gives them). fresh: a new interpreter (``python -m synbench.cli.main``); else a fork of a server that

@@ -67,14 +67,21 @@ def test_passthrough_recomposes_the_users_config(root):
 
 # ------------------------------------------------------------------------------ fake stages
 CALLS: list[tuple[str, str, bool, bool]] = []
+NOTES: list[str] = []      # report.notes as the report job got them
 
 
 def _fake(stage: str):
     def run(cfg):
         CALLS.append((stage, str(cfg.run_name) if stage not in ("ingest", "augment") else str(cfg.season),
                       bool(cfg.overwrite), bool(cfg.resume)))
+        if stage == "train" and str(cfg.model.name) == "ctrnn" and os.environ.get("FAKE_TRAIN_FAILS") == "disk":
+            raise OSError(28, "No space left on device", str(cfg.paths.runs))
         if stage == "train" and str(cfg.model.name) == "ctrnn" and os.environ.get("FAKE_TRAIN_FAILS"):
             raise UserError("fake: training data broken")
+        if stage == os.environ.get("FAKE_FAILS"):    # a program missing from the PATH, as subprocess says it
+            raise FileNotFoundError(2, "No such file or directory", "ffmpeg")
+        if stage == "report":
+            NOTES[:] = list(cfg.report.notes)
         for job in plan(cfg):   # write what the matching job of the plan expects
             if job.stage == stage and job.overrides == _job_overrides(job, cfg):
                 for p in job.outputs:
@@ -177,6 +184,64 @@ def test_failure_is_summarised_and_raised(root, fake_stages, monkeypatch, capsys
     text = capsys.readouterr().out
     assert "failed" in text and "not run" in text
     assert not any(s == "evaluate" for s, *_ in fake_stages)     # nothing runs after the failure
+
+
+VISTA_ON = ("reproduce.vista.run=auto", "reproduce.vista.seasons=[summer]", "reproduce.vista.seeds=[0]")
+
+
+@pytest.mark.parametrize("stage", ["trace", "vista", "render"])
+def test_an_optional_job_that_fails_skips_only_what_needs_it(root, fake_stages, monkeypatch, capsys, stage):
+    from synbench.sim import vista_adapter
+    monkeypatch.setattr(vista_adapter, "vista_missing", lambda: None)     # VISTA "works here"
+    monkeypatch.setenv("FAKE_FAILS", stage)
+    out = reproduce.run(_cfg(root, *VISTA_ON))        # the study goes on: no error
+    st = _status(out)
+    failed = {j for j, s in st.items() if s == "failed"}
+    assert failed == {j.name for j in plan(_cfg(root, *VISTA_ON)) if j.stage == stage}
+    needs = {"trace": {"vista ltc-ncp19-s0", "vista ctrnn-fully64-s0", "vista references"}}.get(stage, set())
+    assert {j for j, s in st.items() if s == "not run"} == needs          # the jobs that read its outputs
+    assert all(s == "ran" for j, s in st.items() if j not in failed | needs) and st["report"] == "ran"
+    job, why = next((r["job"], r["why"]) for r in out["jobs"] if r["status"] == "failed")
+    log = root / "runs" / "logs" / f"{job.replace(' ', '-')}.log"
+    assert why.startswith("FileNotFoundError: [Errno 2] No such file or directory: 'ffmpeg'") and str(log) in why
+    assert "Traceback" in log.read_text()                                 # the traceback is in the log ...
+    text = capsys.readouterr()
+    assert "Traceback" not in text.out + text.err                          # ... never on the console
+    assert len(NOTES) == len(failed) and all(" failed: FileNotFoundError" in n for n in NOTES)
+    assert out["failed_optional"] == NOTES
+
+
+def test_a_required_job_that_meets_a_full_disk_is_one_line(root, fake_stages, monkeypatch, capsys):
+    monkeypatch.setenv("FAKE_TRAIN_FAILS", "disk")
+    with pytest.raises(UserError, match=r"train ctrnn-fully64-s0 failed: OSError: \[Errno 28\] No space left on "
+                                        r"device: .* \(traceback: .*train-ctrnn-fully64-s0.log\)"):
+        reproduce.run(_cfg(root))
+    assert "Traceback" not in capsys.readouterr().err
+    assert "Traceback" in (root / "runs" / "logs" / "train-ctrnn-fully64-s0.log").read_text()
+
+
+@pytest.mark.parametrize("mode", ["auto", "true"])
+def test_where_vista_cannot_run_auto_skips_the_step_at_the_start_and_true_refuses(root, fake_stages, monkeypatch,
+                                                                                   capsys, mode):
+    from synbench.sim import vista_adapter
+    monkeypatch.setattr(vista_adapter, "vista_missing", lambda: "ffmpeg is not on the PATH (test)")
+    cfg = _cfg(root, *VISTA_ON, f"reproduce.vista.run={mode}")
+    if mode == "true":                 # refused before any job runs
+        with pytest.raises(UserError, match=r"reproduce.vista.run=true but VISTA cannot run here: ffmpeg is not"):
+            reproduce.run(cfg)
+        assert not fake_stages
+        return
+    out = reproduce.run(cfg)
+    assert "the VISTA step is skipped: ffmpeg is not on the PATH (test)" in capsys.readouterr().err
+    rows = {r["job"]: r for r in out["jobs"]}
+    step = [j for j in rows if j.split()[0] in ("trace", "vista")]
+    assert len(step) == 4 and all(rows[j]["status"] == "skipped" for j in step)
+    assert all(rows[j]["why"] == "VISTA cannot run here: ffmpeg is not on the PATH (test)" for j in step)
+    assert not any(s in ("trace", "vista", "vista-references") for s, *_ in fake_stages)
+    assert rows["report"]["status"] == "ran" and NOTES == [
+        "the cross-simulator step (trace, vista): VISTA cannot run here: ffmpeg is not on the PATH (test)"]
+    dry = reproduce.run(_cfg(root, *VISTA_ON, "reproduce.dry_run=true"))
+    assert {r["status"] for r in dry["jobs"] if r["job"] in step} == {"would skip"}
 
 
 def test_dry_run_runs_nothing(root, fake_stages):

@@ -1,22 +1,42 @@
 """End to end: `synbench reproduce experiment=smoke` from nothing to results/report.md, then a rerun
-that skips every finished job."""
+that skips every finished job. It runs as on a fresh machine without ffmpeg (hidden from the PATH) and with the
+VISTA step on as the default preset has it (reproduce.vista.run=auto): the study must skip that step, say why
+at the start and in the report, and write everything else."""
 from __future__ import annotations
+
+import shutil
 
 import pytest
 
-from conftest import last_json, run_cli
+from conftest import last_json, path_without, run_cli
 from synbench.io import read_parquet
 from synbench.report.browser import find_chromium
 
 
+HIDDEN = ("ffmpeg", "ffprobe")
+VISTA_ON = ("reproduce.vista.run=auto", "reproduce.vista.seeds=[0]", "reproduce.vista.seasons=[summer]")
+
+
 @pytest.mark.slow
-def test_reproduce_smoke_end_to_end(root):
-    r = run_cli("reproduce", "experiment=smoke", f"root={root}", "threads=1", "--json", timeout=3600, fresh=True)   # a new interpreter, as a user runs it
+def test_reproduce_smoke_end_to_end(root, tmp_path_factory, monkeypatch):
+    monkeypatch.setenv("PATH", path_without(HIDDEN, tmp_path_factory.mktemp("bin") / "bin"))
+    assert shutil.which("ffmpeg") is None and shutil.which("sh") is not None     # only ffmpeg is hidden
+    r = run_cli("reproduce", "experiment=smoke", f"root={root}", "threads=1", *VISTA_ON, "--json", timeout=3600,
+                fresh=True)   # a new interpreter, as a user runs it
     assert r.returncode == 0, r.stdout[-3000:] + r.stderr[-3000:]
+    why = "ffmpeg is not on the PATH"
+    assert f"the VISTA step is skipped: {why}" in r.stderr and "Traceback" not in r.stderr
     out = last_json(r.stdout)
-    assert out["skipped"] == 0 and all(j["status"] == "ran" for j in out["jobs"])
+    step = {j["job"]: j for j in out["jobs"] if j["job"].split()[0] in ("trace", "vista")}
+    assert sorted(step) == ["trace sim-summer-vista", "vista ctrnn-fully64-s0", "vista ctrnn-ncp19-s0",
+                            "vista ctrnn-ncp64-s0", "vista ltc-fully19-s0", "vista ltc-ncp19-s0", "vista references"]
+    assert all(j["status"] == "skipped" and why in j["why"] for j in step.values())
+    assert out["skipped"] == len(step) and all(j["status"] == "ran" for j in out["jobs"] if j["job"] not in step)
+    assert not (root / "data" / "sim-summer-vista").exists()
     res = root / "results"
     md = (res / "report.md").read_text()
+    assert "## Missing from this run" in md and f"VISTA cannot run here: {why}" in md
+    assert f"No VISTA runs were found (runs/<run>/simulate-vista/): VISTA cannot run here ({why}" in md
     for heading in ("Claims", "Table I", "Table II", "Table III", "Table IV", "Table V", "SSIM", "Figures"):
         assert heading in md, heading
     assert (res / "report.html").is_file() and (res / "figures" / "training.png").is_file()
@@ -35,7 +55,7 @@ def test_reproduce_smoke_end_to_end(root):
     claims = read_parquet(res / "tables" / "claims.parquet")
     assert set(claims["verdict"]) <= {"supported", "contradicted", "mixed", "cannot tell"} and len(claims) == 10
     # a second run finds every output complete and valid: only the report is rebuilt
-    r = run_cli("reproduce", "experiment=smoke", f"root={root}", "threads=1", "--json", timeout=600)
+    r = run_cli("reproduce", "experiment=smoke", f"root={root}", "threads=1", *VISTA_ON, "--json", timeout=600)
     assert r.returncode == 0, r.stderr[-3000:]
     again = {j["job"]: j["status"] for j in last_json(r.stdout)["jobs"]}
     assert again.pop("report") == "ran" and set(again.values()) == {"skipped"}

@@ -66,5 +66,6 @@ def test_a_failing_parallel_job_stops_the_rest_with_its_error(tmp_path, capsys):
     text = capsys.readouterr()
     status = [line for line in text.out.splitlines() if "train " in line or "evaluate " in line]
     assert sum("failed" in line for line in status) >= 1 and sum("not run" in line for line in status) >= 4
-    assert "error: " in text.err and "frames.parquet" in text.err      # the failing job's log tail
+    assert "failed: " in text.err and "frames.parquet" in text.err and "(log " in text.err   # one line, its log
+    assert "Traceback" not in text.err
     assert not (tmp_path / "runs" / "ltc-ncp19-s0" / "metrics.json").exists()

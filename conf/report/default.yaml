@@ -12,3 +12,4 @@ noisy_level: 0.1       # noise level of Table IV's "under noise" and similarity 
 html: true             # also write report.html beside report.md
 screenshot: auto       # report.png beside report.html, the first screen as headless Chromium draws it: auto (when chromium is installed) | true | false
 figures: true          # draw the report's figures and gather the other stages' into results/figures/
+notes: []              # lines set at the top of the report (reproduce lists its optional jobs that failed or were skipped, and why)
