@@ -102,10 +102,11 @@ def run(cfg: DictConfig) -> dict:
     t6 = T.table_ssim(data, seasons, _ssim_levels(data), st["n_boot"], st["seed"])
     t6abs = T.table_ssim_abs(data, _ssim_levels(data), st["n_boot"], st["seed"])
     tx = T.table_cross_sim({**data, **refs})
+    tp = T.table_provenance(data)
     tests, claims = evaluate_claims(data, st["alpha"], st["crash_test"], st["n_boot"], st["seed"])
     tables = {"table1": t1[0], "table2": t2[0], "convergence": tc[0], "table3": t3[0], "table4_lipschitz": t4l[0],
               "table4_similarity": t4s[0], "table5": t5[0], "ssim": t6[0], "ssim_abs": t6abs[0],
-              "cross_sim": tx[0], "claim_tests": tests, "claims": claims}
+              "cross_sim": tx[0], "provenance": tp[0], "claim_tests": tests, "claims": claims}
     for name, df in tables.items():
         write_parquet(df, res / "tables" / f"{name}.parquet", {"kind": f"report_{name}"})
 
@@ -124,7 +125,7 @@ def run(cfg: DictConfig) -> dict:
         shown += [(p, f"{p.stem} (from another stage)") for p in sorted(fig_dir.glob("*.png")) if p.name not in mine]
 
     blocks = _document(cfg, st, data, seasons, levels, t1, t2, t3, t4l, t4s, t5, t6, t6abs, tests, claims, shown,
-                       res, tx, tc)
+                       res, tx, tc, tp)
     shot = None
     if bool(cfg.report.html):
         with atomic_path(res / "report.html") as tmp:
@@ -195,7 +196,7 @@ def _flag_block(st: dict, tc) -> tuple:
 
 
 def _document(cfg, st, data, seasons, levels, t1, t2, t3, t4l, t4s, t5, t6, t6abs, tests, claims, shown,
-              res, tx=None, tc=None) -> list:
+              res, tx=None, tc=None, tp=None) -> list:
     alpha = st["alpha"]
     seeds = sorted({r.seed for rs in data.values() for r in rs})
     noise_note = ("the level is the standard deviation of Gaussian noise on [0, 1] pixels (lineage code)"
@@ -303,6 +304,14 @@ def _document(cfg, st, data, seasons, levels, t1, t2, t3, t4l, t4s, t5, t6, t6ab
         b.append(("img", str(Path(p).relative_to(res)), cap))
     if not shown:
         b.append(("p", "No figures were found or drawn."))
+    b += [("h", 2, "Provenance"),
+          ("table", tp[1], "What computed each stage's outputs, as the runs recorded it (not the machine that wrote "
+                           "this report): synbench's version and git commit (dirty: uncommitted changes), the CPU, "
+                           "the ISA flags that choose torch's and oneDNN's numerical paths, torch's threads, the "
+                           "conv head's precision path, and the numerical libraries; one row per distinct "
+                           "combination, with the runs that share it. — : not recorded (a run made before synbench "
+                           "recorded it).")
+          if tp is not None and len(tp[0]) else ("p", "Provenance: no run has recorded outputs yet.")]
     gaps = _gaps(data)
     b += [("h", 2, "Gaps"), ("ul", gaps) if gaps else ("p", "Every run has every artifact.")]
     return b

@@ -53,7 +53,8 @@ def run(cfg: DictConfig) -> dict:
         raise UserError(f"config key simulate.figure_neuron={fn}: the policy has neurons 0..{n_neurons - 1}")
     steps, eps, conds, timing = simulate_policy(cfg, policy, device)
     meta = {**provenance(cfg), "checkpoint": str(ckpt), "sim": str(cfg.sim.name),
-            "noise_parameter": str(cfg.simulate.noise_parameter), "neurons": policy.neurons}
+            "noise_parameter": str(cfg.simulate.noise_parameter), "neurons": policy.neurons,
+            "head_path": policy.perf.describe()}
     with atomic_path(out) as tmp:   # every output appears together or not at all
         tmp.mkdir()
         write_parquet(steps, tmp / "steps.parquet", {**meta, "kind": "sim_steps"})

@@ -74,20 +74,33 @@ def _json_default(o: Any) -> Any:
 
 
 # ------------------------------------------------------------------------------------ provenance
+#: CPU flags (/proc/cpuinfo names) that choose a numerical path: torch's ATen kernels, oneDNN's convolutions, bf16
+ISA_FLAGS = ("avx2", "fma", "avx512f", "avx512_bf16", "amx_bf16", "amx_tile")
+
+
 def provenance(cfg: Any | None = None) -> dict:
-    """Package versions, git revision and (if given) the resolved config and its hash."""
+    """Package versions, git revision (and whether the tree had uncommitted changes), the machine (CPU model, the
+    ISA flags that choose numerical paths, cores, torch's threads) and (if given) the resolved config and its hash."""
     import torch
 
     from synbench.version import __version__
 
+    try:
+        import numba
+        numba_version = numba.__version__
+    except ImportError:
+        numba_version = None
     out: dict[str, Any] = {
         "schema_version": SCHEMA_VERSION,
         "synbench": __version__,
         "torch": torch.__version__,
         "numpy": np.__version__,
+        "numba": numba_version,
         "pandas": pd.__version__,
         "pyarrow": pa.__version__,
         "git_rev": git_revision(),
+        "git_dirty": git_dirty(),
+        "machine": machine(),
     }
     if cfg is not None:
         from omegaconf import OmegaConf
@@ -96,6 +109,36 @@ def provenance(cfg: Any | None = None) -> dict:
         out["config"] = resolved
         out["config_hash"] = hashlib.sha256(text.encode()).hexdigest()[:16]
     return out
+
+
+def machine() -> dict:
+    """The CPU this process computes on: model name, the ISA_FLAGS it has, cores, and torch's intra-op threads."""
+    import torch
+
+    from synbench.perception.precision import cpu_flags
+
+    model = None
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name") and ":" in line:
+                model = line.split(":", 1)[1].strip()
+                break
+    except OSError:
+        pass
+    flags = cpu_flags()
+    return {"cpu": model, "isa": [f for f in ISA_FLAGS if f in flags], "cores": os.cpu_count(),
+            "threads": torch.get_num_threads()}
+
+
+def git_dirty() -> bool | None:
+    """True when the checkout synbench runs from has uncommitted changes to tracked files (None: not a checkout)."""
+    try:
+        here = Path(__file__).resolve().parent
+        r = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"], cwd=here, capture_output=True,
+                           text=True, timeout=5)
+        return bool(r.stdout.strip()) if r.returncode == 0 else None
+    except Exception:  # noqa: BLE001 - provenance is best effort
+        return None
 
 
 def git_revision() -> str | None:

@@ -200,3 +200,29 @@ def test_table1_counts_from_wiring_match_paper(root):
         assert (t1.loc[net, "neurons"], t1.loc[net, "synapses"], t1.loc[net, "params"]) == \
                (p["neurons"], p["synapses"], p["params"]), net
     assert math.isnan(read_parquet(root / "results" / "tables" / "table2.parquet")["mse_mean"].iloc[0])
+
+
+def test_provenance_is_read_from_the_runs_records_not_from_this_machine(root):
+    import torch
+
+    from synbench.io import ISA_FLAGS, provenance
+    mine = provenance()
+    assert set(mine["machine"]["isa"]) <= set(ISA_FLAGS) and mine["machine"]["threads"] == torch.get_num_threads()
+    assert mine["git_dirty"] in (True, False, None) and "numba" in mine
+    make_runs(root)
+    other = {"synbench": "0.1.0", "git_rev": "abc1234", "git_dirty": True, "torch": "2.13.0+cpu", "numba": "0.61.0",
+             "numpy": "2.2.0", "machine": {"cpu": "Other CPU", "isa": ["avx2", "avx512f", "avx512_bf16"], "cores": 2,
+                                           "threads": 1}, "head_path": "bf16 autocast + channels_last on cpu"}
+    for net in ("ltc-ncp19", "ctrnn-fully64"):      # two runs simulated elsewhere, the other eight record nothing
+        p = root / "runs" / f"{net}-s0" / "simulate" / "episodes.parquet"
+        write_parquet(_episodes(net, 0), p, other)
+    _report(root, "report.n_boot=200")
+    prov = read_parquet(root / "results" / "tables" / "provenance.parquet")
+    row = prov[prov["CPU"] == "Other CPU"]
+    assert len(row) == 1 and row.iloc[0]["runs"] == 2 and row.iloc[0]["stage"] == "simulate"
+    assert row.iloc[0]["ISA"] == "avx2 avx512f avx512_bf16" and row.iloc[0]["git"] == "abc1234 (dirty)"
+    assert row.iloc[0]["which"] == "LTC NCP-19 s0, CT-RNN fully-64 s0"
+    rest = prov[prov["CPU"] != "Other CPU"]          # the runs that recorded nothing: one row of gaps, never this CPU
+    assert len(rest) == 1 and rest.iloc[0]["runs"] == 8 and rest["CPU"].isna().all()
+    md = (root / "results" / "report.md").read_text()
+    assert "## Provenance" in md and "abc1234 (dirty)" in md and "Other CPU" in md

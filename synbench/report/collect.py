@@ -6,6 +6,7 @@ table ("—") and a "cannot tell" claim, never as a number.
 """
 from __future__ import annotations
 
+import json
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -13,7 +14,7 @@ import pandas as pd
 from omegaconf import DictConfig
 
 from synbench.errors import UserError
-from synbench.io import load_checkpoint, read_parquet
+from synbench.io import load_checkpoint, read_meta, read_parquet
 from synbench.networks import network_id, networks_of, run_name, seeds_of
 
 
@@ -32,6 +33,9 @@ class RunData:
     vista_episodes: pd.DataFrame | None = None  # simulate-vista/episodes.parquet (sim=vista on exported traces)
     ssim: pd.DataFrame | None = None          # saliency/ssim.parquet
     problems: list[str] = field(default_factory=list)
+    #: per stage (train, simulate), the provenance its outputs recorded (synbench.io.provenance, plus the head's
+    #: precision path ``head_path`` where the stage records it); a stage without outputs is absent
+    provenance: dict[str, dict] = field(default_factory=dict)
 
 
 def _maybe(path: Path, problems: list[str]) -> pd.DataFrame | None:
@@ -44,20 +48,38 @@ def _maybe(path: Path, problems: list[str]) -> pd.DataFrame | None:
         return None
 
 
-def _counts(run_dir: Path) -> dict | None:
+def _counts(run_dir: Path, prov: dict | None = None) -> dict | None:
     """Table I counts from the run's checkpoint.pt; None without one. A checkpoint that is not plain
-    data is a UserError (the report refuses rather than quietly leaving a gap)."""
+    data is a UserError (the report refuses rather than quietly leaving a gap). ``prov``: gets the
+    training's provenance (the checkpoint's versions, metrics.json's head path) as prov["train"]."""
     ckpt = run_dir / "checkpoint.pt"
     if not ckpt.exists():
         return None
     obj = load_checkpoint(ckpt)
+    if prov is not None:
+        metrics = run_dir / "metrics.json"
+        try:
+            head = json.loads(metrics.read_text()).get("head_path") if metrics.exists() else None
+        except (OSError, ValueError):
+            head = None
+        prov["train"] = {**dict(obj.get("versions") or {}), "head_path": head}
     return dict(obj["counts"]) if "counts" in obj else None
+
+
+def _sim_provenance(path: Path, prov: dict, stage: str) -> None:
+    """prov[stage] = the provenance simulate stored with ``path`` (episodes.parquet), where it exists."""
+    if path.exists():
+        try:
+            meta = read_meta(path)
+        except UserError:
+            return    # unreadable: _maybe has named it among the run's problems
+        prov[stage] = {k: v for k, v in meta.items() if k != "config"}
 
 
 def load_run(runs_root: Path, model: str, wiring: str, size: int, seed: int) -> RunData:
     d = Path(runs_root) / run_name(model, wiring, size, seed)
     r = RunData(network_id(model, wiring, size), seed, d)
-    r.counts = _counts(d)
+    r.counts = _counts(d, r.provenance)
     r.history = _maybe(d / "history.parquet", r.problems)
     r.evaluate = _maybe(d / "evaluate.parquet", r.problems)
     r.predictions = _maybe(d / "predictions.parquet", r.problems)
@@ -65,6 +87,8 @@ def load_run(runs_root: Path, model: str, wiring: str, size: int, seed: int) -> 
     r.conditions = _maybe(d / "simulate" / "conditions.parquet", r.problems)
     r.vista_episodes = _maybe(d / "simulate-vista" / "episodes.parquet", r.problems)
     r.ssim = _maybe(d / "saliency" / "ssim.parquet", r.problems)
+    _sim_provenance(d / "simulate" / "episodes.parquet", r.provenance, "simulate")
+    _sim_provenance(d / "simulate-vista" / "episodes.parquet", r.provenance, "vista")
     return r
 
 

@@ -273,6 +273,39 @@ def table_convergence(data: dict[str, list[RunData]], converge_tol: float = 0.02
     return num, disp
 
 
+#: the provenance fields a verdict may depend on (table_provenance), as (column, how to read it from a record)
+PROVENANCE_FIELDS = (
+    ("synbench", lambda p: p.get("synbench")),
+    ("git", lambda p: None if not p.get("git_rev") else p["git_rev"] + (" (dirty)" if p.get("git_dirty") else "")),
+    ("CPU", lambda p: (p.get("machine") or {}).get("cpu")),
+    ("ISA", lambda p: None if "machine" not in p else " ".join((p["machine"] or {}).get("isa") or []) or "none"),
+    ("threads", lambda p: (p.get("machine") or {}).get("threads")),
+    ("head precision", lambda p: p.get("head_path")),
+    ("torch", lambda p: p.get("torch")),
+    ("numba", lambda p: p.get("numba")),
+    ("numpy", lambda p: p.get("numpy")),
+)
+
+
+def table_provenance(data: dict[str, list[RunData]]) -> tuple[pd.DataFrame, pd.DataFrame]:
+    """What computed the study, read from the runs' own records (never from the machine writing the report): one
+    row per stage (train, simulate, vista) and distinct combination of PROVENANCE_FIELDS, with the runs that share
+    it. A field a run did not record (made before synbench recorded it) is None, shown as "—"."""
+    rows: dict[tuple, list[str]] = {}
+    for net, runs in data.items():
+        for r in runs:
+            for stage, p in r.provenance.items():
+                key = (stage, *(get(p) for _, get in PROVENANCE_FIELDS))
+                rows.setdefault(key, []).append(f"{label(net)} s{r.seed}")
+    cols = ["stage", *(c for c, _ in PROVENANCE_FIELDS)]
+    order = {"train": 0, "simulate": 1, "vista": 2}
+    num = pd.DataFrame([{**dict(zip(cols, k)), "runs": len(v), "which": ", ".join(v)}
+                        for k, v in sorted(rows.items(), key=lambda kv: (order.get(kv[0][0], 9), -len(kv[1])))],
+                       columns=[*cols, "runs", "which"])
+    disp = num.drop(columns=["which"]).astype(object).where(num.drop(columns=["which"]).notna(), DASH).astype(str)
+    return num, disp
+
+
 def flagged_instances(num: pd.DataFrame) -> list[str]:
     """One line per flagged row of table_convergence: 'LTC NCP-19 seed 2: still falling (...); outlier (...)'."""
     out = []
