@@ -2,7 +2,8 @@
 
 ``compose(["model=ctrnn", "size=64"])`` returns the resolved, struct-mode DictConfig that every
 stage's ``run(cfg)`` takes. Unknown groups, options or keys raise :class:`UserError` naming the
-key and, for groups, listing the valid options.
+key and, for groups, listing the valid options; a bad value (type, range, name, or a rule across
+keys: synbench.schema) raises one naming the key, the value and what is allowed.
 """
 from __future__ import annotations
 
@@ -18,14 +19,6 @@ CONF_DIR = Path(__file__).resolve().parent / "conf"
 if not CONF_DIR.is_dir():  # editable installs map synbench.conf onto the top-level conf/ folder
     import synbench.conf as _conf
     CONF_DIR = Path(_conf.__file__).resolve().parent
-
-#: allowed values of top-level scalar keys (groups are validated by Hydra itself)
-CHOICES = {
-    "season": ("summer", "winter", "all"),
-    "device": ("auto", "cpu", "cuda"),
-    "precision": ("auto", "fp32", "bf16"),
-    "memory_format": ("auto", "channels_last", "contiguous"),
-}
 
 
 def group_options(group: str) -> list[str]:
@@ -49,14 +42,55 @@ def compose(overrides: Sequence[str] = (), config_name: str = "config") -> DictC
 
 
 def validate(cfg: DictConfig) -> None:
-    """Check top-level scalar keys against CHOICES and resolve every interpolation."""
-    for key, allowed in CHOICES.items():
-        if key in cfg and str(cfg[key]) not in allowed and not (key == "device" and str(cfg[key]).startswith("cuda:")):
-            raise UserError(f"config key {key}={cfg[key]!r} is not valid; valid: {', '.join(allowed)}")
+    """Resolve every interpolation, then check every key against synbench.schema (types, ranges, names
+    and the rules across keys) before any work; the first bad key raises a one-line UserError.
+    The hydra: block is not checked."""
     try:
         OmegaConf.resolve(cfg)
     except Exception as e:  # noqa: BLE001
-        raise UserError(f"config: {e}") from None
+        key = getattr(e, "full_key", None) or _unresolvable_key(cfg)
+        msg = " ".join(str(e).split("\n")[0].split())
+        raise UserError(f"config key {key}: cannot resolve {_raw(cfg, key)}: {msg}" if key else f"config: {msg}") from None
+    from synbench.schema import check, warnings_of
+
+    container = OmegaConf.to_container(cfg, resolve=True)
+    container.pop("hydra", None)
+    check(container)
+    for w in warnings_of(container):
+        from synbench import console
+        console.err.print(f"[yellow]warning[/] {w}", soft_wrap=True)
+
+
+def _unresolvable_key(node, prefix: str = "") -> str | None:
+    """The first key whose interpolation does not resolve (for the error line), or None."""
+    for k in node.keys():
+        key = f"{prefix}{k}"
+        try:
+            v = node[k]
+        except Exception:  # noqa: BLE001
+            return key
+        if isinstance(v, DictConfig):
+            found = _unresolvable_key(v, key + ".")
+            if found:
+                return found
+        else:
+            try:
+                OmegaConf.to_container(OmegaConf.create({"v": v}), resolve=True)
+            except Exception:  # noqa: BLE001
+                return key
+    return None
+
+
+def _raw(cfg: DictConfig, key: str) -> str:
+    """The un-resolved text of ``key`` (its interpolation), for the error line."""
+    try:
+        node = cfg
+        parts = key.split(".")
+        for p in parts[:-1]:
+            node = node._get_node(p)
+        return str(node._get_node(parts[-1])._value())
+    except Exception:  # noqa: BLE001
+        return "its value"
 
 
 def _one_line_hydra_error(e: Exception) -> str:
