@@ -165,22 +165,104 @@ def write_parquet(df: pd.DataFrame | pa.Table, path: str | os.PathLike, meta: Ma
 
 
 def read_meta(path: str | os.PathLike) -> dict:
-    """The synbench metadata dict stored in a Parquet file ({} if none)."""
+    """The synbench metadata dict stored in a Parquet file ({} if none). Only the footer is read (pyarrow checks
+    its declared length against the file's)."""
     try:
         md = pq.read_schema(path).metadata or {}
     except (OSError, pa.ArrowInvalid) as e:
         raise UserError(f"{path}: not a readable Parquet file ({e})") from None
     raw = md.get(META_KEY)
-    return json.loads(raw) if raw else {}
+    try:
+        return json.loads(raw) if raw else {}
+    except (ValueError, UnicodeDecodeError) as e:
+        raise UserError(f"{path}: its synbench metadata is not JSON ({e})") from None
 
 
 def read_parquet(path: str | os.PathLike, columns: list[str] | None = None) -> pd.DataFrame:
+    """A Parquet table as a DataFrame. Before any column is read, the size it takes once decoded is computed
+    from the footer (rows x the columns' widths) and refused when it exceeds this machine's memory
+    (read_budget_bytes): a few KB of Parquet can declare billions of null or dictionary-encoded rows."""
     if not Path(path).exists():
         raise UserError(f"{path}: no such file")
+    check_parquet_size(path, columns, pandas=True)
     try:
         return pq.read_table(path, columns=columns).to_pandas()
     except (OSError, pa.ArrowInvalid) as e:
         raise UserError(f"{path}: not a readable Parquet file ({e})") from None
+
+
+def read_budget_bytes() -> int:
+    """What one file read back may take in memory, bytes: this machine's physical memory, or the cgroup's limit
+    where that is lower. A file whose declared decoded size exceeds it can never be read; refusing it before
+    the read beats the kernel's OOM killer (ingest has its own, configurable data.max_read_gb)."""
+    try:
+        phys = os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES")
+    except (ValueError, OSError, AttributeError):
+        phys = 64 << 30
+    for f in ("/sys/fs/cgroup/memory.max", "/sys/fs/cgroup/memory/memory.limit_in_bytes"):
+        try:
+            v = Path(f).read_text().strip()
+        except OSError:
+            continue
+        if v.isdigit():
+            phys = min(phys, int(v))
+    return int(phys)
+
+
+#: per-row bytes of a variable-width value beyond its data: Arrow's offset, and as a Python object in pandas
+_VAR_ROW_BYTES, _PANDAS_OBJECT_BYTES = 8, 64
+
+
+def check_parquet_size(path: str | os.PathLike, columns: list[str] | None = None, pandas: bool = False,
+                       combined: tuple[str, ...] = ()) -> pq.FileMetaData:
+    """Refuse a Parquet file whose columns (all, or ``columns``) take more than read_budget_bytes() once decoded,
+    from its footer alone: rows (the file's count must equal its row groups') x fixed widths, and for
+    variable-width columns their uncompressed bytes plus per-row overhead. pandas: the read converts to pandas
+    (binary and string values become Python objects). combined: columns the caller joins into one array
+    (combine_chunks), held twice when the file has several row groups. -> the footer's metadata."""
+    try:
+        pf = pq.ParquetFile(path)
+        md, schema = pf.metadata, pf.schema_arrow
+    except (OSError, pa.ArrowInvalid) as e:
+        raise UserError(f"{path}: not a readable Parquet file ({e})") from None
+    rows = int(md.num_rows)
+    groups = [md.row_group(i) for i in range(md.num_row_groups)]
+    in_groups = sum(int(g.num_rows) for g in groups)
+    if rows < 0 or rows != in_groups:
+        raise UserError(f"{path}: declares {rows} rows but its row groups hold {in_groups}")
+    names = list(columns) if columns is not None else list(schema.names)
+    stored: dict[str, int] = {}           # top-level column -> uncompressed bytes over all row groups
+    for g in groups:
+        for j in range(g.num_columns):
+            c = g.column(j)
+            top = c.path_in_schema.split(".")[0]
+            stored[top] = stored.get(top, 0) + int(c.total_uncompressed_size)
+    total, sizes = 0, {}
+    for name in names:
+        if name not in schema.names:
+            continue                      # pyarrow's read names the missing column
+        typ = schema.field(name).type
+        if pa.types.is_fixed_size_binary(typ):
+            nbytes = rows * typ.byte_width * (2 if pandas else 1) + (rows * _PANDAS_OBJECT_BYTES if pandas else 0)
+        elif pa.types.is_null(typ):
+            nbytes = rows * 8
+        elif pa.types.is_boolean(typ):
+            nbytes = rows
+        elif pa.types.is_primitive(typ) and typ.bit_width >= 8:
+            nbytes = rows * (typ.bit_width // 8)
+        else:                             # strings, binary, nested: their stored bytes plus per-row overhead
+            nbytes = stored.get(name, 0) + rows * (_VAR_ROW_BYTES + (_PANDAS_OBJECT_BYTES if pandas else 0))
+        if name in combined and len(groups) > 1:
+            nbytes *= 2
+        sizes[name] = nbytes
+        total += nbytes
+    budget = read_budget_bytes()
+    if total > budget:
+        big = max(sizes, key=sizes.get)
+        raise UserError(f"{path}: declares {rows} rows, {total / 1e9:.3g} GB once read (column {big!r}: "
+                        f"{sizes[big] / 1e9:.3g} GB) in a file of {Path(path).stat().st_size} bytes; more than "
+                        f"this machine's memory ({budget / 1e9:.3g} GB)")
+    return md
 
 
 # ------------------------------------------------------------------------------------ checkpoints
@@ -190,12 +272,19 @@ def load_checkpoint(path: str | os.PathLike) -> dict:
     ``torch.load(weights_only=True)`` rebuilds only those types, so a crafted file cannot run code;
     a file holding anything else (a pickled object, or not a checkpoint at all) is a UserError
     naming it. The one loader of checkpoints: every stage that reads one calls this.
+
+    Memory is bounded by the file's size (check_checkpoint_size, before torch reads it): only torch.save's
+    zip format is read, every entry stored uncompressed (as torch.save writes them) and the entries'
+    declared sizes summing to no more than the file; torch then checks each tensor's declared bytes
+    against its entry (``record size ... does not match``). Not mmap=True: in torch 2.13 an mmap'ed load
+    skips that check and hands out storages larger than their entries.
     """
     import torch
 
     path = Path(path)
     if not path.exists():
         raise UserError(f"{path}: no such checkpoint (train first, or pass checkpoint=...)")
+    check_checkpoint_size(path)
     try:
         obj = torch.load(path, map_location="cpu", weights_only=True)
     except Exception as e:  # noqa: BLE001 - any failure means the file is not a checkpoint of plain data
@@ -203,6 +292,36 @@ def load_checkpoint(path: str | os.PathLike) -> dict:
     if not isinstance(obj, dict):
         raise UserError(f"{path}: not a synbench checkpoint (holds a {type(obj).__name__}, not a dict)")
     return obj
+
+
+def check_checkpoint_size(path: Path) -> None:
+    """Refuse a checkpoint whose zip entries could make torch.load allocate more than the file holds: not a zip
+    (the legacy format allocates each storage at the size it declares), a compressed entry (it inflates to
+    its declared size: a 1 MB deflated entry of zeros is 1 GB), entries declaring more bytes than the file has
+    (overlapping entries), or a file larger than this machine's memory."""
+    import zipfile
+
+    what = f"{path}: not a readable checkpoint of tensors and plain data"
+    size = path.stat().st_size
+    if not zipfile.is_zipfile(path):
+        raise UserError(f"{what} (not a zip archive: only torch.save's zip format is read, the one whose sizes "
+                        "can be checked before loading)")
+    try:
+        with zipfile.ZipFile(path) as z:
+            infos = z.infolist()
+    except (zipfile.BadZipFile, OSError, ValueError, EOFError) as e:
+        raise UserError(f"{what} (BadZipFile: {' '.join(str(e).split())})") from None
+    packed = [i for i in infos if i.compress_type != zipfile.ZIP_STORED]
+    if packed:
+        raise UserError(f"{what} (entry {packed[0].filename!r} is compressed, declaring {packed[0].file_size} "
+                        f"bytes in {packed[0].compress_size}; torch.save stores entries uncompressed)")
+    declared = sum(int(i.file_size) for i in infos)
+    if declared > size:
+        raise UserError(f"{what} (its entries declare {declared} bytes, the file holds {size}: overlapping entries)")
+    budget = read_budget_bytes()
+    if size > budget:
+        raise UserError(f"{path}: checkpoint of {size / 1e9:.3g} GB, more than this machine's memory "
+                        f"({budget / 1e9:.3g} GB)")
 
 
 # ------------------------------------------------------------------------------------ frames
@@ -255,17 +374,37 @@ def write_frames(path: str | os.PathLike, images: np.ndarray, columns: Mapping[s
 def read_frames(path: str | os.PathLike, with_images: bool = True) -> tuple[np.ndarray | None, pd.DataFrame, dict]:
     """Read frames.parquet -> (images uint8 (N, H, W, 3) or None, columns DataFrame, meta).
 
-    The image array is a zero-copy view of the Arrow buffer (read-only).
+    The image array is a zero-copy view of the Arrow buffer (read-only). Before any column is read, the footer
+    must agree with the synbench metadata (image width = height x width x 3 bytes, n_frames = rows) and the
+    decoded size must fit this machine's memory (check_parquet_size).
     """
     meta = read_meta(path)
     if meta.get("kind") != "frames":
         raise UserError(f"{path}: not a synbench frames file (no frames metadata)")
     cols = list(FRAME_COLUMNS) + (["image"] if with_images else [])
-    table = pq.read_table(path, columns=cols)
+    try:
+        h, w = int(meta["height"]), int(meta["width"])
+    except (KeyError, TypeError, ValueError):
+        raise UserError(f"{path}: frames metadata lacks an integer height and width") from None
+    try:
+        schema = pq.read_schema(path)
+    except (OSError, pa.ArrowInvalid) as e:
+        raise UserError(f"{path}: not a readable Parquet file ({e})") from None
+    if "image" in schema.names:
+        typ = schema.field("image").type
+        if not pa.types.is_fixed_size_binary(typ) or typ.byte_width != h * w * 3 or h <= 0 or w <= 0:
+            raise UserError(f"{path}: column 'image' is {typ}, but the metadata says {h}x{w} RGB frames "
+                            f"(fixed_size_binary[{h * w * 3}])")
+    md = check_parquet_size(path, cols, combined=("image",))
+    if "n_frames" in meta and int(meta["n_frames"]) != md.num_rows:
+        raise UserError(f"{path}: the metadata says {meta['n_frames']} frames, the table holds {md.num_rows} rows")
+    try:
+        table = pq.read_table(path, columns=cols)
+    except (OSError, pa.ArrowInvalid) as e:
+        raise UserError(f"{path}: not a readable Parquet file ({e})") from None
     df = table.drop(["image"]).to_pandas() if with_images else table.to_pandas()
     images = None
     if with_images:
-        h, w = int(meta["height"]), int(meta["width"])
         col = table.column("image").combine_chunks()
         buf = col.buffers()[1]
         images = np.frombuffer(buf, dtype=np.uint8, count=len(col) * h * w * 3,

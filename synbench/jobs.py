@@ -39,9 +39,11 @@ SHAPING = {
     "saliency": ("seed", "saliency"),
     "trace": ("source", "season", "seed", "roadsim", "data"),
 }
-#: per stage, keys inside a shaping group that do not change its output (data.trace shapes the traces only)
-VOLATILE = {"ingest": {"data": ("trace",)}, "augment": {"data": ("trace",)},
-            "train": {"train": ("progress",), "data": ("trace",)}}
+#: per stage, keys inside a shaping group that do not change its output (data.trace shapes the traces only; the
+#: readers' limits refuse a file or read it whole)
+_DATA_VOLATILE = ("trace", "max_read_gb", "max_frame_mpix")
+VOLATILE = {"ingest": {"data": _DATA_VOLATILE}, "augment": {"data": _DATA_VOLATILE},
+            "train": {"train": ("progress",), "data": _DATA_VOLATILE}, "trace": {"data": ("max_read_gb", "max_frame_mpix")}}
 
 
 @dataclass

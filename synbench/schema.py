@@ -456,6 +456,8 @@ class Data(Group):
     guard_s: NONNEG
     max_gap_s: POS
     max_frames: int_(ge=1, null=True)
+    max_read_gb: POS
+    max_frame_mpix: POS
     allow_gray: BOOL
     vehicle: DataVehicle
     camera: DataCamera

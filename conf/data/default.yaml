@@ -9,6 +9,8 @@ block_s: 30.0           # real recordings: each drive (a gap-free segment) is cu
 guard_s: 2.0            # training frames closer than this (s) to a val frame get split 'guard' (kept, used by neither); < block_s / 2
 max_gap_s: 0.5          # a timestamp gap longer than this (s) starts a new drive (drives never share an episode)
 max_frames: null        # read at most this many frames (null = all), for quick looks at long recordings
+max_read_gb: 16.0       # refuse a recording whose frames (after crop/resize) and labels would take more than this, GB; checked from what the files declare, before reading
+max_frame_mpix: 40.0    # refuse a raw frame (image, video, h5, params.xml camera) whose header declares more megapixels than this, checked before decoding
 allow_gray: false       # a grayscale image in a recording is an error; true: convert it to RGB (channels repeated) and count it in the ingest summary
 vehicle:
   wheelbase_m: ${platform.wheelbase_m}   # L_v in alpha = S_v*arctan(L_v*kappa), m (from the platform preset)

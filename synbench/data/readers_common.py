@@ -5,7 +5,9 @@ Conventions: images are uint8 RGB (H, W, 3); curvature kappa in 1/m (+ = left tu
 its centre at (j + 0.5, i + 0.5), so a centred principal point is (W/2, H/2)); pitch is positive
 when the camera looks down.
 Every error is a one-line UserError naming the file and the row (1-based, as a spreadsheet
-counts them, header included) or the column.
+counts them, header included) or the column. What a file declares (rows, frame sizes) is checked
+against data.max_read_gb and data.max_frame_mpix before it is read (the "bounds" section below;
+docs/trust.md has the table per reader).
 """
 from __future__ import annotations
 
@@ -23,6 +25,13 @@ from synbench.errors import UserError
 INTERPOLATIONS = {"area": cv2.INTER_AREA, "linear": cv2.INTER_LINEAR, "cubic": cv2.INTER_CUBIC,
                   "nearest": cv2.INTER_NEAREST}
 
+# What a reader may allocate is decided from what a file declares, before it is read (docs/trust.md).
+DEFAULT_MAX_READ_GB = 16.0       # data.max_read_gb when the config has no such key
+DEFAULT_MAX_FRAME_MPIX = 40.0    # data.max_frame_mpix when the config has no such key
+CSV_EXPANSION = 10               # pandas holds a CSV in up to ~10x its bytes (object columns, per-row indexes)
+LABEL_BYTES_PER_FRAME = 256      # the per-frame columns a Recording carries beside its image (15 float64 + slack)
+SMALL_FILE_BYTES = 1 << 20       # params.xml, synbench_view.json: a few hundred bytes each; 1 MiB is refused
+
 
 # ------------------------------------------------------------------------------------ steering
 def curvature_from_steering(alpha: np.ndarray, wheelbase_m: float, steering_ratio: float) -> np.ndarray:
@@ -39,21 +48,38 @@ def steering_from_curvature(kappa: np.ndarray, wheelbase_m: float, steering_rati
 GRAY_MODES = ("1", "L", "LA", "I", "I;16", "F")     # PIL modes of single-channel images
 
 
-def read_image(path: Path, where: str) -> np.ndarray:
+def read_image(path: Path, where: str, max_pixels: int | None = None) -> np.ndarray:
     """Decode an image file fully -> uint8 RGB (H, W, 3), or uint8 (H, W) for a grayscale file (FrameSink
     decides whether that is allowed). ``where`` names the CSV row that listed it.
 
     PIL is used (not cv2.imread) because it raises on a truncated file instead of returning a
-    half-grey picture.
+    half-grey picture. ``max_pixels`` (data.max_frame_mpix, see frame_pixel_limit) is the decoder's pixel
+    limit, set here deliberately: ``Image.open`` parses the header only, its size is checked against the
+    limit, and only then does ``load`` decode. PIL's own guard (Image.MAX_IMAGE_PIXELS: a warning past
+    ~89 MP, an error past ~179 MP) is lifted for that open only, so that ours, with its message, decides.
+    Without max_pixels PIL's guard stays.
     """
     from PIL import Image
 
     if not path.is_file():
         raise UserError(f"{where}: image {path} does not exist")
+    saved = Image.MAX_IMAGE_PIXELS
     try:
-        with Image.open(path) as im:
+        if max_pixels is not None:
+            Image.MAX_IMAGE_PIXELS = None
+        try:
+            im = Image.open(path)
+        finally:
+            Image.MAX_IMAGE_PIXELS = saved
+        with im:
+            w, h = im.size
+            if max_pixels is not None and w * h > max_pixels:
+                raise UserError(f"{where}: image {path} declares {w}x{h} px ({w * h / 1e6:.1f} MP), more than "
+                                f"data.max_frame_mpix={max_pixels / 1e6:g} MP")
             im.load()
             return np.asarray(im.convert("L" if im.mode in GRAY_MODES else "RGB"), dtype=np.uint8)
+    except UserError:
+        raise
     except Exception as e:  # noqa: BLE001 - PIL raises many types for broken files
         raise UserError(f"{where}: image {path} is unreadable or truncated ({type(e).__name__}: {e})") from None
 
@@ -121,16 +147,38 @@ def camera_intrinsics(data_cfg: Any, raw_hw: tuple[int, int]) -> dict:
 
 
 # ------------------------------------------------------------------------------------ tables
-def read_csv(path: Path, header: Any = "infer", names: Sequence[str] | None = None) -> pd.DataFrame:
-    """Read a CSV; a missing, empty or malformed file is a UserError naming it."""
+def read_csv(path: Path, header: Any = "infer", names: Sequence[str] | None = None,
+             max_bytes: int | None = None) -> pd.DataFrame:
+    """Read a CSV; a missing, empty or malformed file is a UserError naming it. A CSV stores every row
+    it declares, so its memory is bounded by its size: ``max_bytes`` (csv_limit(cfg)) refuses one
+    larger than that before pandas reads it."""
     if not path.is_file():
         raise UserError(f"{path}: no such file")
+    size = path.stat().st_size
+    if max_bytes is not None and size > max_bytes:
+        raise UserError(f"{path}: CSV of {gigabytes(size)}; pandas holds up to {CSV_EXPANSION}x that in memory, "
+                        f"more than data.max_read_gb allows ({gigabytes(max_bytes)} of CSV)")
     try:
         return pd.read_csv(path, header=header, names=names, skipinitialspace=True)
     except pd.errors.EmptyDataError:
         raise UserError(f"{path}: empty file (no rows)") from None
     except (pd.errors.ParserError, UnicodeDecodeError, ValueError) as e:
         raise UserError(f"{path}: not a readable CSV ({' '.join(str(e).split())})") from None
+
+
+def first_line(path: Path, limit: int = 4096) -> str:
+    """The first line of a text file (at most ``limit`` bytes of it), without reading the rest."""
+    with open(path, "rb") as fh:
+        return fh.read(limit).decode(errors="replace").split("\n", 1)[0]
+
+
+def read_small_text(path: Path, max_bytes: int = SMALL_FILE_BYTES) -> str:
+    """A small side file (params.xml, synbench_view.json) as text; one larger than ``max_bytes`` is refused
+    unread (such files hold a few hundred bytes)."""
+    size = path.stat().st_size
+    if size > max_bytes:
+        raise UserError(f"{path}: {size} bytes; a file of this kind holds a few hundred (at most {max_bytes} read)")
+    return path.read_text()
 
 
 def require_columns(df: pd.DataFrame, columns: Sequence[str], path: Path) -> None:
@@ -183,12 +231,62 @@ def check_unique(values: Sequence[Any], path: Path, name: str, rows: np.ndarray)
         seen[v] = i
 
 
+# ------------------------------------------------------------------------------------ bounds
+def gigabytes(nbytes: float) -> str:
+    return f"{nbytes / 1e9:.3g} GB"
+
+
+def read_budget(cfg: Any) -> int:
+    """data.max_read_gb in bytes: what one ingest may hold in memory (frames after crop/resize + labels)."""
+    v = cfg.data.get("max_read_gb", DEFAULT_MAX_READ_GB) if cfg is not None else DEFAULT_MAX_READ_GB
+    return int(float(DEFAULT_MAX_READ_GB if v is None else v) * 1e9)
+
+
+def frame_pixel_limit(cfg: Any) -> int:
+    """data.max_frame_mpix in pixels: the largest raw frame a reader decodes (checked from the header)."""
+    v = cfg.data.get("max_frame_mpix", DEFAULT_MAX_FRAME_MPIX) if cfg is not None else DEFAULT_MAX_FRAME_MPIX
+    return int(float(DEFAULT_MAX_FRAME_MPIX if v is None else v) * 1e6)
+
+
+def csv_limit(cfg: Any) -> int:
+    """The largest CSV a reader reads, bytes: read_budget / CSV_EXPANSION."""
+    return read_budget(cfg) // CSV_EXPANSION
+
+
+def check_frame_pixels(cfg: Any, hw: tuple[int, int], where: str) -> None:
+    """A raw frame size (H, W) a file declares, against data.max_frame_mpix (before decoding it)."""
+    h, w = int(hw[0]), int(hw[1])
+    limit_px = frame_pixel_limit(cfg)
+    if h * w > limit_px:
+        raise UserError(f"{where}: declares {w}x{h} px frames ({h * w / 1e6:.1f} MP each), more than "
+                        f"data.max_frame_mpix={limit_px / 1e6:g} MP")
+
+
+def frames_bytes(cfg: Any, n: int, raw_hw: tuple[int, int] | None) -> int:
+    """An upper bound of what n frames take once read, bytes: the frame after crop/resize (data.size, else the
+    raw size, which a crop only shrinks) plus LABEL_BYTES_PER_FRAME of columns. raw_hw None: data.size is set."""
+    size = cfg.data.get("size")
+    h, w = (int(size[0]), int(size[1])) if size is not None else (int(raw_hw[0]), int(raw_hw[1]))
+    return int(n) * (h * w * 3 + LABEL_BYTES_PER_FRAME)
+
+
+def check_frames_budget(cfg: Any, n: int, raw_hw: tuple[int, int] | None, where: str, what: str) -> None:
+    """n frames of raw size raw_hw against data.max_read_gb, before any is read; ``what`` says where n comes from."""
+    need = frames_bytes(cfg, n, raw_hw)
+    budget = read_budget(cfg)
+    if need > budget:
+        raise UserError(f"{where}: {what}: {int(n)} frames take {gigabytes(need)} once read, more than "
+                        f"data.max_read_gb={budget / 1e9:g} (set data.max_frames, or raise data.max_read_gb "
+                        "on a machine with that much memory)")
+
+
 class FrameSink:
     """Collects raw frames, checks they share one size, crops and resizes them as data.* says.
 
-    The first frame fixes the raw size, the crop box, the output size and the intrinsics. A grayscale
-    (H, W) frame is an error unless data.allow_gray: then its channels are repeated and it is
-    counted in ``gray`` (the ``where`` of each).
+    The first frame (or :meth:`expect`, from the size a file declares) fixes the raw size, the crop box,
+    the output size and the intrinsics; before the output array is allocated, n frames are checked against
+    data.max_read_gb and the raw size against data.max_frame_mpix. A grayscale (H, W) frame is an error
+    unless data.allow_gray: then its channels are repeated and it is counted in ``gray`` (the ``where`` of each).
     """
 
     def __init__(self, cfg: Any, n: int, origin: str):
@@ -196,6 +294,13 @@ class FrameSink:
         self.images: np.ndarray | None = None
         self.raw_hw: tuple[int, int] | None = None
         self.gray: list[str] = []
+        if cfg.data.get("size") is not None:      # the output size is known: check the budget before any read
+            check_frames_budget(cfg, n, None, origin, "the recording lists them")
+
+    def expect(self, raw_hw: tuple[int, int], where: str, what: str) -> None:
+        """Check a declared raw frame size (H, W) and n frames of it before decoding any."""
+        check_frame_pixels(self.cfg, raw_hw, where)
+        check_frames_budget(self.cfg, self.n, raw_hw, where, what)
 
     def add(self, i: int, raw: np.ndarray, where: str) -> None:
         if raw.ndim == 2:
@@ -207,6 +312,7 @@ class FrameSink:
         if raw.ndim != 3 or raw.shape[2] != 3:
             raise UserError(f"{where}: frame has shape {raw.shape}, expected (H, W, 3) colour")
         if self.raw_hw is None:
+            self.expect(raw.shape[:2], where, "the recording lists them")
             self.raw_hw = raw.shape[:2]
             self.box = crop_box(self.cfg.data, self.raw_hw, self.origin)
             self.size = out_size(self.cfg.data, self.box)

@@ -59,8 +59,7 @@ def _check_order(rec: Recording, n: int) -> None:
     ep = np.asarray(rec.columns["episode"], dtype=np.int64)
     fr = np.asarray(rec.columns["frame"], dtype=np.int64)
     t = np.asarray(rec.columns["t"], dtype=np.float64)
-    key = pd.Series(list(zip(ep, fr)))
-    dup = key.duplicated()
+    dup = pd.DataFrame({"episode": ep, "frame": fr}).duplicated()     # vectorised: no Python tuple per frame
     if dup.any():
         i = int(np.flatnonzero(dup.to_numpy())[0])
         raise UserError(f"{rec.origin}: {_frame(rec, i)}: duplicate frame (episode, frame) already present")

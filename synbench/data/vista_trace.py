@@ -71,8 +71,10 @@ def read_params(path: Path) -> dict:
     space-separated. A file with a DTD (<!DOCTYPE>, <!ENTITY>) is refused before parsing: no entity
     from a file is ever expanded (a "billion laughs" file would take all memory).
     """
+    from synbench.data.readers_common import read_small_text
+
     try:
-        text = path.read_text().lower()
+        text = read_small_text(path).lower()     # a params.xml holds ~1 KB; a larger one is refused unread
         if "<!doctype" in text or "<!entity" in text:
             raise UserError(f"{path}: has a DTD (<!DOCTYPE> or <!ENTITY>); a params.xml is plain XML")
         root = ET.fromstring(text)
@@ -137,6 +139,12 @@ def read_lane(folder: Path) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
     p = Path(folder) / LANE_FILE
     if not p.is_file():
         return None
+    from synbench.data.readers_common import DEFAULT_MAX_READ_GB, CSV_EXPANSION, gigabytes
+
+    limit = int(DEFAULT_MAX_READ_GB * 1e9) // CSV_EXPANSION    # np.loadtxt holds a table in ~10x its text
+    if p.stat().st_size > limit:
+        raise UserError(f"{p}: {gigabytes(p.stat().st_size)} of CSV, more than a lane file of any recording that "
+                        f"fits in memory ({gigabytes(limit)})")
     try:
         a = np.loadtxt(p, delimiter=",", skiprows=1, ndmin=2)
     except ValueError as e:
@@ -152,8 +160,10 @@ def read_view(folder: Path, size: tuple[int, int]) -> tuple[int, int, int, int] 
     p = Path(folder) / VIEW_FILE
     if not p.is_file():
         return None
+    from synbench.data.readers_common import read_small_text
+
     try:
-        box = json.loads(p.read_text())["box"]
+        box = json.loads(read_small_text(p))["box"]
         x0, y0, x1, y1 = (int(v) for v in box)
     except (ValueError, KeyError, TypeError) as e:
         raise UserError(f"{p}: not a synbench view file with a box [x0, y0, x1, y1] ({e})") from None

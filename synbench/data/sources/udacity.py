@@ -17,9 +17,10 @@ from typing import Any
 
 import numpy as np
 
-from synbench.data.readers_common import (FrameSink, check_increasing, check_unique, curvature_from_steering,
-                                          file_rows, limit, make_recording, numeric_column, read_csv,
-                                          read_image, recording_path, require_columns)
+from synbench.data.readers_common import (FrameSink, check_increasing, check_unique, csv_limit,
+                                          curvature_from_steering, file_rows, first_line, frame_pixel_limit, limit,
+                                          make_recording, numeric_column, read_csv, read_image, recording_path,
+                                          require_columns)
 from synbench.data.recording import Recording
 from synbench.errors import UserError
 
@@ -38,15 +39,16 @@ def read(cfg: Any) -> Recording:
             if (path / name).is_file():
                 return fn(cfg, path / name, camera)
         raise UserError(f"{path}: no driving_log.csv or interpolated.csv in this folder")
-    if path.name == "interpolated.csv" or "frame_id" in path.read_text(errors="replace")[:4096].split("\n", 1)[0]:
+    if path.name == "interpolated.csv" or "frame_id" in first_line(path):
         return _interpolated(cfg, path, camera)
     return _driving_log(cfg, path, camera)
 
 
 def _driving_log(cfg: Any, csv: Path, camera: str) -> Recording:
-    first = csv.read_text(errors="replace").split("\n", 1)[0].split(",")
+    first = first_line(csv).split(",")
     has_header = len(first) > 3 and not _is_number(first[3])   # the simulator writes no header
-    df = read_csv(csv, header=0 if has_header else None, names=None if has_header else LOG_COLUMNS)
+    df = read_csv(csv, header=0 if has_header else None, names=None if has_header else LOG_COLUMNS,
+                  max_bytes=csv_limit(cfg))
     df.columns = [str(c).strip().lower() for c in df.columns]
     require_columns(df, [camera, "steering", "speed"], csv)
     hdr = 1 if has_header else 0
@@ -66,7 +68,7 @@ def _driving_log(cfg: Any, csv: Path, camera: str) -> Recording:
 
 
 def _interpolated(cfg: Any, csv: Path, camera: str) -> Recording:
-    df = read_csv(csv)
+    df = read_csv(csv, max_bytes=csv_limit(cfg))
     df.columns = [str(c).strip().lower() for c in df.columns]
     require_columns(df, ["timestamp", "frame_id", "filename", "angle", "speed"], csv)
     df = df[df["frame_id"].astype(str).str.strip() == f"{camera}_camera"]
@@ -84,11 +86,15 @@ def _interpolated(cfg: Any, csv: Path, camera: str) -> Recording:
 
 
 def _assemble(cfg: Any, csv: Path, names: list[str], rows, t, wheel_angle, speed, layout: str, camera: str) -> Recording:
-    """Steering-wheel angles (rad) -> curvature, images read row by row (errors name the CSV row)."""
+    """Steering-wheel angles (rad) -> curvature, images read row by row (errors name the CSV row). Each image's
+    header is checked against data.max_frame_mpix before it is decoded, the rows against data.max_read_gb
+    before the first one (data.size set) or right after it (data.size null: the first image gives the size)."""
     kappa = curvature_from_steering(wheel_angle, float(cfg.data.vehicle.wheelbase_m), float(cfg.data.vehicle.steering_ratio))
     sink = FrameSink(cfg, len(names), str(csv))
+    max_px = frame_pixel_limit(cfg)
     for i, name in enumerate(names):
-        sink.add(i, read_image(_resolve(csv.parent, name), f"{csv}: row {rows[i]}"), f"{csv}: row {rows[i]}")
+        where = f"{csv}: row {rows[i]}"
+        sink.add(i, read_image(_resolve(csv.parent, name), where, max_px), where)
     return make_recording(sink.images, t, kappa, speed, cfg, str(csv), sink.intrinsics(),
                           {"layout": layout, "udacity_camera": camera, "report": sink.report()}, rows)
 

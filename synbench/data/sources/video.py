@@ -13,8 +13,9 @@ from typing import Any
 
 import numpy as np
 
-from synbench.data.readers_common import (FrameSink, check_increasing, curvature_from_steering, file_rows, limit,
-                                          make_recording, numeric_column, read_csv, recording_path, require_columns)
+from synbench.data.readers_common import (FrameSink, check_increasing, csv_limit, curvature_from_steering, file_rows,
+                                          limit, make_recording, numeric_column, read_csv, recording_path,
+                                          require_columns)
 from synbench.data.recording import Recording
 from synbench.errors import UserError
 
@@ -26,7 +27,7 @@ def read(cfg: Any) -> Recording:
     video = recording_path(cfg)
     v = cfg.data.video
     csv = Path(str(v.csv)) if v.get("csv") else video.with_suffix(".csv")
-    df = read_csv(csv)
+    df = read_csv(csv, max_bytes=csv_limit(cfg))
     df.columns = [str(c).strip().lower() for c in df.columns]
     tcol = next((c for c in TIME_NAMES if c in df.columns), None)
     if tcol is None:
@@ -72,7 +73,9 @@ def _label(df, csv: Path, want: str) -> str:
 
 
 def _frames(cfg: Any, video: Path, n: int) -> FrameSink:
-    """Decode the first n frames; a video shorter than its CSV (or unreadable) is an error."""
+    """Decode the first n frames; a video shorter than its CSV (or unreadable) is an error. Before the first
+    frame is decoded, the frame size the container declares is checked against data.max_frame_mpix and the n
+    frames the CSV lists against data.max_read_gb; each decoded frame must then have the first one's size."""
     import cv2
 
     cap = cv2.VideoCapture(str(video))
@@ -80,6 +83,9 @@ def _frames(cfg: Any, video: Path, n: int) -> FrameSink:
         raise UserError(f"{video}: not a readable video")
     sink = FrameSink(cfg, n, str(video))
     try:
+        declared = (int(cap.get(cv2.CAP_PROP_FRAME_HEIGHT)), int(cap.get(cv2.CAP_PROP_FRAME_WIDTH)))
+        if min(declared) > 0:
+            sink.expect(declared, str(video), "the CSV lists them")
         for i in range(n):
             ok, bgr = cap.read()
             if not ok or bgr is None:

@@ -13,8 +13,9 @@ from typing import Any
 
 import numpy as np
 
-from synbench.data.readers_common import (FrameSink, check_increasing, check_unique, file_rows, limit, make_recording,
-                                          numeric_column, read_csv, recording_path, require_columns)
+from synbench.data.readers_common import (FrameSink, check_frame_pixels, check_increasing, check_unique, csv_limit,
+                                          file_rows, limit, make_recording, numeric_column, read_csv, recording_path,
+                                          require_columns)
 from synbench.data.recording import Recording
 from synbench.data.vista_trace import CAMERA, VIEW_FILE, read_params, read_view
 from synbench.errors import UserError
@@ -26,7 +27,7 @@ def read(cfg: Any) -> Recording:
         raise UserError(f"{folder}: a VISTA trace is a folder (camera_front.avi, camera_front.csv, speed.csv, "
                         "imu.csv, params.xml)")
     frames_csv = folder / f"{CAMERA}.csv"
-    df = read_csv(frames_csv)
+    df = read_csv(frames_csv, max_bytes=csv_limit(cfg))
     df.columns = [str(c).strip().lower() for c in df.columns]
     require_columns(df, ["frame_num", "timestamp"], frames_csv)
     if len(df) == 0:
@@ -37,8 +38,8 @@ def read(cfg: Any) -> Recording:
     check_unique(frame_num.tolist(), frames_csv, "frame_num", rows)
     check_increasing(frame_num.astype(np.float64), frames_csv, rows, name="frame_num")
     check_increasing(t, frames_csv, rows)
-    speed_t, speed_v = _series(folder / "speed.csv", 2, 1)
-    imu_t, yaw_rate = _series(folder / "imu.csv", 7, 6)
+    speed_t, speed_v = _series(folder / "speed.csv", 2, 1, csv_limit(cfg))
+    imu_t, yaw_rate = _series(folder / "imu.csv", 7, 6, csv_limit(cfg))
     speed = np.interp(t, speed_t, speed_v)
     kappa = np.interp(t, imu_t, yaw_rate / np.maximum(np.interp(imu_t, speed_t, speed_v), 1e-10))
     v = cfg.data.vista
@@ -49,6 +50,8 @@ def read(cfg: Any) -> Recording:
                         f"{v.min_speed_mps} m/s with |curvature| < {v.max_curvature})")
     params = folder / "params.xml"
     intr_raw = read_params(params) if params.is_file() else None
+    if intr_raw is not None:   # the camera params.xml declares, checked before the video is opened
+        check_frame_pixels(cfg, (intr_raw["height"], intr_raw["width"]), f"{params}: camera")
     view = read_view(folder, (intr_raw["height"], intr_raw["width"])) if intr_raw else None
     if view is not None and cfg.data.get("crop") is None:   # exported with a margin: the recorded frame is the box
         from omegaconf import OmegaConf
@@ -71,9 +74,9 @@ def read(cfg: Any) -> Recording:
                           {"layout": "vista trace", "report": report}, rows[sel])
 
 
-def _series(path: Path, min_cols: int, col: int) -> tuple[np.ndarray, np.ndarray]:
+def _series(path: Path, min_cols: int, col: int, max_bytes: int | None = None) -> tuple[np.ndarray, np.ndarray]:
     """Headerless numeric CSV -> (times, column ``col``), checked finite and increasing in time."""
-    df = read_csv(path, header=None)
+    df = read_csv(path, header=None, max_bytes=max_bytes)
     if df.shape[1] < min_cols:
         raise UserError(f"{path}: has {df.shape[1]} columns, needs {min_cols} (column {col} is the value)")
     if len(df) < 1:
@@ -86,7 +89,9 @@ def _series(path: Path, min_cols: int, col: int) -> tuple[np.ndarray, np.ndarray
 
 
 def _decode(video: Path, wanted: np.ndarray, sink: FrameSink) -> None:
-    """Read the video in order and keep the frames numbered ``wanted`` (sorted, 0-based)."""
+    """Read the video in order and keep the frames numbered ``wanted`` (sorted, 0-based). The frame size the
+    container declares is checked (data.max_frame_mpix, and the kept frames against data.max_read_gb) before
+    the first frame is decoded; decoding stops at the last wanted frame."""
     import cv2
 
     if not video.is_file():
@@ -95,6 +100,9 @@ def _decode(video: Path, wanted: np.ndarray, sink: FrameSink) -> None:
     if not cap.isOpened():
         raise UserError(f"{video}: not a readable video")
     try:
+        declared = (int(cap.get(cv2.CAP_PROP_FRAME_HEIGHT)), int(cap.get(cv2.CAP_PROP_FRAME_WIDTH)))
+        if min(declared) > 0:
+            sink.expect(declared, str(video), f"{CAMERA}.csv keeps them")
         k, i = 0, 0
         while k < len(wanted):
             ok, bgr = cap.read()
