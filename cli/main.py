@@ -32,6 +32,7 @@ STAGES: dict[str, tuple[str, str]] = {
     "wiring": ("wiring", "Build a network, print its synapse/parameter counts, draw its wiring."),
     "render": ("render", "Preview roadsim: contact sheet of summer/winter frames, bird's-eye road plot."),
     "export-trace": ("export_trace", "Write a roadsim recording as a VISTA trace folder."),
+    "export": ("export", "Write a trained policy as runs/<run>/policy.onnx (onnxruntime, no synbench needed)."),
     "bench": ("bench", "Benchmarks: bench WHAT (cells sim train head simulate), medians and ratios."),
 }
 

@@ -7,7 +7,7 @@ from omegaconf import DictConfig
 
 from synbench.errors import UserError
 
-BENCHES = ("cells", "sim", "train", "head", "simulate")
+BENCHES = ("cells", "sim", "train", "head", "simulate", "export")
 
 
 def run(cfg: DictConfig) -> dict:

@@ -5,7 +5,9 @@ Reads runs/<run>/checkpoint.pt (or checkpoint=...), writes runs/<run>/simulate/ 
 for another (vista, external: the report sets it beside roadsim and never reads it as roadsim), with
 steps.parquet, episodes.parquet, conditions.parquet, summary.json and the figures, all at once (atomic
 folder); then, for the run's own world only, DVC's runs/<run>/conditions.json and crash.csv beside that
-folder (synbench.dvc_files).
+folder (synbench.dvc_files). A ``checkpoint=`` ending in .onnx is an exported policy (synbench export) driven by
+onnxruntime (synbench.export.OnnxPolicy, its world contract read from the file): the same outputs go to
+simulate-onnx/ (simulate-<sim.name>-onnx/ for another world), and no DVC files.
 Returns one summary row per condition (crash rate and Wilson interval, metric means).
 """
 from __future__ import annotations
@@ -32,7 +34,9 @@ SUMMARY_KEYS = ("season", "noise", "episodes", "crashes", "crash_rate", "wilson_
 
 def run(cfg: DictConfig) -> dict:
     own = str(cfg.sim.name) not in OTHER_WORLDS
-    out = run_dir(cfg) / ("simulate" if own else f"simulate-{cfg.sim.name}")
+    ckpt = checkpoint_path(cfg)
+    onnx = ckpt.suffix == ".onnx"        # an exported policy.onnx, driven by onnxruntime: simulate[-<sim>]-onnx/
+    out = run_dir(cfg) / (("simulate" if own else f"simulate-{cfg.sim.name}") + ("-onnx" if onnx else ""))
     refuse_overwrite(out, bool(cfg.overwrite))
     if str(cfg.sim.name) == "vista":
         from synbench.sim.vista_adapter import vista_missing
@@ -41,10 +45,16 @@ def run(cfg: DictConfig) -> dict:
             console.out.print(f"[yellow]skipped[/] sim=vista: {why}", soft_wrap=True)
             return {"skipped": True, "reason": why, "sim": "vista"}
     seed_everything(int(cfg.seed))
-    device = resolve_device(str(cfg.device))
-    from synbench.policy import load_policy
-    ckpt = checkpoint_path(cfg)
-    policy = load_policy(ckpt, device=device)
+    if onnx:      # onnxruntime on the CPU; the camera noise is drawn there too, as for a CPU torch policy
+        import torch
+
+        from synbench.export import load_onnx_policy
+        device = torch.device("cpu")
+        policy = load_onnx_policy(ckpt, threads=torch.get_num_threads())
+    else:
+        from synbench.policy import load_policy
+        device = resolve_device(str(cfg.device))
+        policy = load_policy(ckpt, device=device)
     note = check_world(getattr(policy, "world", None), world_contract(cfg), str(ckpt), f"sim={cfg.sim.name}")
     if note:
         console.err.print(f"[yellow]warning[/] {note}", soft_wrap=True)
@@ -54,7 +64,7 @@ def run(cfg: DictConfig) -> dict:
     steps, eps, conds, timing = simulate_policy(cfg, policy, device)
     meta = {**provenance(cfg), "checkpoint": str(ckpt), "sim": str(cfg.sim.name),
             "noise_parameter": str(cfg.simulate.noise_parameter), "neurons": policy.neurons,
-            "head_path": policy.perf.describe()}
+            "head_path": policy.describe() if onnx else policy.perf.describe() if hasattr(policy, "perf") else None}
     with atomic_path(out) as tmp:   # every output appears together or not at all
         tmp.mkdir()
         write_parquet(steps, tmp / "steps.parquet", {**meta, "kind": "sim_steps"})
@@ -65,7 +75,7 @@ def run(cfg: DictConfig) -> dict:
                    "figures": [str(out / f) for f in figures],
                    "conditions": [{k: _plain(r[k]) for k in SUMMARY_KEYS} for r in conds.to_dict("records")]}
         write_json({**summary, "config": OmegaConf.to_container(cfg, resolve=True)}, tmp / "summary.json")
-    if own:      # DVC's metrics are the run's own world's
+    if own and not onnx:      # DVC's metrics are the run's own world's, driven by its checkpoint
         write_simulate_files(out.parent, conds)
     for c in summary["conditions"]:
         console.out.print(f"{c['season']:>7} noise {c['noise']:<4g} crashes {c['crashes']}/{c['episodes']} "

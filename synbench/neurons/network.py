@@ -92,8 +92,9 @@ class Network(nn.Module):
 
     def _fast_sequence(self, u: torch.Tensor, state: torch.Tensor) -> torch.Tensor | None:
         """A fused sequence kernel (synbench.neurons.fast.KERNELS) for this cell and solver, if one applies
-        (CPU, numba installed, ``model.fast``; a state clip only where the kernel takes it); None -> the generic torch path, the reference."""
-        if not (self.fast and u.device.type == "cpu"):
+        (CPU, numba installed, ``model.fast``; a state clip only where the kernel takes it, never while
+        torch.export traces, e.g. for ONNX: a numba call is opaque to it); None -> the generic torch path, the reference."""
+        if not (self.fast and u.device.type == "cpu") or torch.compiler.is_exporting():
             return None
         from synbench.neurons import fast
         kernel = fast.KERNELS.get((self.name, self.solver_name))
