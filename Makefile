@@ -4,7 +4,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: install reproduce test bench clean
+.PHONY: install reproduce test bench clean test-cpu-paths
 
 $(STAMP): pyproject.toml Makefile
 	$(PY) -m venv $(VENV)
@@ -27,6 +27,10 @@ reproduce: $(STAMP)
 # order (tests/conftest.py puts the end-to-end ones first), not xdist's most-tests-first
 test: $(STAMP)
 	$(BIN)/python -m pytest -n auto --dist loadfile --no-loadscope-reorder
+
+# the numerical tests once per CPU path this machine can run (ATen and oneDNN kernel ISAs; CONTRIBUTING.md)
+test-cpu-paths: $(STAMP)
+	PY=$(BIN)/python tools/cpu_paths.sh
 
 clean:
 	rm -rf $(VENV) data runs multirun outputs

@@ -202,16 +202,29 @@ def test_training_graph_forward_and_gradients_agree_with_eager_fp64():
 
 
 
-def test_short_training_run_gives_the_same_losses_compiled_and_eager():
-    """Four optimiser steps of synbench.training._train_step, fp64 throughout. The two runs differ
-    only by the head's rounding (~1e-16 relative); AdamW's step is bounded by lr per coordinate and
-    moves by at most lr * |dg| / eps (eps 1e-8) for a gradient change dg, so after 4 steps the
-    losses agree to far better than 1e-8 relative; the losses themselves change by > 1e-3."""
+def test_short_training_run_gives_the_same_losses_compiled_and_eager(monkeypatch):
+    """Four optimiser steps of synbench.training._train_step in fp64, compiled and eager. fp64 rounding
+    alone (~1e-16 relative in the head) would keep the losses within 1e-8 relative: AdamW's step is
+    bounded by lr per coordinate and moves by at most lr * |dg| / eps (eps 1e-8) for a gradient change
+    dg. But the standardisation's moments are float32 in every precision, and inductor reduces them in
+    its own order (Welford in float32; eager ATen accumulates in float64): they may differ by up to
+    _moments_error(x) relative (this file's bound), ~1e-8 relative in pred, and the loss, taken on
+    pred.float(), turns that into float32 rounding flips. So the tolerance adds the loss's measured
+    response to that much: the eager run again with the moments scaled by (1 +- eps_m) (first order;
+    seen: 4e-8 relative under ATEN_CPU_CAPABILITY=default, inductor's scalar code, against 1e-8).
+    The losses themselves change by > 1e-3."""
+    from synbench.perception import head as head_mod
     from synbench.training import _train_step
 
     cfg = compose(tiny_overrides("/nonexistent"))
-    losses = {}
-    for name in ("eager", "compiled"):
+    standardize = head_mod.standardize
+
+    def run(name, eps_m=0.0):
+        def moved(x):   # (x - mean (1 + e)) / (std (1 + e)), from the real standardisation
+            var, mean = torch.var_mean(x.double(), dim=tuple(range(1, x.dim())), correction=0, keepdim=True)
+            std = var.sqrt().clamp_min(1.0 / x[0].numel() ** 0.5)
+            return (standardize(x) - (eps_m * mean / std).to(x.dtype)) / (1 + eps_m)
+        monkeypatch.setattr(head_mod, "standardize", moved if eps_m else standardize)
         pol = build_policy(cfg, SIZE).double()
         if name == "compiled":
             pol.compile_head("training", strict=True)
@@ -224,11 +237,18 @@ def test_short_training_run_gives_the_same_losses_compiled_and_eager():
             x = torch.from_numpy(rng.random((2, 4, 3, *SIZE)))
             y = torch.from_numpy(rng.normal(0, 1, (2, 4)))
             out.append(_train_step(pol, opt, sched, params, x, y, 1.0, 10.0, 0, b, None))
-        losses[name] = np.array(out)
         if name == "compiled":
             assert pol.compiled.active
-    np.testing.assert_allclose(losses["compiled"], losses["eager"], rtol=1e-8, atol=0)
-    assert np.abs(np.diff(losses["eager"])).max() > 1e-3 * np.abs(losses["eager"]).max()
+        monkeypatch.setattr(head_mod, "standardize", standardize)
+        return np.array(out)
+
+    eager, compiled = run("eager"), run("compiled")
+    eps_m = _moments_error(torch.empty(1, 3, *SIZE))
+    moved = [run("eager", e) for e in (eps_m, -eps_m)]
+    tol = 1e-8 * np.abs(eager) + np.max([np.abs(m - eager) for m in moved], axis=0)
+    assert np.all(np.abs(compiled - eager) <= tol), (compiled - eager, tol)
+    assert np.all(tol < 1e-4 * np.abs(eager))       # a bound, not a blank cheque: far below a real change
+    assert np.abs(np.diff(eager)).max() > 1e-3 * np.abs(eager).max()
 
 
 def test_auto_rule_and_mode_parsing():

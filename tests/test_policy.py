@@ -25,7 +25,10 @@ def _frames(b, t, seed=0):
 
 def test_step_by_step_equals_forward_sequence(policy):
     frames = _frames(3, 6)
-    seq = torch.from_numpy(frames).permute(0, 1, 4, 2, 3).double() / 255
+    # the input step() sees: uint8 -> float32 / 255 (frames_to_tensor), then the head's float64. A float64
+    # / 255 here instead differs by float32's rounding of the pixels, which comes out at ~2e-8 relative in
+    # kappa (80 % of rtol 1e-9, measured): that is input rounding, not a step/sequence difference
+    seq = frames_to_tensor(frames.reshape(-1, *SIZE, 3)).double().reshape(3, 6, 3, *SIZE)
     with torch.no_grad():
         y, xs = policy.forward_sequence(seq)
     assert y.shape == (3, 6) and xs.shape == (3, 6, 19)

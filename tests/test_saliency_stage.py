@@ -19,6 +19,7 @@ from synbench.perception.noise import add_noise, episode_generator
 from synbench.perception.saliency_plot import saliency_grid, ssim_bars
 from synbench.policy import build_policy
 from synbench.perception.visualbackprop import visualbackprop
+from tests.test_visualbackprop import assert_within_rounding, rounding_tolerance
 
 H, W = 24, 48
 
@@ -91,8 +92,9 @@ def test_saliency_then_ssim_cli(root, trained, cli):
         src = int(row.origin.rsplit(" ", 1)[-1])
         x = torch.as_tensor(frames[src:src + 1]).permute(0, 3, 1, 2).float() / 255
         x = add_noise(x, row.noise_std, [episode_generator(0, row.frame)])
-        torch.testing.assert_close(torch.as_tensor(sal.maps[row.map_index]), visualbackprop(policy.head, x)[0],
-                                   rtol=0, atol=1e-5)
+        # the stage ran frames in batches, in another process: equal up to float32 summation order
+        assert_within_rounding(torch.as_tensor(sal.maps[row.map_index]), visualbackprop(policy.head, x)[0],
+                               rounding_tolerance(policy.head, x)[0], f"map {row.map_index}")
     assert all(Path(png).exists() for png in s["figures"]) and len(s["figures"]) == 3
 
     r = cli("ssim", *_overrides(root), "--json")
