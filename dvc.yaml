@@ -80,6 +80,18 @@ stages:
           x_label: epoch
           y_label: validation MSE (curvature x 1000)
 
+  export:
+    matrix:
+      net: ${networks}
+      seed: ${seeds}
+    cmd: >-
+      python -m synbench.stages.reproduce export --params params.yaml
+      model=${item.net.model} wiring=${item.net.wiring} size=${item.net.size} seed=${item.seed}
+    deps:
+      - runs/${item.net.model}-${item.net.wiring}${item.net.size}-s${item.seed}/checkpoint.pt
+    outs:
+      - runs/${item.net.model}-${item.net.wiring}${item.net.size}-s${item.seed}/policy.onnx
+
   evaluate:
     matrix:
       net: ${networks}

@@ -50,6 +50,8 @@ data:
   guard_s: 2.0
   max_gap_s: 0.5
   max_frames: null
+  max_read_gb: 16.0
+  max_frame_mpix: 40.0
   allow_gray: false
   vehicle:
     wheelbase_m: 2.78
@@ -291,6 +293,7 @@ report:
   html: true
   screenshot: auto
   figures: true
+  notes: []
 bench:
   what: cells
   repeats: 20
@@ -366,6 +369,7 @@ reproduce:
   - render
   - wiring
   - train
+  - export
   - evaluate
   - simulate
   - trace
@@ -375,6 +379,7 @@ reproduce:
   - ssim
   - report
   dry_run: false
+  export: true
   progress: true
   jobs: auto
   vista:

@@ -49,11 +49,12 @@ from synbench.jobs import Job, passthrough_overrides, plan, status, vista_step
 PARALLEL = ("train",)
 #: stages whose failure does not sink the study (figures, the cross-simulator step): the jobs that need their
 #: outputs are not run, every other job runs, and the report says what is missing and why
-OPTIONAL = ("render", "wiring", "trace", "vista", "vista-references")
+OPTIONAL = ("render", "wiring", "export", "trace", "vista", "vista-references")
 #: the cross-simulator step's stages, skipped together where VISTA cannot run (reproduce.vista.run=auto)
 VISTA_STAGES = ("trace", "vista", "vista-references")
 
 MODULES = {"ingest": "ingest", "augment": "augment", "render": "render", "wiring": "wiring", "train": "train",
+           "export": "export",
            "evaluate": "evaluate", "simulate": "simulate", "trace": "export_trace",
            "vista": "vista", "vista-references": "references", "references": "references", "saliency": "saliency", "ssim": "ssim", "report": "report"}
 
@@ -89,13 +90,17 @@ def run(cfg: DictConfig) -> dict:
     no_vista = vista_unavailable(cfg, jobs)
     if no_vista:
         console.err.print(f"[yellow]reproduce[/]: the VISTA step is skipped: {no_vista}", soft_wrap=True)
+    no_export = export_unavailable(jobs)
+    if no_export:
+        console.err.print(f"[yellow]reproduce[/]: the ONNX exports are skipped: {no_export}", soft_wrap=True)
     if bool(cfg.reproduce.dry_run):
-        return _dry_run(jobs, make, no_vista)
+        return _dry_run(jobs, make, no_vista, no_export)
     n_jobs = jobs_of(cfg)
     logs = Path(cfg.paths.runs) / "logs"
     rows: list[dict] = []
     lost: dict[Path, str] = {}      # an output of a job that failed or did not run -> which job, and why
-    notes = [f"the cross-simulator step (trace, vista): VISTA cannot run here: {no_vista}"] if no_vista else []
+    notes = ([f"the cross-simulator step (trace, vista): VISTA cannot run here: {no_vista}"] if no_vista else []) + \
+        ([f"the ONNX exports (runs/<run>/policy.onnx): {no_export}"] if no_export else [])
     #  ^ what the report lacks and why: the step skipped, the optional jobs that failed
     t_all = time.perf_counter()
     columns = (SpinnerColumn(), TextColumn("[bold]reproduce[/] {task.description}"), BarColumn(),
@@ -109,6 +114,7 @@ def run(cfg: DictConfig) -> dict:
             need = [p for p in job.inputs if p in lost]
             skip = (("not run", "an earlier job failed") if error is not None else
                     ("skipped", f"VISTA cannot run here: {no_vista}") if no_vista and job.stage in VISTA_STAGES else
+                    ("skipped", no_export) if no_export and job.stage == "export" else
                     ("not run", f"needs {need[0].name} from {lost[need[0]]}") if need else None)
             if skip is not None:
                 rows.append({"job": job.name, "status": skip[0], "seconds": 0.0, "why": skip[1]})
@@ -171,6 +177,15 @@ def vista_unavailable(cfg: DictConfig, jobs: list[Job]) -> str | None:
     if why and vista_step(cfg)[0] == "true":
         raise UserError(f"reproduce.vista.run=true but VISTA cannot run here: {why}")
     return why
+
+
+def export_unavailable(jobs: list[Job]) -> str | None:
+    """Why the export jobs of ``jobs`` cannot run here (the export extra is not installed), or None."""
+    if not any(j.stage == "export" for j in jobs):
+        return None
+    from synbench.export import missing_extra
+
+    return missing_extra()
 
 
 def _failure(job: Job, e: BaseException, logs: Path) -> str:
@@ -307,16 +322,16 @@ def _run_parallel(batch: list[Job], make: Composer, n_jobs: int, threads: int, l
     return error
 
 
-def _dry_run(jobs: list[Job], make: Composer, no_vista: str | None = None) -> dict:
+def _dry_run(jobs: list[Job], make: Composer, no_vista: str | None = None, no_export: str | None = None) -> dict:
     """What would run: a job runs if its own outputs are not valid or if a job it reads from runs; the VISTA
-    step's jobs are skipped where VISTA cannot run (``no_vista``: why)."""
+    step's jobs are skipped where VISTA cannot run (``no_vista``: why), the exports without their extra."""
     producers = {p: j.name for j in jobs for p in j.outputs}
     will: set[str] = set()
     rows = []
     for job in jobs:
-        if no_vista and job.stage in VISTA_STAGES:
-            rows.append({"job": job.name, "status": "would skip", "seconds": 0.0,
-                         "why": f"VISTA cannot run here: {no_vista}"})
+        if (no_vista and job.stage in VISTA_STAGES) or (no_export and job.stage == "export"):
+            why = f"VISTA cannot run here: {no_vista}" if job.stage in VISTA_STAGES else no_export
+            rows.append({"job": job.name, "status": "would skip", "seconds": 0.0, "why": why})
             continue
         mode, why = status(job, make(job))
         up = sorted({producers[p] for p in job.inputs if producers.get(p) in will})

@@ -20,8 +20,8 @@ from synbench.errors import UserError
 from synbench.io import load_checkpoint, read_meta
 from synbench.networks import network_id, networks_of, run_name, seeds_of
 
-STAGE_ORDER = ("ingest", "augment", "render", "wiring", "train", "evaluate", "simulate", "trace", "vista", "references",
-               "saliency", "ssim", "report")
+STAGE_ORDER = ("ingest", "augment", "render", "wiring", "train", "export", "evaluate", "simulate", "trace", "vista",
+               "references", "saliency", "ssim", "report")
 VISTA_RUN = ("auto", "true", "false")   # reproduce.vista.run
 SEASONS = ("summer", "winter")
 #: keys a job sets itself, or that never change what a stage writes: not passed through from reproduce
@@ -130,6 +130,13 @@ def plan(cfg: DictConfig) -> list[Job]:
             for n in nets:
                 net = network_id(**n)
                 jobs.append(Job(stage, f"wiring {net}", _net(n, seeds[0]), (res / "figures" / f"wiring-{net}.png",)))
+        elif stage == "export":
+            if bool(cfg.reproduce.get("export", True)):
+                for n in nets:
+                    for seed in seeds:
+                        d = runs / run_name(**n, seed=seed)
+                        jobs.append(Job(stage, f"export {d.name}", _net(n, seed), (d / "policy.onnx",),
+                                        (d / "checkpoint.pt",)))
         elif stage == "references":
             outs = [runs / "references" / f"{k}-s{s}" / "simulate" for k in cfg.simulate.references for s in seeds]
             jobs.append(Job(stage, "references", (), tuple(o / f for o in outs for f in ("episodes.parquet", "summary.json")),

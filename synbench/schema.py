@@ -65,7 +65,7 @@ CONSTANT_POLICIES = ("zero", "skip")                                      # synb
 VARIANTS = ("ncp2020", "original")                                        # synbench.perception.visualbackprop
 FRAME_SOURCES = ("dataset", "roadsim")                                    # synbench.stages.saliency.FRAME_SOURCES
 CRASH_MODES = ("bootstrap", "barnard", "fisher")                          # synbench.report.claims.CRASH_MODES
-STAGE_ORDER = ("ingest", "augment", "render", "wiring", "train", "evaluate", "simulate", "trace", "vista",
+STAGE_ORDER = ("ingest", "augment", "render", "wiring", "train", "export", "evaluate", "simulate", "trace", "vista",
                "references", "saliency", "ssim", "report")                # synbench.jobs.STAGE_ORDER
 AUTO_TRUE_FALSE = ("auto", "true", "false")   # perf.compile, reproduce.vista.run, bench.simulate_vista, report.screenshot
 SEASON_CHOICES = ("summer", "winter", "all")
@@ -776,6 +776,7 @@ class Reproduce(Group):
     dry_run: BOOL
     progress: BOOL
     jobs: int_(ge=1, names=("auto",))
+    export: BOOL
     vista: ReproduceVista
 
 

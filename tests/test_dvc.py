@@ -43,7 +43,8 @@ def test_dvc_yaml_stages_match_the_reproduce_graph():
         assert st["cmd"].startswith(f"python -m synbench.stages.reproduce {name} --params params.yaml"), name
     # what reads a checkpoint depends on it, so a change of train's params reruns them (and the report, on runs/)
     ckpt = "runs/${item.net.model}-${item.net.wiring}${item.net.size}-s${item.seed}/checkpoint.pt"
-    assert {n for n, st in stages.items() if ckpt in st.get("deps", [])} == {"evaluate", "simulate", "saliency", "vista"}
+    assert {n for n, st in stages.items() if ckpt in st.get("deps", [])} == {"export", "evaluate", "simulate", "saliency",
+                                                                                 "vista"}
     assert ckpt.replace("checkpoint.pt", "saliency/saliency.parquet") in stages["ssim"]["deps"]
     assert stages["report"]["deps"] == ["runs"] and {"train"} <= set(stages["train"]["params"])
     assert ckpt in stages["train"]["outs"]

@@ -4,6 +4,7 @@ VISTA step on as the default preset has it (reproduce.vista.run=auto): the study
 at the start and in the report, and write everything else."""
 from __future__ import annotations
 
+import re
 import shutil
 
 import pytest
@@ -54,6 +55,18 @@ def test_reproduce_smoke_end_to_end(root, tmp_path_factory, monkeypatch):
     assert (t1["source"] == "checkpoint").all() and (t1["params"] == t1["paper_params"]).all()
     claims = read_parquet(res / "tables" / "claims.parquet")
     assert set(claims["verdict"]) <= {"supported", "contradicted", "mixed", "cannot tell"} and len(claims) == 10
+    # every network's exported policy.onnx drives the smoke roads through onnxruntime with its checkpoint's crashes
+    runs = sorted(d for d in (root / "runs").glob("*-s0") if (d / "checkpoint.pt").is_file())
+    assert len(runs) == 5 and all((d / "policy.onnx").is_file() for d in runs)
+    for d in runs:
+        model, wiring, size = re.fullmatch(r"(\w+)-(ncp|fully|random)(\d+)-s0", d.name).groups()
+        r = run_cli("simulate", "experiment=smoke", f"root={root}", "threads=1", f"model={model}", f"wiring={wiring}",
+                    f"size={size}", f"checkpoint={d / 'policy.onnx'}", "simulate.figures=false", timeout=600)
+        assert r.returncode == 0, (d.name, r.stderr[-2000:])
+        key = ["season", "noise", "episode"]
+        a = read_parquet(d / "simulate" / "episodes.parquet").sort_values(key).reset_index(drop=True)
+        b = read_parquet(d / "simulate-onnx" / "episodes.parquet").sort_values(key).reset_index(drop=True)
+        assert a[key + ["crashed"]].equals(b[key + ["crashed"]]), d.name
     # a second run finds every output complete and valid: only the report is rebuilt
     r = run_cli("reproduce", "experiment=smoke", f"root={root}", "threads=1", *VISTA_ON, "--json", timeout=600)
     assert r.returncode == 0, r.stderr[-3000:]
