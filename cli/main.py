@@ -75,13 +75,37 @@ def run_stage(stage: str, overrides: list[str], multirun: bool = False, show_cfg
     return summary
 
 
+def sweep_points(overrides: list[str]) -> list[list[str]]:
+    """Every point of a Hydra sweep (``model=ltc,ctrnn size=19,64`` -> 4 override lists); a sweep Hydra's parser
+    cannot list (an interval for an optimising sweeper) stays as written, to be checked per point by the launcher."""
+    import itertools
+
+    from hydra.core.override_parser.overrides_parser import OverridesParser
+
+    try:
+        parsed = OverridesParser.create().parse_overrides(overrides)
+    except Exception as e:  # noqa: BLE001 - hydra's parse errors: one line
+        raise UserError(f"config: {' '.join(str(e).split())}") from None
+    choices = []
+    for o, text in zip(parsed, overrides):
+        try:
+            values = list(o.sweep_string_iterator()) if o.is_sweep_override() else None
+        except Exception:  # noqa: BLE001
+            values = None
+        choices.append([f"{o.get_key_element()}={v}" for v in values] if values else [text])
+    return [list(p) for p in itertools.product(*choices)]
+
+
 def _multirun(module: Any, overrides: list[str]) -> list:
-    """Run ``module.run`` once per sweep point through Hydra's launcher machinery."""
+    """Run ``module.run`` once per sweep point through Hydra's launcher machinery, after composing and checking
+    every point (a bad value anywhere in the sweep is one line, exit 2, before the first point runs)."""
     import hydra
     from hydra.core.global_hydra import GlobalHydra
 
-    from synbench.config import CONF_DIR, validate
+    from synbench.config import CONF_DIR, compose, validate
 
+    for point in sweep_points(overrides):
+        compose(point)
     results: list = []
 
     @hydra.main(config_path=str(CONF_DIR), config_name="config", version_base="1.3")
@@ -140,7 +164,7 @@ def wiring_cmd(
 
 @app.command("bench", help=STAGES["bench"][1])
 def bench_cmd(
-    what: str = typer.Argument(..., help="cells | sim | train | head | simulate"),
+    what: str = typer.Argument(..., help="cells | sim | train | head | simulate | export"),
     overrides: Optional[List[str]] = typer.Argument(None, help="Hydra overrides KEY=VALUE."),
     json_: bool = JSON_OPT,
     show_cfg: bool = CFG_OPT,

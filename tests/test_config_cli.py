@@ -65,3 +65,13 @@ def test_a_model_group_with_constraint_is_changed_by_it(model):
         with torch.no_grad():
             ys.append(net(u)[0])
     assert not torch.allclose(ys[0], ys[1]), f"{model}: model.constraint changes nothing"
+
+
+def test_a_sweep_is_checked_point_by_point_before_the_first_runs(root):
+    from synbench.cli.main import sweep_points
+    assert sweep_points(["model=ltc,ctrnn", "size=19", "train.epochs=1,2"]) == [
+        ["model=ltc", "size=19", "train.epochs=1"], ["model=ltc", "size=19", "train.epochs=2"],
+        ["model=ctrnn", "size=19", "train.epochs=1"], ["model=ctrnn", "size=19", "train.epochs=2"]]
+    r = run_cli("train", "-m", "model=ltc,ctrnn", "train.epochs=1,0", f"root={root}")
+    assert r.returncode == 2 and r.stderr.strip() == "error: config key train.epochs=0: must be an int >= 1"
+    assert not any(root.iterdir())      # no point ran, no multirun folder
