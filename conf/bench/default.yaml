@@ -1,4 +1,4 @@
-what: cells          # which benchmark: cells sim train head simulate
+what: cells          # which benchmark: cells sim train head simulate export
 repeats: 20         # timed repetitions (medians are reported)
 head_batch: 256        # bench head: frames per forward / forward+backward
 head_height: 78        # bench head: frame height (px), the lineage crop
