@@ -254,3 +254,10 @@ def test_fused_noisy_frames_equal_the_torch_path_bit_for_bit(std):
         assert got.stride() == ref.stride() == (7 * 9 * 3, 1, 9 * 3, 3)
         if std == 0.3:
             assert (got == 0).any() and (got == 1).any() and ((got > 0) & (got < 1)).any()
+
+
+def test_a_policy_that_commands_nan_is_named_with_the_step_and_noise():
+    """A NaN born in the loop (broken weights) stops at the policy's command, naming where, not in the world."""
+    with pytest.raises(UserError, match=r"the policy commanded a NaN or inf curvature at step 0 \(0 s\) for 2 of 2 "
+                                        r"cars at camera noise std 0"):
+        drive(FakeWorld(2), FakePolicy(bias=float("nan"), follow=False), [0.0], 2, 10, DT, seed=0)

@@ -112,6 +112,11 @@ def drive(world, policy, noise_stds, episodes: int, steps: int, dt: float, seed:
         for g, (p, std) in enumerate(zip(policies, stds)):
             sl = slice(g * episodes, (g + 1) * episodes)
             k_g, x_g = p.step(frames[sl], noise_std=std, generators=noise if std > 0 else None)
+            bad = ~np.isfinite(np.asarray(k_g, dtype=np.float64))
+            if bad.any():     # name the cause here, not as a NaN deep in the world's step
+                raise UserError(f"the policy commanded a NaN or inf curvature at step {t} ({t * dt:g} s) for "
+                                f"{int(bad.sum())} of {bad.size} cars at camera noise std {std:g}: its weights "
+                                f"(checkpoint) or its frames at that noise are not finite")
             kappa[sl] = k_g
             xs.append(np.asarray(x_g, dtype=np.float32))
         if timed and not split:
