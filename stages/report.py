@@ -135,6 +135,9 @@ def run(cfg: DictConfig) -> dict:
         tmp.write_text(to_markdown(blocks))
     verdicts = dict(zip(claims["claim"], claims["verdict"]))
     n_runs = sum(r.dir.is_dir() for rs in data.values() for r in rs)
+    if not n_runs:
+        console.err.print(f"[yellow]warning[/] no runs under {cfg.paths.runs} for this preset's networks and seeds: "
+                          "the report says so at its top", soft_wrap=True)
     console.out.print(f"[green]report[/] {res / 'report.md'}: {n_runs} runs, {len(shown)} figures, claims "
                       + ", ".join(f"{k}={v}" for k, v in verdicts.items()))
     return {"report": str(res / "report.md"), "html": str(res / "report.html") if cfg.report.html else None,
@@ -212,6 +215,10 @@ def _document(cfg, st, data, seasons, levels, t1, t2, t3, t4l, t4s, t5, t6, t6ab
               "published numbers of Farsang et al., shown for comparison only. Our world (roadsim) is not the "
               "paper's (VISTA on real recordings), so absolute values differ; the claims section tests the "
               "paper's orderings on our data."),
+        *([("p", f"**No runs were found** under `{cfg.paths.runs}` for this preset's networks and seeds: every "
+                 "table below is empty and every claim is \"cannot tell\" for want of data, not of a difference. "
+                 "Run `synbench reproduce` (or the stages) with this root first.")]
+          if not any(r.dir.is_dir() for rs in data.values() for r in rs) else []),
         *([("h", 2, "Missing from this run"), ("ul", [str(n) for n in cfg.report.notes])]
           if cfg.report.get("notes") else []),
         ("h", 2, "Claims"),

@@ -226,3 +226,13 @@ def test_provenance_is_read_from_the_runs_records_not_from_this_machine(root):
     assert len(rest) == 1 and rest.iloc[0]["runs"] == 8 and rest["CPU"].isna().all()
     md = (root / "results" / "report.md").read_text()
     assert "## Provenance" in md and "abc1234 (dirty)" in md and "Other CPU" in md
+
+
+def test_a_root_without_runs_is_said_at_the_top_of_the_report(root):
+    _report(root, "report.n_boot=200")
+    md = (root / "results" / "report.md").read_text()
+    first = md.split("## Claims")[0]
+    assert f"**No runs were found** under `{root / 'runs'}`" in first
+    make_runs(root)
+    _report(root, "report.n_boot=200", "overwrite=true")
+    assert "No runs were found" not in (root / "results" / "report.md").read_text()
