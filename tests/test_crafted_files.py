@@ -2,8 +2,9 @@
 huge size is refused, in its own fresh process, with exit code 2, one ``error:`` line naming the file, no
 traceback, nothing written under root, a peak RSS of at most 1 GB and the refusal within 10 s.
 
-Each case runs in a child of its own, reaped with os.wait4 so that its ru_maxrss is that child's alone (not the
-max over all children, as RUSAGE_CHILDREN is). The child imports what the command imports before its clock starts
+Each case runs in a child of its own, forked by a small launcher and reaped with os.wait4 so that its ru_maxrss
+is that child's alone (not the max over all children, as RUSAGE_CHILDREN is, nor the pytest worker's pages that a
+child forked from it carries: LAUNCH). The child imports what the command imports before its clock starts
 (the CLI's ~5 s of imports on a loaded machine are not the refusal's time) and writes the seconds from there to
 its exit into a side file. The peak RSS includes those imports (~0.5 GB with torch): it is the whole child's.
 """
@@ -11,10 +12,10 @@ from __future__ import annotations
 
 import json
 import os
+import signal
 import struct
 import subprocess
 import sys
-import threading
 import time
 import zipfile
 import zlib
@@ -47,26 +48,40 @@ else:
     cli.main()
 """
 
+#: a small interpreter between the test and the child: a child forked from the pytest worker itself would carry
+#: the worker's resident pages into its ru_maxrss (Linux keeps the pre-exec peak across exec), so the launcher,
+#: a few MB, forks the child, reaps it with os.wait4 (that child's rusage alone) and writes its peak RSS (KB) and
+#: exit status into the files named by its first two arguments
+LAUNCH = r"""
+import os, subprocess, sys
+rss_file, rc_file, *cmd = sys.argv[1:]
+proc = subprocess.Popen(cmd)
+_, status, usage = os.wait4(proc.pid, 0)
+open(rss_file, "w").write(str(usage.ru_maxrss))
+open(rc_file, "w").write(str(os.waitstatus_to_exitcode(status)))
+"""
+
 #: what each crafted case measured, written to $CRAFTED_REPORT (JSON lines) when set
 REPORT = os.environ.get("CRAFTED_REPORT")
 
 
 def run_child(tmp_path: Path, *args: str) -> dict:
-    """Run CHILD with args in a fresh interpreter; -> {rc, stderr, maxrss_kb, seconds, wall}."""
+    """Run CHILD with args in a fresh interpreter (through LAUNCH); -> {rc, stderr, maxrss_kb, seconds, wall}."""
     clock, out, err = tmp_path / "clock", tmp_path / "stdout", tmp_path / "stderr"
+    rss, rc = tmp_path / "maxrss_kb", tmp_path / "rc"
     env = {**os.environ, "CRAFTED_CLOCK": str(clock), "PYTHONPATH": str(REPO)}
     with open(out, "w") as fo, open(err, "w") as fe:
         t0 = time.perf_counter()
-        proc = subprocess.Popen([sys.executable, "-c", CHILD, *args], stdout=fo, stderr=fe, cwd=REPO, env=env)
-        killer = threading.Timer(120, proc.kill)
-        killer.start()
+        proc = subprocess.Popen([sys.executable, "-c", LAUNCH, str(rss), str(rc), sys.executable, "-c", CHILD, *args],
+                                stdout=fo, stderr=fe, cwd=REPO, env=env, start_new_session=True)
         try:
-            _, status, usage = os.wait4(proc.pid, 0)      # this child's own rusage
-        finally:
-            killer.cancel()
-        proc.returncode = os.waitstatus_to_exitcode(status)
-    return {"rc": proc.returncode, "stderr": err.read_text(), "stdout": out.read_text(),
-            "maxrss_kb": usage.ru_maxrss, "seconds": float(clock.read_text()) if clock.exists() else None,
+            proc.wait(timeout=120)
+        except subprocess.TimeoutExpired:
+            os.killpg(proc.pid, signal.SIGKILL)
+            proc.wait()
+    assert proc.returncode == 0 and rc.exists(), err.read_text()[-2000:]     # the launcher itself ran
+    return {"rc": int(rc.read_text()), "stderr": err.read_text(), "stdout": out.read_text(),
+            "maxrss_kb": int(rss.read_text()), "seconds": float(clock.read_text()) if clock.exists() else None,
             "wall": time.perf_counter() - t0}
 
 
