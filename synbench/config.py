@@ -8,23 +8,12 @@ keys: synbench.schema) raises one naming the key, the value and what is allowed.
 from __future__ import annotations
 
 import re
-from pathlib import Path
 from typing import Sequence
 
 from omegaconf import DictConfig, OmegaConf
 
+from synbench.confdir import CONF_DIR, group_options  # noqa: F401 - re-exported: callers import them from here
 from synbench.errors import UserError
-
-CONF_DIR = Path(__file__).resolve().parent / "conf"
-if not CONF_DIR.is_dir():  # editable installs map synbench.conf onto the top-level conf/ folder
-    import synbench.conf as _conf
-    CONF_DIR = Path(_conf.__file__).resolve().parent
-
-
-def group_options(group: str) -> list[str]:
-    """Names of the options of a config group (files in conf/<group>/)."""
-    return sorted(p.stem for p in (CONF_DIR / group).glob("*.yaml"))
-
 
 def compose(overrides: Sequence[str] = (), config_name: str = "config") -> DictConfig:
     """Compose conf/config.yaml with Hydra ``overrides``; raise UserError on any bad key/value."""

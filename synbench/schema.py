@@ -781,7 +781,7 @@ class Reproduce(Group):
 
 
 def _experiments() -> tuple[str, ...]:
-    from synbench.config import group_options
+    from synbench.confdir import group_options
     return tuple(group_options("experiment"))
 
 
@@ -975,7 +975,7 @@ def rule_networks_sizes(c: dict) -> None:
     for n in c.get("networks") or []:
         if n["wiring"] == "ncp":
             if presets is None:
-                from synbench.config import CONF_DIR
+                from synbench.confdir import CONF_DIR
                 from omegaconf import OmegaConf
                 presets = {int(k) for k in OmegaConf.load(CONF_DIR / "wiring" / "ncp.yaml").presets}
             if n["size"] not in presets:
