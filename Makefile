@@ -22,8 +22,8 @@ reproduce: $(STAMP)
 	$(BIN)/synbench reproduce experiment=default
 
 # one pytest worker per core (pytest-xdist), a test file per worker: the suite is mostly single-threaded
-# processes and small trainings (on a 2-core EPYC: 8 min of CPU, 6 min of wall time with numba's kernels cached;
-# 24 min of CPU, 14-15 min in a fresh clone on a busier host, compiling them first); files in collection
+# processes and small trainings (on a 2-core AVX2 EPYC: 12 min 51 s of wall time in a fresh clone, compiling numba's
+# kernels first, with the schema's property tests, the crafted-file children and the ONNX exports); files in collection
 # order (tests/conftest.py puts the end-to-end ones first), not xdist's most-tests-first
 test: $(STAMP)
 	$(BIN)/python -m pytest -n auto --dist loadfile --no-loadscope-reorder

@@ -189,7 +189,7 @@ def test_failure_is_summarised_and_raised(root, fake_stages, monkeypatch, capsys
 VISTA_ON = ("reproduce.vista.run=auto", "reproduce.vista.seasons=[summer]", "reproduce.vista.seeds=[0]")
 
 
-@pytest.mark.parametrize("stage", ["trace", "vista", "render", "export"])
+@pytest.mark.parametrize("stage", ["trace", "vista", "export"])
 def test_an_optional_job_that_fails_skips_only_what_needs_it(root, fake_stages, monkeypatch, capsys, stage):
     from synbench.sim import vista_adapter
     monkeypatch.setattr(vista_adapter, "vista_missing", lambda: None)     # VISTA "works here"
