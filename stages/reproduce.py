@@ -99,9 +99,9 @@ def run(cfg: DictConfig) -> dict:
     logs = Path(cfg.paths.runs) / "logs"
     rows: list[dict] = []
     lost: dict[Path, str] = {}      # an output of a job that failed or did not run -> which job, and why
+    # what the report lacks and why (report.notes): the steps skipped here, then the optional jobs that failed
     notes = ([f"the cross-simulator step (trace, vista): VISTA cannot run here: {no_vista}"] if no_vista else []) + \
         ([f"the ONNX exports (runs/<run>/policy.onnx): {no_export}"] if no_export else [])
-    #  ^ what the report lacks and why: the step skipped, the optional jobs that failed
     t_all = time.perf_counter()
     columns = (SpinnerColumn(), TextColumn("[bold]reproduce[/] {task.description}"), BarColumn(),
                MofNCompleteColumn(), TimeElapsedColumn())
