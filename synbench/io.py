@@ -7,6 +7,7 @@ never leaves a half-written output behind, and refuses to overwrite a finished o
 from __future__ import annotations
 
 import contextlib
+import functools
 import hashlib
 import json
 import os
@@ -130,8 +131,10 @@ def machine() -> dict:
             "threads": torch.get_num_threads()}
 
 
+@functools.lru_cache(maxsize=None)
 def git_dirty() -> bool | None:
-    """True when the checkout synbench runs from has uncommitted changes to tracked files (None: not a checkout)."""
+    """True when the checkout synbench runs from has uncommitted changes to tracked files (None: not a checkout);
+    asked once per process, as the code it runs was loaded once."""
     try:
         here = Path(__file__).resolve().parent
         r = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"], cwd=here, capture_output=True,
@@ -141,6 +144,7 @@ def git_dirty() -> bool | None:
         return None
 
 
+@functools.lru_cache(maxsize=None)
 def git_revision() -> str | None:
     try:
         here = Path(__file__).resolve().parent

@@ -208,7 +208,10 @@ def test_provenance_is_read_from_the_runs_records_not_from_this_machine(root):
     from synbench.io import ISA_FLAGS, provenance
     mine = provenance()
     assert set(mine["machine"]["isa"]) <= set(ISA_FLAGS) and mine["machine"]["threads"] == torch.get_num_threads()
-    assert mine["git_dirty"] in (True, False, None) and "numba" in mine
+    import subprocess
+    repo = Path(__file__).resolve().parents[1]
+    diff = subprocess.run(["git", "diff", "--quiet", "HEAD"], cwd=repo).returncode   # 0 clean, 1 changes, else none
+    assert mine["git_dirty"] == {0: False, 1: True}.get(diff) and mine["numba"] == __import__("numba").__version__
     make_runs(root)
     other = {"synbench": "0.1.0", "git_rev": "abc1234", "git_dirty": True, "torch": "2.13.0+cpu", "numba": "0.61.0",
              "numpy": "2.2.0", "machine": {"cpu": "Other CPU", "isa": ["avx2", "avx512f", "avx512_bf16"], "cores": 2,
