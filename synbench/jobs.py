@@ -87,12 +87,14 @@ def _flatten(d: Any, prefix: str = "") -> dict[str, Any]:
 
 def passthrough_overrides(cfg: DictConfig | dict, base: DictConfig | dict) -> list[str]:
     """Overrides that turn ``base`` (the plain preset) into ``cfg`` (what the user asked for), leaving
-    out the keys each job sets itself (JOB_KEYS) and keys ``base`` does not have."""
+    out the keys each job sets itself (JOB_KEYS) and keys ``base`` does not have. reproduce.vista's keys pass:
+    a job's config is checked whole, and its VISTA seeds must be among the seeds asked for (``seeds=[0]``)."""
     a = _flatten(cfg if isinstance(cfg, dict) else OmegaConf.to_container(cfg, resolve=True))
     b = _flatten(base if isinstance(base, dict) else OmegaConf.to_container(base, resolve=True))
     out = []
     for k, v in a.items():
-        if k.split(".")[0] in JOB_KEYS or k not in b or b[k] == v:
+        job_key = k.split(".")[0] in JOB_KEYS and not k.startswith("reproduce.vista.")
+        if job_key or k not in b or b[k] == v:
             continue
         out.append(f"{k}={format_value(v)}")
     return out
