@@ -5,6 +5,22 @@ winter recordings): snow over the verge and the shoulders, snow on the road betw
 tracks, lines half covered, overcast sky, denser haze. Everything here is precomputed in numpy
 and handed to both renderer backends, so the per-pixel work has no transcendental functions and
 the numba and numpy paths agree bit for bit.
+
+The networks train in the two TRAINING_SEASONS only; the UNSEEN_LOOKS draw the same roads (the same
+world-fixed textures and geometry) in conditions training never saw, for the stress test:
+
+* fog: the summer scene in dense fog. Light grey haze with haze_dist 12 m (the haze weight is
+  1 - exp(-dist / haze_dist), so the meteorological visibility, contrast 2 %, is 3.912 * 12 = 47 m),
+  the sky the haze colour, the tree line 90 % faded into it; the flat light of fog makes the verge
+  greyer, its texture flatter and the paint dimmer (192 instead of 232).
+* dusk: the summer scene after sunset: every surface at ~0.33 of its summer colour (and texture
+  amplitude), a warm orange-pink horizon under a dark blue zenith, dim lines (paint ~2.2x the road's
+  value instead of ~2.4x, a third of summer's road-line difference), a dim violet haze.
+* autumn: ochre and brown verge, a wet darker road, fallen leaves: the verge colour over the shoulders
+  and between the wheel tracks (the winter snow masks, knobs shoulder_snow and road_snow, which paint
+  the verge colour) and over 35 % of the line paint, orange-brown trees, grey overcast sky.
+
+``tree_haze`` (optional, default 0.35) is how far the distant tree line is faded into the haze colour.
 """
 from __future__ import annotations
 
@@ -30,7 +46,24 @@ SEASONS: dict[str, dict] = {
                    ground=(234, 237, 243), ground_dark=(104, 100, 96), road=(78, 80, 86), line=(214, 214, 210),
                    trees=(66, 70, 74), ground_var=22.0, road_var=22.0, dark_from=0.8, haze_dist=140.0,
                    line_cover=0.6, shoulder_snow=1.0, road_snow=0.75, tree_height=0.04),
+    # ---- looks training never saw (UNSEEN_LOOKS), on the same roads
+    "fog": dict(sky_top=(196, 200, 204), sky_horizon=(196, 200, 204), haze=(196, 200, 204),
+                ground=(104, 120, 88), ground_dark=(78, 90, 68), road=(110, 110, 114), line=(192, 192, 188),
+                trees=(70, 84, 72), ground_var=30.0, road_var=10.0, dark_from=0.68, haze_dist=12.0,
+                line_cover=0.0, shoulder_snow=0.0, road_snow=0.0, tree_height=0.05, tree_haze=0.9),
+    "dusk": dict(sky_top=(18, 26, 62), sky_horizon=(182, 104, 88), haze=(58, 46, 60),
+                 ground=(26, 40, 16), ground_dark=(15, 23, 10), road=(32, 32, 35), line=(70, 70, 68),
+                 trees=(10, 16, 11), ground_var=17.0, road_var=5.0, dark_from=0.68, haze_dist=200.0,
+                 line_cover=0.0, shoulder_snow=0.0, road_snow=0.0, tree_height=0.05, tree_haze=0.2),
+    "autumn": dict(sky_top=(132, 144, 162), sky_horizon=(186, 188, 190), haze=(176, 176, 174),
+                   ground=(150, 112, 48), ground_dark=(96, 62, 30), road=(62, 62, 66), line=(204, 202, 194),
+                   trees=(128, 70, 28), ground_var=48.0, road_var=12.0, dark_from=0.72, haze_dist=180.0,
+                   line_cover=0.35, shoulder_snow=0.7, road_snow=0.3, tree_height=0.05),
 }
+#: the seasons the networks are trained in, and the looks drawn only for the stress test
+TRAINING_SEASONS = ("summer", "winter")
+UNSEEN_LOOKS = ("fog", "dusk", "autumn")
+assert tuple(SEASONS) == TRAINING_SEASONS + UNSEEN_LOOKS
 PALETTE_ORDER = ("ground", "ground_dark", "road", "line", "haze", "trees")
 #: order of the scalar knobs in Look.knobs (the renderer indexes them by these positions)
 KNOB_ORDER = ("ground_var", "road_var", "dark_from", "line_cover", "shoulder_snow", "road_snow")
@@ -101,9 +134,10 @@ def textures(seed: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]
 
 @lru_cache(maxsize=32)
 def look_for(cam: Camera, season: str, texture_seed: int = 0) -> Look:
-    """The Look of ``season`` (summer | winter) for camera ``cam``."""
+    """The Look of ``season`` (a training season, summer | winter, or an unseen look, fog | dusk | autumn)
+    for camera ``cam``."""
     if season not in SEASONS:
-        raise UserError(f"roadsim: unknown season {season!r}; valid: {', '.join(SEASONS)}")
+        raise UserError(f"roadsim: unknown season or look {season!r}; valid: {', '.join(SEASONS)}")
     p = SEASONS[season]
     rays = cam.rays
     t = np.clip(rays.elev / 0.35, 0, 1)[:, None]      # sky gradient: horizon colour -> zenith colour
@@ -111,6 +145,10 @@ def look_for(cam: Camera, season: str, texture_seed: int = 0) -> Look:
     haze_w = 1 - np.exp(-rays.dist / p["haze_dist"])
     tex, tex_low, fine, tl = textures(int(texture_seed))
     palette = np.array([p[k] for k in PALETTE_ORDER], dtype=np.float64)
-    palette[5] = 0.65 * palette[5] + 0.35 * palette[4]   # distant trees are seen through haze
+    th = p.get("tree_haze")
+    if th is None:
+        palette[5] = 0.65 * palette[5] + 0.35 * palette[4]   # distant trees are seen through haze
+    else:
+        palette[5] = (1.0 - th) * palette[5] + th * palette[4]
     return Look(season, palette, np.array([p[k] for k in KNOB_ORDER], np.float64), np.ascontiguousarray(sky),
                 haze_w, tex, tex_low, fine, 0.006 + p["tree_height"] * tl)
