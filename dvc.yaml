@@ -128,6 +128,18 @@ stages:
           y: condition
           title: "${item.net.model}-${item.net.wiring}${item.net.size}-s${item.seed}: crash likelihood per condition"
 
+  stress:      # severity ladders driven until the networks break (camera noise, corruptions, unseen looks)
+    matrix:
+      net: ${networks}
+      seed: ${seeds}
+    cmd: >-
+      python -m synbench.stages.reproduce stress --params params.yaml
+      model=${item.net.model} wiring=${item.net.wiring} size=${item.net.size} seed=${item.seed}
+    deps:
+      - runs/${item.net.model}-${item.net.wiring}${item.net.size}-s${item.seed}/checkpoint.pt
+    params: [stress, simulate, sim, roadsim]
+    outs:
+      - runs/${item.net.model}-${item.net.wiring}${item.net.size}-s${item.seed}/stress
   trace:       # reproduce.vista: roadsim's held-out (val) recording as VISTA traces; seasons=[] drops it
     matrix:
       season: ${reproduce.vista.seasons}

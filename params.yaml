@@ -261,6 +261,34 @@ simulate:
   figure_season: summer
   figure_episode: 0
   figure_neuron: null
+stress:
+  families:
+  - noise
+  - defocus_blur
+  - contrast
+  - darken
+  - overexpose
+  - dirt
+  noise_ladder:
+  - 0.3
+  - 0.4
+  - 0.5
+  - 0.6
+  - 0.8
+  - 1.0
+  - 1.5
+  - 2.0
+  ladders: null
+  looks:
+  - fog
+  - dusk
+  seasons:
+  - summer
+  - winter
+  episodes: 4
+  seconds: 20.0
+  batched: true
+  target: 0.5
 sim:
   name: roadsim
 saliency:
@@ -372,6 +400,7 @@ reproduce:
   - export
   - evaluate
   - simulate
+  - stress
   - trace
   - vista
   - references

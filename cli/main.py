@@ -24,6 +24,7 @@ STAGES: dict[str, tuple[str, str]] = {
     "train": ("train", "Train a conv head + cell policy by imitation (docs/science.md §4)."),
     "evaluate": ("evaluate", "Open-loop MSE / weighted MSE of a checkpoint on held-out roads."),
     "simulate": ("simulate", "Closed-loop driving: crashes, smoothness, similarity, neural activity."),
+    "stress": ("stress", "Severity ladders driven to failure: camera noise, corruptions, unseen looks."),
     "references": ("references", "Reference drivers (expert, feed-forward, zero) on the networks' test roads."),
     "saliency": ("saliency", "VisualBackprop maps, clean and noisy, with PNG grids."),
     "ssim": ("ssim", "SSIM between clean and noisy saliency maps."),

@@ -8,6 +8,7 @@ defaults:
   - augment: default    # photometric augmentation and Guided Policy Learning
   - train: default      # training recipe (docs/science.md §4)
   - simulate: default   # closed-loop evaluation (docs/science.md §5)
+  - stress: default     # severity ladders driven until the networks break (docs/science.md §5)
   - sim: roadsim        # closed-loop backend: roadsim | replay | vista | external
   - saliency: default   # VisualBackprop and SSIM (docs/science.md §5)
   - report: default     # report stage

@@ -23,6 +23,7 @@ from synbench.errors import UserError
 from synbench.io import atomic_path, git_revision, refuse_overwrite, write_parquet
 from synbench.networks import label, network_id, networks_of
 from synbench.report import figures as figs
+from synbench.report import stress as ST
 from synbench.report import tables as T
 from synbench.report.claims import CRASH_MODES, MIN_SEEDS, WITHIN, describe_test, evaluate_claims
 from synbench.report.collect import built_counts, load_experiment, load_references
@@ -103,10 +104,14 @@ def run(cfg: DictConfig) -> dict:
     t6abs = T.table_ssim_abs(data, _ssim_levels(data), st["n_boot"], st["seed"])
     tx = T.table_cross_sim({**data, **refs})
     tp = T.table_provenance(data)
+    tb = ST.table_breaking(data, float(cfg.stress.target), st["n_boot"], st["seed"])
+    tce = ST.table_ce(data)
+    tl = ST.table_looks(data, st["n_boot"], st["seed"])
     tests, claims = evaluate_claims(data, st["alpha"], st["crash_test"], st["n_boot"], st["seed"])
     tables = {"table1": t1[0], "table2": t2[0], "convergence": tc[0], "table3": t3[0], "table4_lipschitz": t4l[0],
               "table4_similarity": t4s[0], "table5": t5[0], "ssim": t6[0], "ssim_abs": t6abs[0],
-              "cross_sim": tx[0], "provenance": tp[0], "claim_tests": tests, "claims": claims}
+              "cross_sim": tx[0], "provenance": tp[0], "breaking_points": tb[0], "corruption_error": tce[0],
+              "looks": tl[0], "claim_tests": tests, "claims": claims}
     for name, df in tables.items():
         write_parquet(df, res / "tables" / f"{name}.parquet", {"kind": f"report_{name}"})
 
@@ -117,7 +122,11 @@ def run(cfg: DictConfig) -> dict:
                        (figs.crash_figure(t3[0], fig_dir / "crashes.png"), "Crash likelihood per condition"),
                        (figs.prediction_figure(data, fig_dir / "pred_vs_true.png"),
                         "Predicted against true curvature on held-out frames, every seed (a ceiling on the "
-                        "output shows as a flat tail)")):
+                        "output shows as a flat tail)"),
+                       (ST.crash_curves_figure(data, fig_dir / "stress_curves.png", st["n_boot"], st["seed"]),
+                        "Crash likelihood against severity on every stress ladder, per network and season"),
+                       (ST.survival_figure(data, fig_dir / "stress_survival.png"),
+                        "Time driven before a crash at each ladder's severity nearest 50 % crashes (Kaplan-Meier)")):
             if p:
                 shown.append((p, cap))
         shown += figs.stage_figures(data, fig_dir)
@@ -125,7 +134,7 @@ def run(cfg: DictConfig) -> dict:
         shown += [(p, f"{p.stem} (from another stage)") for p in sorted(fig_dir.glob("*.png")) if p.name not in mine]
 
     blocks = _document(cfg, st, data, seasons, levels, t1, t2, t3, t4l, t4s, t5, t6, t6abs, tests, claims, shown,
-                       res, tx, tc, tp)
+                       res, tx, tc, tp, (tb, tce, tl))
     shot = None
     if bool(cfg.report.html):
         with atomic_path(res / "report.html") as tmp:
@@ -198,8 +207,40 @@ def _flag_block(st: dict, tc) -> tuple:
                  "in mind): " + "; ".join(lines) + ". See the convergence table.")
 
 
+def _stress_blocks(cfg, st, data, stress) -> list:
+    """The robustness section: breaking points, corruption errors, unseen looks (the stress stage)."""
+    tb, tce, tl = stress
+    b: list[tuple] = [("h", 2, "Where each network breaks — severity ladders (stress stage)")]
+    if tb is None or not len(tb[0]):
+        return b + [("p", "No stress runs were found (runs/<run>/stress/): the stress stage has not run for these "
+                          "runs (`synbench stress`, or reproduce with stress among reproduce.stages).")]
+    from synbench.perception.corruptions import FAMILIES
+    units = "; ".join(f"{f}: {FAMILIES[f].unit}, levels {', '.join(f'{v:g}' for v in ST.levels_of(data, f)[1:])}"
+                      for f in ST.families_of(data) if f in FAMILIES)
+    noise = ", ".join(f"{v:g}" for v in ST.levels_of(data, ST.NOISE)[1:])
+    target = float(cfg.stress.target)
+    b += [("p", f"Every trained instance drove each ladder: the clean run, camera noise (std {noise} on [0, 1] pixels) "
+                f"and camera corruptions ({units}); episode e is the same road, spawn and draw at every severity. "
+                f"The breaking point is the severity where the isotonic (non-decreasing) crash curve pooled over seeds "
+                f"crosses {target:.0%} crashes, interpolated linearly between ladder levels; \"> top\": not reached "
+                "within the ladder. Each network's first row pools both seasons (what the claims test), then one row per "
+                "season: a ladder that breaks one season long before the other (overexposure: the white winter verge "
+                "saturates first) has its pooled crossing where that season fails."),
+          ("table", tb[1], "Breaking point [95 % two-level bootstrap interval: seeds, then episodes] per network, "
+                           "seasons and ladder (tables/breaking_points.parquet adds the seed-level t interval and each "
+                           "seed's own breaking point). Last column: the lowest crash likelihood any ladder reaches at "
+                           "its top severity (>= 0.9: every ladder drove this network to failure)."),
+          ("table", tce[1], "Corruption error (ImageNet-C's form): Σ over a ladder's severities of the crash likelihood "
+                            f"over that of {label(ST.REFERENCE)}; mCE: the mean over the corruption families (camera "
+                            "noise not averaged in). Below 1: crashes less than the reference.")
+          if len(tce[0]) else ("p", f"No corruption error: {label(ST.REFERENCE)}, the reference, is not in this experiment."),
+          ("table", tl[1], "Crash likelihood clean in each season and in roadsim looks training never saw (the same roads "
+                           "and spawns), crashed / episodes pooled over seeds [95 % Wilson interval].")]
+    return b
+
+
 def _document(cfg, st, data, seasons, levels, t1, t2, t3, t4l, t4s, t5, t6, t6abs, tests, claims, shown,
-              res, tx=None, tc=None, tp=None) -> list:
+              res, tx=None, tc=None, tp=None, stress=None) -> list:
     alpha = st["alpha"]
     seeds = sorted({r.seed for rs in data.values() for r in rs})
     noise_note = ("the level is the standard deviation of Gaussian noise on [0, 1] pixels (lineage code)"
@@ -238,10 +279,13 @@ def _document(cfg, st, data, seasons, levels, t1, t2, t3, t4l, t4s, t5, t6, t6ab
         iv = f"[{T._f(r['lo'], 4)}, {T._f(r['hi'], 4)}]" if pd.notna(r["lo"]) else T.DASH
         rows.append({"claim": r["claim"], "test of": describe_test(r), "difference A − B": est, "interval": iv,
                      "p": T.DASH if pd.isna(r["p"]) else f"{r['p']:.3g}", "n A/B": f"{r['n_a']}/{r['n_b']}",
+                     "detectable": T.DASH if pd.isna(r.get("detectable")) else f"{r['detectable']:.3g}",
                      "test": r["test"], "verdict": r["verdict"], "note": r["note"]})
     b.append(("table", pd.DataFrame(rows), "Each test of each claim. Crash differences are in likelihood; "
               "p for bootstrap rows is the bootstrap share of replicates on the wrong side; a crash row's note gives "
-              "how its crashes spread over seeds and the one-sided exact p on the episodes pooled over seeds."))
+              "how its crashes spread over seeds and the one-sided exact p on the episodes pooled over seeds. Detectable: for a "
+              "\"cannot tell\" row, the smallest |A − B| its sample could have detected (two-sided, alpha "
+              f"{alpha:g}, power 0.8, seeds as the unit). Rows marked stress are on the stress stage's ladders."))
     b += [
         ("h", 2, "Table I — network sizes"),
         ("table", t1[1], "Neurons, synapses and trainable cell parameters counted from the wiring (input and output "
@@ -288,6 +332,7 @@ def _document(cfg, st, data, seasons, levels, t1, t2, t3, t4l, t4s, t5, t6, t6ab
         ("p", f"No VISTA runs were found (runs/<run>/simulate-vista/): {_no_vista_why(cfg)}. The roadsim-VISTA "
               "comparison needs `synbench export-trace` and `synbench simulate sim=vista 'sim.traces=[...]'` per "
               "network and seed (`synbench reproduce` runs them: reproduce.vista)."),
+        *_stress_blocks(cfg, st, data, stress or (None, None, None)),
         ("h", 2, "Table IV — smoothness and trajectory similarity"),
         ("table", t4l[1], f"Lipschitz constant of the predicted curvature (1/m per s): mean ± std over episodes "
                           f"[95 % bootstrap interval of the mean], noise-free and at noise {st['noisy']:g}; over "

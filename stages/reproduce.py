@@ -45,8 +45,9 @@ from synbench.config import compose, group_options
 from synbench.errors import UserError, environment_problem, one_line
 from synbench.jobs import Job, passthrough_overrides, plan, status, vista_step
 
-#: stages whose jobs reproduce.jobs runs side by side (each writes only its own run folder)
-PARALLEL = ("train",)
+#: stages whose jobs reproduce.jobs runs side by side (each writes only its own run folder; two stress jobs on one
+#: thread each drove 1.5x the episodes per second of one on two, measured on 2 cores)
+PARALLEL = ("train", "stress")
 #: stages whose failure does not sink the study (figures, the cross-simulator step): the jobs that need their
 #: outputs are not run, every other job runs, and the report says what is missing and why
 OPTIONAL = ("render", "wiring", "export", "trace", "vista", "vista-references")
@@ -55,7 +56,7 @@ VISTA_STAGES = ("trace", "vista", "vista-references")
 
 MODULES = {"ingest": "ingest", "augment": "augment", "render": "render", "wiring": "wiring", "train": "train",
            "export": "export",
-           "evaluate": "evaluate", "simulate": "simulate", "trace": "export_trace",
+           "evaluate": "evaluate", "simulate": "simulate", "stress": "stress", "trace": "export_trace",
            "vista": "vista", "vista-references": "references", "references": "references", "saliency": "saliency", "ssim": "ssim", "report": "report"}
 
 

@@ -20,8 +20,8 @@ from synbench.errors import UserError
 from synbench.io import load_checkpoint, read_meta
 from synbench.networks import network_id, networks_of, run_name, seeds_of
 
-STAGE_ORDER = ("ingest", "augment", "render", "wiring", "train", "export", "evaluate", "simulate", "trace", "vista",
-               "references", "saliency", "ssim", "report")
+STAGE_ORDER = ("ingest", "augment", "render", "wiring", "train", "export", "evaluate", "simulate", "stress", "trace",
+               "vista", "references", "saliency", "ssim", "report")
 VISTA_RUN = ("auto", "true", "false")   # reproduce.vista.run
 SEASONS = ("summer", "winter")
 #: keys a job sets itself, or that never change what a stage writes: not passed through from reproduce
@@ -33,6 +33,7 @@ SHAPING = {
     "augment": ("source", "season", "seed", "roadsim", "data", "augment"),
     "train": ("model", "wiring", "size", "seed", "season", "source", "data", "train"),
     "simulate": ("model", "wiring", "size", "seed", "simulate", "sim", "roadsim"),
+    "stress": ("model", "wiring", "size", "seed", "stress", "simulate", "sim", "roadsim"),
     "vista": ("model", "wiring", "size", "seed", "simulate", "sim", "roadsim"),
     "references": ("seeds", "simulate", "sim", "roadsim"),
     "vista-references": ("seeds", "simulate", "sim", "roadsim"),
@@ -236,6 +237,10 @@ def _run_job(stage: str, n: dict, seed: int, d: Path, train_inputs: list[Path]) 
         return Job(stage, name, ov, (d / "evaluate.parquet", d / "predictions.parquet"), (ckpt,))
     if stage == "simulate":
         s = d / "simulate"
+        return Job(stage, name, ov, (s / "episodes.parquet", s / "conditions.parquet", s / "summary.json"), (ckpt,),
+                   config_file=s / "summary.json")
+    if stage == "stress":
+        s = d / "stress"
         return Job(stage, name, ov, (s / "episodes.parquet", s / "conditions.parquet", s / "summary.json"), (ckpt,),
                    config_file=s / "summary.json")
     if stage == "saliency":

@@ -122,11 +122,14 @@ class Policy(nn.Module):
         self._state = self.net.initial_state(int(batch_size), device=p.device, dtype=p.dtype)
 
     @torch.no_grad()
-    def step(self, frames, noise_std: float = 0.0, generators: list[torch.Generator] | None = None):
+    def step(self, frames, noise_std: float = 0.0, generators: list[torch.Generator] | None = None,
+             perturb=None):
         """frames uint8 (B, H, W, 3) RGB (numpy or torch) -> kappa (B,) float64 1/m, x (B, neurons) float32.
 
         Noise N(0, noise_std^2) is added to the [0, 1] frame before standardisation (per-row
-        ``generators`` make a car's noise independent of its batch). Call ``reset(B)`` first.
+        ``generators`` make a car's noise independent of its batch); ``perturb`` (a camera corruption of
+        synbench.perception.corruptions: float (B, 3, H, W) in [0, 1] -> the same) is applied after it.
+        Call ``reset(B)`` first.
         """
         if tuple(frames.shape[1:3]) != self.input_size or frames.ndim != 4 or frames.shape[-1] != 3:
             raise ValueError(f"frames of shape {tuple(frames.shape)} do not match the policy's input size "
@@ -138,14 +141,28 @@ class Policy(nn.Module):
         timer = self.timer
         t0 = time.perf_counter() if timer is not None else 0.0
         x = noisy_frames(frames, float(noise_std), generators, device=p.device)
+        if perturb is not None:
+            x = perturb(x)
         if timer is not None:
-            t0b = time.perf_counter()
-            timer["input"] = timer.get("input", 0.0) + (t0b - t0)
+            timer["input"] = timer.get("input", 0.0) + (time.perf_counter() - t0)
+        return self.advance(x)
+
+    @torch.no_grad()
+    def advance(self, x: torch.Tensor, rows: torch.Tensor | None = None):
+        """One step from frames already in [0, 1] with their noise and corruption: x float (B, 3, H, W) ->
+        kappa (B,) float64 1/m, x (B, neurons) float32. ``rows`` (B,) int64: which of the cars of ``reset``
+        these frames are (their states advance, the others' stay); None: all of them, in order."""
+        timer = self.timer
+        t0 = time.perf_counter() if timer is not None else 0.0
         u = self.features(x)
         if timer is not None:
             t1 = time.perf_counter()
-            timer["head"] = timer.get("head", 0.0) + (t1 - t0b)
-        y, xs, self._state = self.net.step(u, self._state)
+            timer["head"] = timer.get("head", 0.0) + (t1 - t0)
+        if rows is None:
+            y, xs, self._state = self.net.step(u, self._state)
+        else:
+            y, xs, state = self.net.step(u, self._state[rows])
+            self._state[rows] = state
         y = y[:, 0].double() * self.label_spread.double() + self.label_center.double()
         kappa = y.cpu().numpy() / self.label_scale
         xs = xs.float().cpu().numpy()

@@ -65,8 +65,11 @@ CONSTANT_POLICIES = ("zero", "skip")                                      # synb
 VARIANTS = ("ncp2020", "original")                                        # synbench.perception.visualbackprop
 FRAME_SOURCES = ("dataset", "roadsim")                                    # synbench.stages.saliency.FRAME_SOURCES
 CRASH_MODES = ("bootstrap", "barnard", "fisher")                          # synbench.report.claims.CRASH_MODES
-STAGE_ORDER = ("ingest", "augment", "render", "wiring", "train", "export", "evaluate", "simulate", "trace", "vista",
-               "references", "saliency", "ssim", "report")                # synbench.jobs.STAGE_ORDER
+STAGE_ORDER = ("ingest", "augment", "render", "wiring", "train", "export", "evaluate", "simulate", "stress", "trace",
+               "vista", "references", "saliency", "ssim", "report")       # synbench.jobs.STAGE_ORDER
+STRESS_FAMILIES = ("noise", "defocus_blur", "motion_blur", "contrast", "darken", "overexpose", "dirt",
+                   "jpeg")                          # "noise" + synbench.perception.corruptions.FAMILIES
+UNSEEN_LOOKS = ("fog", "dusk", "autumn")                                          # synbench.roadsim.looks.UNSEEN_LOOKS
 AUTO_TRUE_FALSE = ("auto", "true", "false")   # perf.compile, reproduce.vista.run, bench.simulate_vista, report.screenshot
 SEASON_CHOICES = ("summer", "winter", "all")
 DEVICES = ("auto", "cpu", "cuda")
@@ -640,6 +643,22 @@ class Simulate(Group):
     figure_neuron: int_(ge=0, null=True)
 
 
+def _increasing(v) -> str | None:
+    return None if all(a < b for a, b in zip(v, v[1:])) else "give increasing severities"
+
+
+class Stress(Group):
+    families: list_(Leaf("name", names=STRESS_FAMILIES, label="stress family"), min_len=1, distinct=True)
+    noise_ladder: list_(F_POS, min_len=1, extra=_increasing)
+    ladders: dict_(null=True)
+    looks: list_(Leaf("name", names=UNSEEN_LOOKS, label="look"), distinct=True)
+    seasons: list_(Leaf("name", names=ROADSIM_SEASONS), min_len=1, distinct=True)
+    episodes: POS_INT
+    seconds: POS
+    batched: BOOL
+    target: float_(gt=0, lt=1)
+
+
 class Sim(Group):
     name: name(WORLDS, registry="synbench.sim.worlds:WORLDS")
     # external
@@ -811,6 +830,7 @@ class Config(Group):
     augment: Augment
     train: Train
     simulate: Simulate
+    stress: Stress
     sim: Sim
     saliency: Saliency
     report: Report

@@ -43,8 +43,8 @@ def test_dvc_yaml_stages_match_the_reproduce_graph():
         assert st["cmd"].startswith(f"python -m synbench.stages.reproduce {name} --params params.yaml"), name
     # what reads a checkpoint depends on it, so a change of train's params reruns them (and the report, on runs/)
     ckpt = "runs/${item.net.model}-${item.net.wiring}${item.net.size}-s${item.seed}/checkpoint.pt"
-    assert {n for n, st in stages.items() if ckpt in st.get("deps", [])} == {"export", "evaluate", "simulate", "saliency",
-                                                                                 "vista"}
+    assert {n for n, st in stages.items() if ckpt in st.get("deps", [])} == {"export", "evaluate", "simulate", "stress",
+                                                                                 "saliency", "vista"}
     assert ckpt.replace("checkpoint.pt", "saliency/saliency.parquet") in stages["ssim"]["deps"]
     assert stages["report"]["deps"] == ["runs"] and {"train"} <= set(stages["train"]["params"])
     assert ckpt in stages["train"]["outs"]
@@ -86,10 +86,10 @@ def test_dvc_repro_dry_from_a_fresh_clone_lists_every_stage(tmp_path):
 
 
 # ------------------------------------------------------------------ dvc repro, for real, on the smoke preset
-#: the stages a change of `simulate.*` reaches: simulate and the references (their params), then the report (their
-#: outputs). Not a `train.*` change: that reruns 6 of the 13 jobs (~2 min); that a checkpoint's readers depend on
+#: the stages a change of `simulate.*` reaches: simulate, stress and the references (their params: stress drives
+#: simulate's spawns and metrics), then the report (their outputs). Not a `train.*` change: that reruns 6 of the 13 jobs (~2 min); that a checkpoint's readers depend on
 #: it is checked on dvc.yaml itself (test_dvc_yaml_stages_match_the_reproduce_graph)
-DOWNSTREAM_OF_SIMULATE = {"simulate", "references", "report"}
+DOWNSTREAM_OF_SIMULATE = {"simulate", "stress", "references", "report"}
 SMALL_NETWORKS = "[{model:ltc,wiring:ncp,size:19}]"   # one network: every stage kind, the fewest DVC jobs
 GIT_ENV = {"GIT_AUTHOR_NAME": "synbench test", "GIT_AUTHOR_EMAIL": "test@synbench.invalid",
            "GIT_COMMITTER_NAME": "synbench test", "GIT_COMMITTER_EMAIL": "test@synbench.invalid"}

@@ -31,7 +31,8 @@ def test_plan_has_every_stage_in_order(root):
     assert stages == sorted(stages, key=STAGE_ORDER.index)
     count = {s: stages.count(s) for s in STAGE_ORDER}
     assert count == {"ingest": 2, "augment": 2, "render": 1, "wiring": 2, "train": 4, "export": 4, "evaluate": 4,
-                     "simulate": 4, "trace": 0, "vista": 0, "references": 1, "saliency": 4, "ssim": 4, "report": 1}
+                     "simulate": 4, "stress": 4, "trace": 0, "vista": 0, "references": 1, "saliency": 4, "ssim": 4,
+                     "report": 1}
     train = [j for j in jobs if j.stage == "train"]
     assert {j.name for j in train} == {f"train {n}-s{s}" for n in ("ltc-ncp19", "ctrnn-fully64") for s in (0, 1)}
     assert "season=all" in train[0].overrides
@@ -135,7 +136,7 @@ def _status(out: dict) -> dict[str, str]:
 
 def test_reproduce_runs_skips_and_rebuilds_stale(root, fake_stages):
     out = reproduce.run(_cfg(root))
-    assert set(_status(out).values()) == {"ran"} and len(fake_stages) == 33
+    assert set(_status(out).values()) == {"ran"} and len(fake_stages) == 37
     assert all(not ow for _, _, ow, _ in fake_stages[:-1])          # fresh outputs: no overwrite asked
     fake_stages.clear()
     out = reproduce.run(_cfg(root))
@@ -246,7 +247,7 @@ def test_where_vista_cannot_run_auto_skips_the_step_at_the_start_and_true_refuse
 
 def test_dry_run_runs_nothing(root, fake_stages):
     out = reproduce.run(_cfg(root, "reproduce.dry_run=true"))
-    assert out["dry_run"] and out["would_run"] == 33 and not fake_stages
+    assert out["dry_run"] and out["would_run"] == 37 and not fake_stages
 
 
 def test_dvc_job_applies_params_file(root, fake_stages, monkeypatch, tmp_path):

@@ -53,6 +53,15 @@ def test_reproduce_smoke_end_to_end(root, tmp_path_factory, monkeypatch):
     assert (res / "figures" / "pred_vs_true.png").is_file()
     t1 = read_parquet(res / "tables" / "table1.parquet")
     assert (t1["source"] == "checkpoint").all() and (t1["params"] == t1["paper_params"]).all()
+    # the stress stage drove every network up the smoke ladders (noise 0.3, 0.8; contrast) and one unseen look
+    bp = read_parquet(res / "tables" / "breaking_points.parquet")
+    assert set(bp["family"]) == {"noise", "contrast"} and set(bp["network"]) == set(t1["network"])
+    looks = read_parquet(res / "tables" / "looks.parquet")
+    assert set(looks["world"]) == {"summer", "fog"} and (looks["episodes"] == 2).all()
+    assert "## Where each network breaks" in md and (res / "figures" / "stress_curves.png").is_file()
+    tests = read_parquet(res / "tables" / "claim_tests.parquet")
+    stress = tests[tests["family"] != ""]
+    assert set(stress["metric"]) == {"breaking", "survival", "mce", "similarity"} and "no stress runs" not in " ".join(stress["note"])
     claims = read_parquet(res / "tables" / "claims.parquet")
     assert set(claims["verdict"]) <= {"supported", "contradicted", "mixed", "cannot tell"} and len(claims) == 10
     # every network's exported policy.onnx drives the smoke roads through onnxruntime with its checkpoint's crashes

@@ -4,6 +4,7 @@ defaults:
   - override /roadsim: default
   - override /train: default
   - override /simulate: default
+  - override /stress: default
   - override /saliency: default
 experiment_name: default    # name of this preset (shown in the report)
 seeds: [0, 1, 2, 3, 4]      # training seeds per network (claims about a network type need several trained instances)
@@ -14,11 +15,11 @@ networks:                   # the paper's five networks (Table I)
   - {model: ctrnn, wiring: ncp, size: 64}
   - {model: ctrnn, wiring: fully, size: 64}
 reproduce:                  # `synbench reproduce`
-  stages: [ingest, augment, render, wiring, train, export, evaluate, simulate, trace, vista, references, saliency, ssim, report]   # stages run, in this order
+  stages: [ingest, augment, render, wiring, train, export, evaluate, simulate, stress, trace, vista, references, saliency, ssim, report]   # stages run, in this order
   dry_run: false            # list each job and whether it would run or be skipped; run nothing
   export: true              # write runs/<run>/policy.onnx beside every trained checkpoint (synbench export; needs the export extra, else skipped with the reason)
   progress: true            # one rich progress display on stderr for the whole run
-  jobs: auto                # training runs at once, each in a process with threads // jobs CPU threads (auto: one per thread of `threads`, the CPU budget) | N
+  jobs: auto                # training (and stress) runs at once, each in a process with threads // jobs CPU threads (auto: one per thread of `threads`, the CPU budget) | N
   vista:                    # the cross-simulator step (stages trace, vista): the same policies in VISTA on roadsim's held-out recording
     run: auto                # auto: when `import vista` works (else the report says why) | true: VISTA required | false: never
     seeds: [0, 1, 2, 3, 4]   # training seeds driven in VISTA (a subset of seeds: a claim about a network needs several instances); [] drops the step (dvc.yaml too)

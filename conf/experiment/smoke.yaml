@@ -4,6 +4,7 @@ defaults:
   - override /roadsim: smoke
   - override /train: smoke
   - override /simulate: smoke
+  - override /stress: smoke
   - override /saliency: smoke
 experiment_name: smoke      # name of this preset (shown in the report)
 perf:
@@ -16,11 +17,11 @@ networks:                   # the paper's five networks (Table I)
   - {model: ctrnn, wiring: ncp, size: 64}
   - {model: ctrnn, wiring: fully, size: 64}
 reproduce:                  # `synbench reproduce`
-  stages: [ingest, augment, render, wiring, train, export, evaluate, simulate, trace, vista, references, saliency, ssim, report]   # stages run, in this order
+  stages: [ingest, augment, render, wiring, train, export, evaluate, simulate, stress, trace, vista, references, saliency, ssim, report]   # stages run, in this order
   dry_run: false            # list each job and whether it would run or be skipped; run nothing
   export: true              # write runs/<run>/policy.onnx beside every trained checkpoint (synbench export; needs the export extra, else skipped with the reason)
   progress: true            # one rich progress display on stderr for the whole run
-  jobs: 1                   # training runs at once (1: in this process; tiny runs do not repay a process start); auto: one per thread of `threads`
+  jobs: 1                   # training (and stress) runs at once (1: in this process; tiny runs do not repay a process start); auto: one per thread of `threads`
   vista:                    # the cross-simulator step (stages trace, vista): the same policies in VISTA on roadsim's held-out recording
     # off in smoke (tests stay fast): tests/test_reproduce_vista.py turns it on
     run: false               # auto: when `import vista` works (else the report says why) | true: VISTA required | false: never

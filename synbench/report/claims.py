@@ -16,6 +16,16 @@ A test compares network A with network B on one metric in the direction the pape
 - episode / frame metrics: two-level bootstrap interval (seeds, then episodes) of mean(A) - mean(B)
   at 1 - alpha: "supports" if it excludes 0 on the claimed side, "contradicts" on the other side.
 - open-loop MSE (one value per seed): Welch t interval over seeds; needs >= 2 seeds per network.
+- the stress axis (tests with a ``family``: the stress stage's ladders, synbench.report.stress): breaking points
+  (Welch over the seeds' own breaking points, or the pooled crossings' bootstrap where a seed never breaks
+  within the ladder), the restricted mean time driven before a crash at the family's severity nearest 50 %
+  crashes (Welch over seeds), similarity there (bootstrap), and the mean corruption error against B (bootstrap
+  interval of mCE − 1).
+
+Every "cannot tell" row states the smallest difference its sample could have detected (two-sided alpha,
+power 0.8, seeds as the unit: synbench.metrics.breaking.detectable_difference; crash rows:
+crash_detectable_difference), and a crash row where the paper has Table III numbers, the seeds and episodes
+the paper's own difference would need at our between-seed spread.
 
 A claim holds several tests; it is "supported" if some test supports it and none contradicts,
 "contradicted" if some contradicts and none supports, "mixed" if both, else "cannot tell".
@@ -29,6 +39,10 @@ from dataclasses import dataclass
 import numpy as np
 import pandas as pd
 
+from scipy import stats as sps
+
+from synbench.metrics.breaking import (crash_detectable_difference, detectable_difference, episodes_needed,
+                                       seeds_needed, welch_df)
 from synbench.metrics.stats import CRASH_TESTS, bootstrap_diff, crash_bootstrap, welch_interval
 from synbench.networks import label
 from synbench.report.collect import RunData
@@ -53,7 +67,11 @@ METRICS = {
     "ssim": ("ssim", "SSIM of clean vs noisy saliency"),
     "mse": ("evaluate", "open-loop MSE"),
     "wmse": ("evaluate", "open-loop weighted MSE"),
+    "breaking": ("stress", "breaking point (severity at 50 % crashes)"),
+    "survival": ("stress", "mean time driven before a crash"),
+    "mce": ("stress", "mean corruption error against B"),
 }
+POWER = 0.8   # the power a "cannot tell" row's detectable difference is stated at
 
 
 @dataclass(frozen=True)
@@ -64,6 +82,7 @@ class Test:
     direction: str              # "less" | "greater": the paper claims metric(a) <direction> metric(b)
     noise: tuple | None = None  # noise levels pooled (None: all); "noisy" = every level > 0
     season: str | None = None   # None: both seasons pooled
+    family: str | None = None   # a stress-stage ladder (noise, defocus_blur, ...): the test is on the stress axis
 
 
 @dataclass(frozen=True)
@@ -77,6 +96,14 @@ class Claim:
 NCP_L, FULL_L, NCP_C, NCP_C64, FULL_C = "ltc-ncp19", "ltc-fully19", "ctrnn-ncp19", "ctrnn-ncp64", "ctrnn-fully64"
 NOISY = (0.1,)  # the paper's Table IV / similarity level
 SSIM_NOISE = (0.1, 0.2)  # the levels of the paper's SSIM figure (clean-vs-clean rows, if any, stay out)
+
+
+def _stress(a: str, b: str, similarity: bool = False) -> tuple[Test, ...]:
+    """The stress axis of "A crashes less than B": breaking point on camera noise, time to a crash there, mCE."""
+    if similarity:
+        return (Test("similarity", a, b, "greater", family="noise"),)
+    return (Test("breaking", a, b, "greater", family="noise"), Test("survival", a, b, "greater", family="noise"),
+            Test("mce", a, b, "less", family="corruptions"))
 
 
 def _arch(a: str, b: str) -> tuple[Test, ...]:
@@ -96,16 +123,19 @@ CLAIMS: tuple[Claim, ...] = (
            Test("similarity", NCP_L, NCP_C, "greater", NOISY), Test("activity_corr", NCP_L, NCP_C, "greater", (0.0,)),
            Test("ssim", NCP_L, NCP_C, "greater", SSIM_NOISE), Test("wmse", NCP_L, NCP_C, "less"))),
     Claim("crash-order", "LTCs (either wiring) and NCP CT-RNNs do not crash at noise <= 0.1; CT-RNN fully-64 crashes more",
-          "§V-B, Table III", tuple(Test("crash", n, FULL_C, "less", (0.0, 0.1)) for n in (NCP_L, FULL_L, NCP_C, NCP_C64))),
+          "§V-B, Table III", tuple(Test("crash", n, FULL_C, "less", (0.0, 0.1)) for n in (NCP_L, FULL_L, NCP_C, NCP_C64))
+          + tuple(t for n in (NCP_L, FULL_L, NCP_C, NCP_C64) for t in _stress(n, FULL_C))),
     Claim("crash-noise", "The NCP structure keeps crashes lower under the strongest noise (0.2)", "§V-B, Table III",
-          (Test("crash", NCP_L, FULL_L, "less", (0.2,)), Test("crash", NCP_C64, FULL_C, "less", (0.2,)))),
+          (Test("crash", NCP_L, FULL_L, "less", (0.2,)), Test("crash", NCP_C64, FULL_C, "less", (0.2,)))
+          + _stress(NCP_L, FULL_L) + _stress(NCP_C64, FULL_C)),
     Claim("smooth", "LTC networks steer more smoothly than CT-RNNs (lower Lipschitz constant), noise-free and at noise 0.1",
           "§V-C, Table IV", (Test("lipschitz", NCP_L, NCP_C, "less", (0.0, 0.1)),
                              Test("lipschitz", FULL_L, FULL_C, "less", (0.0, 0.1)))),
     Claim("similarity", "LTCs and NCPs keep their trajectory under noise 0.1 best (higher similarity to the clean run)",
           "Table IV caption", (Test("similarity", NCP_L, NCP_C, "greater", NOISY),
                                Test("similarity", NCP_L, FULL_L, "greater", NOISY),
-                               Test("similarity", NCP_C64, FULL_C, "greater", NOISY))),
+                               Test("similarity", NCP_C64, FULL_C, "greater", NOISY))
+          + _stress(NCP_L, NCP_C, True) + _stress(NCP_L, FULL_L, True) + _stress(NCP_C64, FULL_C, True)),
     Claim("activity", "LTC neurons track road curvature best irrespective of wiring; NCP raises CT-RNN activity "
           "correlation 1.5-2x over all-to-all", "§V-D, Table V",
           (Test("activity_corr", NCP_L, NCP_C, "greater", (0.0,)), Test("activity_corr", FULL_L, FULL_C, "greater", (0.0,)),
@@ -127,17 +157,19 @@ def run_test(t: Test, data: dict[str, list[RunData]], alpha: float, crash_test: 
     """One row of the claims table: estimate, interval or p-value, test used, verdict."""
     row = {"metric": t.metric, "a": t.a, "b": t.b, "direction": t.direction,
            "noise": "all" if t.noise is None else ",".join(f"{v:g}" for v in t.noise),
-           "season": t.season or "both", "estimate": math.nan, "lo": math.nan, "hi": math.nan,
+           "season": t.season or "both", "family": t.family or "", "estimate": math.nan, "lo": math.nan, "hi": math.nan,
            "p": math.nan, "n_a": 0, "n_b": 0, "test": "", "verdict": "cannot tell", "note": "",
            # crash rows only: the pooled-episode exact p (claimed side, opposite) and seeds (with crashes)
            "p_pooled": math.nan, "p_pooled_opposite": math.nan, "seeds_a": math.nan, "seeds_b": math.nan,
-           "crash_seeds_a": math.nan, "crash_seeds_b": math.nan}
+           "crash_seeds_a": math.nan, "crash_seeds_b": math.nan, "detectable": math.nan}
     ra, rb = data.get(t.a), data.get(t.b)
     if ra is None or rb is None:
         row["note"] = f"{t.a if ra is None else t.b} is not in this experiment"
         return row
     if t.metric == "crash":
-        return _crash_row(row, t, ra, rb, alpha, crash_test, n_boot, seed)
+        return _with_power(_crash_row(row, t, ra, rb, alpha, crash_test, n_boot, seed), t, ra, rb, alpha)
+    if t.family is not None:
+        return _with_power(_stress_row(row, t, ra, rb, data, alpha, n_boot, seed), t, ra, rb, alpha)
     if t.metric in ("mse", "wmse"):
         va, vb = seed_values(ra, t.metric), seed_values(rb, t.metric)
         row.update(n_a=int(va.size), n_b=int(vb.size), test=f"Welch t interval over seeds, {1 - alpha:.0%}")
@@ -147,6 +179,7 @@ def run_test(t: Test, data: dict[str, list[RunData]], alpha: float, crash_test: 
             row["note"] = "needs >= 2 seeds per network"
             return row
         lo, hi = welch_interval(va, vb, 1 - alpha)
+        row["df"] = welch_df(float(va.std(ddof=1)), va.size, float(vb.std(ddof=1)), vb.size)
     else:
         source = METRICS[t.metric][0]
         ga = run_values(ra, t.metric, t.season, _levels(t.noise), source)
@@ -163,7 +196,77 @@ def run_test(t: Test, data: dict[str, list[RunData]], alpha: float, crash_test: 
             ma, mb = np.concatenate(ga).mean(), np.concatenate(gb).mean()
             row["note"] = f"ratio {ma / mb:.2f}" if mb > 0 else ""
     row.update(lo=lo, hi=hi, verdict=_interval_verdict(lo, hi, t.direction))
+    return _with_power(row, t, ra, rb, alpha)
+
+
+def _stress_row(row: dict, t: Test, ra, rb, data, alpha: float, n_boot: int, seed: int) -> dict:
+    """A stress-axis row (synbench.report.stress): the test's estimate, interval and note; the verdict by
+    the interval (mCE: of mCE − 1, "less" = A crashes less than the reference B)."""
+    from synbench.report import stress as S
+    if not any(r.stress is not None for r in ra) or not any(r.stress is not None for r in rb):
+        row["note"] = "no stress runs (the stress stage has not run for these networks)"
+        return row
+    target = 0.5
+    if t.metric == "breaking":
+        r = S.breaking_test(ra, rb, data, t.family, t.direction, target, alpha, n_boot, seed)
+    elif t.metric == "survival":
+        r = S.survival_test(ra, rb, data, t.family, t.direction, alpha, n_boot, seed)
+    elif t.metric == "mce":
+        r = S.mce_test(ra, rb, data, alpha, n_boot, seed)
+    else:
+        r = S.similarity_test(ra, rb, data, t.family, alpha, n_boot, seed)
+    row.update({k: v for k, v in r.items() if k in row or k == "df"})
+    if np.isfinite(row["lo"]) or np.isinf(row["lo"]):
+        row["verdict"] = _interval_verdict(row["lo"], row["hi"], t.direction)
     return row
+
+
+def _with_power(row: dict, t: Test, ra, rb, alpha: float) -> dict:
+    """A "cannot tell" row gets its detectable difference (column and note); a crash row also the seeds and
+    episodes the paper's own difference (Table III) would need at this sample's between-seed spread."""
+    if row["verdict"] != "cannot tell":
+        return row
+    if t.metric == "crash":
+        ca, cb = crash_seed_counts(ra, t.season, _levels(t.noise)), crash_seed_counts(rb, t.season, _levels(t.noise))
+        d = crash_detectable_difference([(k, n) for _, k, n in ca], [(k, n) for _, k, n in cb], alpha, POWER)
+        mdd = d["mdd"]
+        need = _paper_needs(t, ca, cb, alpha)
+    else:
+        lo, hi = row["lo"], row["hi"]
+        if not (np.isfinite(lo) and np.isfinite(hi)):
+            return row
+        df = row.get("df")
+        df = None if df is None or not np.isfinite(df) else df
+        q = sps.norm.ppf(1 - alpha / 2) if df is None else sps.t.ppf(1 - alpha / 2, df)
+        mdd = detectable_difference((hi - lo) / 2 / q, df, alpha, POWER)
+        need = ""
+    if np.isfinite(mdd):
+        row["detectable"] = float(mdd)
+        unit = " in likelihood" if t.metric == "crash" else ""
+        row["note"] = "; ".join(x for x in (row["note"], f"detectable at alpha {alpha:g}, power {POWER:g}: "
+                                            f"|A − B| >= {mdd:.3g}{unit}", need) if x)
+    return row
+
+
+def _paper_needs(t: Test, ca, cb, alpha: float) -> str:
+    """'the paper's difference X would need S seeds of E episodes' for a crash test at the paper's conditions."""
+    from synbench.report import paper
+    conds = [(s, lv) for (s, lv) in paper.TABLE3.get(t.a, {}) if (t.season in (None, s)) and
+             (t.noise is None or any(abs(lv - x) < 1e-9 for x in t.noise))]
+    if not conds or t.b not in paper.TABLE3 or not ca or not cb:
+        return ""
+    delta = float(np.mean([paper.TABLE3[t.a][c] - paper.TABLE3[t.b][c] for c in conds]))
+    if abs(delta) < 1e-9:
+        return "the paper's own difference here is 0"
+    rates = [k / n for _, k, n in ca + cb if n]
+    sd = float(np.std(rates, ddof=1)) if len(rates) > 1 else 0.0
+    p = float(np.mean([(paper.TABLE3[t.a][c] + paper.TABLE3[t.b][c]) / 2 for c in conds]))
+    eps = int(np.median([n for _, _, n in ca + cb]))
+    s_need = seeds_needed(abs(delta), sd, p, eps, alpha, POWER)
+    e_need = episodes_needed(abs(delta), sd, p, len(ca), alpha, POWER)
+    e_txt = "no episode count suffices (the between-seed spread alone is too large)" if math.isinf(e_need) \
+        else f"or {len(ca)} seeds of {e_need:.0f} episodes"
+    return f"the paper's difference {delta:+.2f} would need {s_need:.0f} seeds of {eps} episodes per network, {e_txt}"
 
 
 def _interval_verdict(lo: float, hi: float, direction: str) -> str:
@@ -247,4 +350,6 @@ def evaluate_claims(data: dict[str, list[RunData]], alpha: float = 0.05, crash_t
 def describe_test(r: dict) -> str:
     """One line: 'LTC NCP-19 < LTC fully-19 on crash likelihood (noise all)'."""
     op = "<" if r["direction"] == "less" else ">"
+    if r.get("family"):
+        return f"{label(r['a'])} {op} {label(r['b'])}: {METRICS[r['metric']][1]} (stress: {r['family']}, {r['season']})"
     return f"{label(r['a'])} {op} {label(r['b'])}: {METRICS[r['metric']][1]} (noise {r['noise']}, {r['season']})"

@@ -32,6 +32,7 @@ class RunData:
     conditions: pd.DataFrame | None = None    # simulate/conditions.parquet
     vista_episodes: pd.DataFrame | None = None  # simulate-vista/episodes.parquet (sim=vista on exported traces)
     ssim: pd.DataFrame | None = None          # saliency/ssim.parquet
+    stress: pd.DataFrame | None = None        # stress/episodes.parquet (severity ladders, unseen looks)
     problems: list[str] = field(default_factory=list)
     #: per stage (train, simulate), the provenance its outputs recorded (synbench.io.provenance, plus the head's
     #: precision path ``head_path`` where the stage records it); a stage without outputs is absent
@@ -87,8 +88,10 @@ def load_run(runs_root: Path, model: str, wiring: str, size: int, seed: int) -> 
     r.conditions = _maybe(d / "simulate" / "conditions.parquet", r.problems)
     r.vista_episodes = _maybe(d / "simulate-vista" / "episodes.parquet", r.problems)
     r.ssim = _maybe(d / "saliency" / "ssim.parquet", r.problems)
+    r.stress = _maybe(d / "stress" / "episodes.parquet", r.problems)
     _sim_provenance(d / "simulate" / "episodes.parquet", r.provenance, "simulate")
     _sim_provenance(d / "simulate-vista" / "episodes.parquet", r.provenance, "vista")
+    _sim_provenance(d / "stress" / "episodes.parquet", r.provenance, "stress")
     return r
 
 

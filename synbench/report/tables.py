@@ -298,7 +298,7 @@ def table_provenance(data: dict[str, list[RunData]]) -> tuple[pd.DataFrame, pd.D
                 key = (stage, *(get(p) for _, get in PROVENANCE_FIELDS))
                 rows.setdefault(key, []).append(f"{label(net)} s{r.seed}")
     cols = ["stage", *(c for c, _ in PROVENANCE_FIELDS)]
-    order = {"train": 0, "simulate": 1, "vista": 2}
+    order = {"train": 0, "simulate": 1, "stress": 2, "vista": 3}
     num = pd.DataFrame([{**dict(zip(cols, k)), "runs": len(v), "which": ", ".join(v)}
                         for k, v in sorted(rows.items(), key=lambda kv: (order.get(kv[0][0], 9), -len(kv[1])))],
                        columns=[*cols, "runs", "which"])

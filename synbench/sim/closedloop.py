@@ -28,7 +28,7 @@ from synbench import console
 from synbench.errors import UserError
 from synbench.metrics.activity import CONSTANT_POLICIES, activity_correlation
 from synbench.metrics.driving import crash_likelihood, lipschitz, mean_std, position_gap, trajectory_similarity
-from synbench.perception.noise import StepNoise, noise_std
+from synbench.perception.noise import StepNoise, noise_std, noisy_frames
 
 #: per-step fields recorded from the world's state (before the action of that step)
 STATE_FIELDS = ("t", "x", "y", "yaw", "lateral_offset", "heading_error", "road_curvature")
@@ -61,7 +61,8 @@ PARTS = ("render", "input", "head", "cell", "policy", "vehicle", "protocol")
 
 
 def drive(world, policy, noise_stds, episodes: int, steps: int, dt: float, seed: int,
-          device: torch.device | str = "cpu", parts: dict | None = None) -> Rollout:
+          device: torch.device | str = "cpu", parts: dict | None = None, perturbs=None,
+          batched: bool = False) -> Rollout:
     """Drive G = len(noise_stds) groups of ``episodes`` cars for at most ``steps`` steps of ``dt`` s.
 
     ``policy`` is copied once per group (each copy holds its group's recurrent state), so a single
@@ -72,15 +73,26 @@ def drive(world, policy, noise_stds, episodes: int, steps: int, dt: float, seed:
     ``parts``, when a dict, gets seconds added per part of :data:`PARTS` (render = world.observe,
     input / head / cell = Policy.step's parts: uint8 -> float frames + camera noise, the conv head,
     the cell step and its outputs; vehicle = world.step + world.state, protocol = the
-    rest of the loop); None (the default) times nothing.
+    rest of the loop); None (the default) times nothing. ``perturbs`` (one per group, None for none) are
+    camera corruptions handed to each group's ``Policy.step`` (the stress stage). A group whose cars have
+    all crashed or finished is not stepped any more (its rows are past every episode's end).
+
+    ``batched`` (a Policy only): one head and cell call per step for the cars of every group still on the
+    road (``Policy.advance`` on their rows), instead of one per group: the same noise draws, corruptions and
+    recurrent states, at the cost of batch-size-dependent rounding in the head (a group's numbers then
+    depend on which groups are still driving, deterministically); the stress stage's many small groups.
     """
     stds = [float(s) for s in noise_stds]
+    perturbs = list(perturbs) if perturbs is not None else [None] * len(stds)
     n = len(stds) * episodes
-    policies = [policy.for_group(world, g, episodes) if hasattr(policy, "for_group") else copy.deepcopy(policy)
-                for g in range(len(stds))]
+    batched = batched and hasattr(policy, "advance")
+    policies = [] if batched else [policy.for_group(world, g, episodes) if hasattr(policy, "for_group")
+                                   else copy.deepcopy(policy) for g in range(len(stds))]
     noise = StepNoise(seed, episodes, device)     # one draw per step, shared by the noise groups
     for p in policies:
         p.reset(episodes)
+    if batched:
+        policy.reset(n)
     fields = {k: np.full((steps, n), np.nan) for k in STATE_FIELDS}
     kappa_pred = np.full((steps, n), np.nan)
     states = None
@@ -89,9 +101,9 @@ def drive(world, policy, noise_stds, episodes: int, steps: int, dt: float, seed:
     on_road = np.ones(n, dtype=bool)
     distance = np.zeros(n)
     timed = parts is not None
-    split = timed and all(hasattr(p, "timer") for p in policies)   # Policy: head and cell timed inside step
+    split = timed and all(hasattr(p, "timer") for p in policies or [policy])   # Policy: head and cell timed inside
     if timed:
-        for p in policies if split else ():
+        for p in (policies or [policy]) if split else ():
             p.timer = parts
         clock = time.perf_counter
         t_loop = clock()
@@ -109,19 +121,24 @@ def drive(world, policy, noise_stds, episodes: int, steps: int, dt: float, seed:
         kappa = np.empty(n)
         xs = []
         noise.next_step()
-        for g, (p, std) in enumerate(zip(policies, stds)):
+        if batched:
+            kappa, x_all = _batched_step(policy, frames, stds, perturbs, noise, on_road, episodes, parts)
+            _check_finite(kappa, t, dt, "the stress ladders")
+        for g, (p, std, f) in enumerate(zip(policies, stds, perturbs)):
             sl = slice(g * episodes, (g + 1) * episodes)
-            k_g, x_g = p.step(frames[sl], noise_std=std, generators=noise if std > 0 else None)
-            bad = ~np.isfinite(np.asarray(k_g, dtype=np.float64))
-            if bad.any():     # name the cause here, not as a NaN deep in the world's step
-                raise UserError(f"the policy commanded a NaN or inf curvature at step {t} ({t * dt:g} s) for "
-                                f"{int(bad.sum())} of {bad.size} cars at camera noise std {std:g}: its weights "
-                                f"(checkpoint) or its frames at that noise are not finite")
+            if states is not None and not on_road[sl].any():    # the whole group is off the road: nothing to drive
+                kappa[sl] = 0.0
+                xs.append(np.zeros((episodes, states.shape[2]), np.float32))
+                continue
+            kw = {"perturb": f} if f is not None else {}
+            k_g, x_g = p.step(frames[sl], noise_std=std, generators=noise if std > 0 else None, **kw)
+            _check_finite(k_g, t, dt, f"camera noise std {std:g}")
             kappa[sl] = k_g
             xs.append(np.asarray(x_g, dtype=np.float32))
         if timed and not split:
             parts["policy"] = parts.get("policy", 0.0) + (clock() - t2)
-        x_all = np.concatenate(xs, axis=0)
+        if not batched:
+            x_all = np.concatenate(xs, axis=0)
         if states is None:
             states = np.full((steps, n, x_all.shape[1]), np.nan, dtype=np.float32)
         states[t] = x_all
@@ -143,7 +160,7 @@ def drive(world, policy, noise_stds, episodes: int, steps: int, dt: float, seed:
             steps = t + 1
             break
     if timed:
-        for p in policies if split else ():
+        for p in (policies or [policy]) if split else ():
             p.timer = None
         inside = sum(parts.get(k, 0.0) for k in PARTS if k != "protocol")
         parts["loop"] = parts.get("loop", 0.0) + (clock() - t_loop)
@@ -154,6 +171,41 @@ def drive(world, policy, noise_stds, episodes: int, steps: int, dt: float, seed:
     return Rollout({k: v[cut] for k, v in fields.items()}, kappa_pred[cut],
                    states[cut] if states is not None else np.zeros((0, n, 0), np.float32),
                    alive[cut], crash_step, distance, float(dt), flags)
+
+
+def _check_finite(k, t: int, dt: float, where: str) -> None:
+    """Name a non-finite command here, not as a NaN deep in the world's step."""
+    bad = ~np.isfinite(np.asarray(k, dtype=np.float64))
+    if bad.any():
+        raise UserError(f"the policy commanded a NaN or inf curvature at step {t} ({t * dt:g} s) for "
+                        f"{int(bad.sum())} of {bad.size} cars at {where}: its weights (checkpoint) or its frames "
+                        "there are not finite")
+
+
+def _batched_step(policy, frames, stds, perturbs, noise, on_road, episodes: int, parts) -> tuple[np.ndarray, np.ndarray]:
+    """One Policy.advance for every group with a car on the road -> kappa (N,), states (N, neurons); the rows
+    of groups no longer driving are 0. Each group's frames get its own noise (the step's shared draw) and
+    corruption first, as Policy.step would give them."""
+    t0 = time.perf_counter() if parts is not None else 0.0
+    dev = next(policy.net.parameters()).device
+    xs, rows = [], []
+    for g, (std, f) in enumerate(zip(stds, perturbs)):
+        sl = slice(g * episodes, (g + 1) * episodes)
+        if not on_road[sl].any():
+            continue
+        x = noisy_frames(frames[sl], std, noise if std > 0 else None, device=dev)
+        xs.append(f(x) if f is not None else x)
+        rows.append(np.arange(sl.start, sl.stop))
+    if parts is not None:
+        parts["input"] = parts.get("input", 0.0) + (time.perf_counter() - t0)
+    n = on_road.size
+    kappa = np.zeros(n)
+    states = np.zeros((n, len(policy.neurons)), np.float32)
+    if xs:
+        idx = np.concatenate(rows)
+        k, x = policy.advance(torch.cat(xs), torch.as_tensor(idx, device=dev))
+        kappa[idx], states[idx] = k, x
+    return kappa, states
 
 
 def episode_rows(ro: Rollout, season: str, noise_levels, episodes: int, seed: int,
