@@ -411,6 +411,7 @@ reproduce:
   export: true
   progress: true
   jobs: auto
+  holdout: null
   vista:
     run: auto
     seeds:

@@ -26,7 +26,7 @@ from synbench.report import figures as figs
 from synbench.report import stress as ST
 from synbench.report import tables as T
 from synbench.report.claims import CRASH_MODES, MIN_SEEDS, WITHIN, describe_test, evaluate_claims
-from synbench.report.collect import built_counts, load_experiment, load_references
+from synbench.report.collect import built_counts, load_experiment, load_holdout, load_references
 from synbench.report.html import to_html, to_markdown
 
 ARTIFACTS = ("counts", "history", "evaluate", "episodes", "ssim")
@@ -107,11 +107,14 @@ def run(cfg: DictConfig) -> dict:
     tb = ST.table_breaking(data, float(cfg.stress.target), st["n_boot"], st["seed"])
     tce = ST.table_ce(data)
     tl = ST.table_looks(data, st["n_boot"], st["seed"])
+    held_season, held = load_holdout(cfg)
+    th = ST.table_holdout(data, held, held_season, float(cfg.stress.target), st["n_boot"], st["seed"]) \
+        if held_season else (pd.DataFrame(), pd.DataFrame())
     tests, claims = evaluate_claims(data, st["alpha"], st["crash_test"], st["n_boot"], st["seed"])
     tables = {"table1": t1[0], "table2": t2[0], "convergence": tc[0], "table3": t3[0], "table4_lipschitz": t4l[0],
               "table4_similarity": t4s[0], "table5": t5[0], "ssim": t6[0], "ssim_abs": t6abs[0],
               "cross_sim": tx[0], "provenance": tp[0], "breaking_points": tb[0], "corruption_error": tce[0],
-              "looks": tl[0], "claim_tests": tests, "claims": claims}
+              "looks": tl[0], "holdout": th[0], "claim_tests": tests, "claims": claims}
     for name, df in tables.items():
         write_parquet(df, res / "tables" / f"{name}.parquet", {"kind": f"report_{name}"})
 
@@ -134,7 +137,7 @@ def run(cfg: DictConfig) -> dict:
         shown += [(p, f"{p.stem} (from another stage)") for p in sorted(fig_dir.glob("*.png")) if p.name not in mine]
 
     blocks = _document(cfg, st, data, seasons, levels, t1, t2, t3, t4l, t4s, t5, t6, t6abs, tests, claims, shown,
-                       res, tx, tc, tp, (tb, tce, tl))
+                       res, tx, tc, tp, (tb, tce, tl, th, held_season))
     shot = None
     if bool(cfg.report.html):
         with atomic_path(res / "report.html") as tmp:
@@ -209,7 +212,7 @@ def _flag_block(st: dict, tc) -> tuple:
 
 def _stress_blocks(cfg, st, data, stress) -> list:
     """The robustness section: breaking points, corruption errors, unseen looks (the stress stage)."""
-    tb, tce, tl = stress
+    tb, tce, tl, th, held_season = stress
     b: list[tuple] = [("h", 2, "Where each network breaks — severity ladders (stress stage)")]
     if tb is None or not len(tb[0]):
         return b + [("p", "No stress runs were found (runs/<run>/stress/): the stress stage has not run for these "
@@ -236,6 +239,12 @@ def _stress_blocks(cfg, st, data, stress) -> list:
           if len(tce[0]) else ("p", f"No corruption error: {label(ST.REFERENCE)}, the reference, is not in this experiment."),
           ("table", tl[1], "Crash likelihood clean in each season and in roadsim looks training never saw (the same roads "
                            "and spawns), crashed / episodes pooled over seeds [95 % Wilson interval].")]
+    if held_season:
+        b.append(("table", th[1], f"Season hold-out (reproduce.holdout={held_season}): breaking points in the season "
+                                  f"training left out, for each network trained on {held_season} alone "
+                                  "(runs/<run>-" + held_season + "only/) beside the same network trained on both.")
+                 if th is not None and len(th[1]) else
+                 ("p", f"Season hold-out (reproduce.holdout={held_season}): no hold-out run has stress outputs yet."))
     return b
 
 
@@ -332,7 +341,7 @@ def _document(cfg, st, data, seasons, levels, t1, t2, t3, t4l, t4s, t5, t6, t6ab
         ("p", f"No VISTA runs were found (runs/<run>/simulate-vista/): {_no_vista_why(cfg)}. The roadsim-VISTA "
               "comparison needs `synbench export-trace` and `synbench simulate sim=vista 'sim.traces=[...]'` per "
               "network and seed (`synbench reproduce` runs them: reproduce.vista)."),
-        *_stress_blocks(cfg, st, data, stress or (None, None, None)),
+        *_stress_blocks(cfg, st, data, stress or (None, None, None, None, None)),
         ("h", 2, "Table IV — smoothness and trajectory similarity"),
         ("table", t4l[1], f"Lipschitz constant of the predicted curvature (1/m per s): mean ± std over episodes "
                           f"[95 % bootstrap interval of the mean], noise-free and at noise {st['noisy']:g}; over "

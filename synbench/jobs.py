@@ -176,7 +176,40 @@ def plan(cfg: DictConfig) -> list[Job]:
             for n in nets:
                 for seed in seeds:
                     jobs.append(_run_job(stage, n, seed, runs / run_name(**n, seed=seed), train_inputs))
+            held = holdout_of(cfg)
+            if held and stage in ("train", "stress"):   # the season hold-out's own runs (reproduce.holdout)
+                inputs = [p for p in train_inputs if p.parent.name in (f"{src}-{held}", f"{src}-{held}-aug")]
+                for n in nets:
+                    for seed in seeds:
+                        jobs.append(_holdout_job(stage, n, seed, held, runs, inputs))
     return jobs
+
+
+def holdout_of(cfg: DictConfig | dict) -> str | None:
+    """reproduce.holdout: the season the hold-out runs train on alone (the other one is driven), or None."""
+    v = (cfg.get("reproduce") or {}).get("holdout")
+    return None if v is None else str(v)
+
+
+def holdout_run(n: dict, seed: int, season: str) -> str:
+    """Run folder name of a network trained on ``season`` alone: <run>-<season>only."""
+    return f"{run_name(**n, seed=seed)}-{season}only"
+
+
+def _holdout_job(stage: str, n: dict, seed: int, season: str, runs: Path, inputs: list[Path]) -> Job:
+    """train: the network on ``season`` alone; stress: its ladders in the other season."""
+    name = holdout_run(n, seed, season)
+    d = runs / name
+    other = next(s for s in SEASONS if s != season)
+    if stage == "train":
+        return Job(stage, f"train {name}", _net(n, seed) + (f"season={season}", f"run_name={name}"),
+                   (d / "checkpoint.pt", d / "history.parquet", d / "metrics.json"), tuple(inputs),
+                   config_file=d / "checkpoint.pt", extra={"last": d / "last.pt"})
+    s = d / "stress"
+    return Job(stage, f"stress {name}", _net(n, seed) + (f"season={season}", f"run_name={name}",
+                                                         f"stress.seasons=[{other}]"),
+               (s / "episodes.parquet", s / "conditions.parquet", s / "summary.json"), (d / "checkpoint.pt",),
+               config_file=s / "summary.json")
 
 
 def vista_step(cfg: DictConfig | dict) -> tuple[str, list[int], list[str]]:

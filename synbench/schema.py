@@ -796,6 +796,7 @@ class Reproduce(Group):
     progress: BOOL
     jobs: int_(ge=1, names=("auto",))
     export: BOOL
+    holdout: name(ROADSIM_SEASONS, null=True) = None
     vista: ReproduceVista
 
 

@@ -154,3 +154,14 @@ def test_figures_draw(tmp_path):
     num, disp = S.table_looks(data, 200, 0)
     fog = num[(num.network == "ltc-ncp19") & (num.world == "fog")].iloc[0]
     assert fog["crashes"] == 15 and fog["episodes"] == 50 and fog["unseen"]
+
+
+def test_the_season_holdout_table_sets_one_season_training_beside_both():
+    data = {"ltc-ncp19": _net("ltc-ncp19", 0.5)}
+    held = {"ltc-ncp19": _net("ltc-ncp19", 0.25, seed0=3)}      # trained on summer alone: breaks earlier in winter
+    num, disp = S.table_holdout(data, held, "summer", 0.5, 200, 0)
+    assert set(num["season"]) == {"winter"} and set(num["trained"]) == {"both seasons", "summer only"}
+    noise = num[num.family == "noise"].set_index("trained")["point"]
+    assert noise["summer only"] < noise["both seasons"]
+    assert list(disp["trained on"]) == ["both seasons", "summer only"] and set(disp["driven in"]) == {"winter"}
+    assert S.table_holdout(data, {"ltc-ncp19": [RunData("ltc-ncp19", 0, Path("/x"))]}, "summer", 0.5, 100, 0)[0].empty

@@ -263,3 +263,20 @@ def test_dvc_job_applies_params_file(root, fake_stages, monkeypatch, tmp_path):
     assert cfg.roadsim.camera.height == compose(["experiment=smoke"]).roadsim.camera.height   # the preset's scale
     with pytest.raises(UserError, match="STAGE one of"):
         reproduce.dvc_job(["dance"])
+
+
+def test_the_season_holdout_adds_one_season_trainings_and_their_stress_in_the_other(root):
+    jobs = plan(_cfg(root, "reproduce.holdout=summer"))
+    held = [j for j in jobs if j.name.endswith("-summeronly")]
+    assert sorted(j.name for j in held) == sorted(f"{s} {n}-s{k}-summeronly" for s in ("train", "stress")
+                                                  for n in ("ltc-ncp19", "ctrnn-fully64") for k in (0, 1))
+    train = next(j for j in held if j.stage == "train")
+    assert "season=summer" in train.overrides and f"run_name={train.name.split()[1]}" in train.overrides
+    assert {p.parent.name for p in train.inputs} == {"sim-summer", "sim-summer-aug"}       # winter never seen
+    stress = next(j for j in held if j.stage == "stress")
+    assert "stress.seasons=[winter]" in stress.overrides and stress.inputs[0].name == "checkpoint.pt"
+    assert stress.inputs[0].parent.name == stress.name.split()[1]
+    assert len(plan(_cfg(root))) == len(jobs) - len(held)            # reproduce.holdout=null: none of them
+    with pytest.raises(UserError, match="reproduce.holdout"):
+        from synbench.config import validate
+        validate(_cfg(root, "reproduce.holdout=spring"))

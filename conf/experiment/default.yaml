@@ -20,6 +20,7 @@ reproduce:                  # `synbench reproduce`
   export: true              # write runs/<run>/policy.onnx beside every trained checkpoint (synbench export; needs the export extra, else skipped with the reason)
   progress: true            # one rich progress display on stderr for the whole run
   jobs: auto                # training (and stress) runs at once, each in a process with threads // jobs CPU threads (auto: one per thread of `threads`, the CPU budget) | N
+  holdout: null           # season hold-out: also train every network and seed on this season only (summer | winter) and drive the other season's stress ladders -> runs/<run>-<season>only/ (null: none)
   vista:                    # the cross-simulator step (stages trace, vista): the same policies in VISTA on roadsim's held-out recording
     run: auto                # auto: when `import vista` works (else the report says why) | true: VISTA required | false: never
     seeds: [0, 1, 2, 3, 4]   # training seeds driven in VISTA (a subset of seeds: a claim about a network needs several instances); [] drops the step (dvc.yaml too)

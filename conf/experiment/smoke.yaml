@@ -22,6 +22,7 @@ reproduce:                  # `synbench reproduce`
   export: true              # write runs/<run>/policy.onnx beside every trained checkpoint (synbench export; needs the export extra, else skipped with the reason)
   progress: true            # one rich progress display on stderr for the whole run
   jobs: 1                   # training (and stress) runs at once (1: in this process; tiny runs do not repay a process start); auto: one per thread of `threads`
+  holdout: null           # season hold-out: also train every network and seed on this season only (summer | winter) and drive the other season's stress ladders -> runs/<run>-<season>only/ (null: none)
   vista:                    # the cross-simulator step (stages trace, vista): the same policies in VISTA on roadsim's held-out recording
     # off in smoke (tests stay fast): tests/test_reproduce_vista.py turns it on
     run: false               # auto: when `import vista` works (else the report says why) | true: VISTA required | false: never

@@ -104,6 +104,25 @@ def load_experiment(cfg: DictConfig) -> dict[str, list[RunData]]:
     return out
 
 
+def load_holdout(cfg: DictConfig) -> tuple[str | None, dict[str, list[RunData]]]:
+    """(reproduce.holdout's season, {network id: [RunData per seed]}) of the season hold-out runs
+    (runs/<run>-<season>only/: trained on that season alone; their stress ladders in the other); ({}) without."""
+    from synbench.jobs import holdout_of, holdout_run
+    season = holdout_of(cfg)
+    out: dict[str, list[RunData]] = {}
+    if season is None:
+        return None, out
+    for n in networks_of(cfg):
+        runs = []
+        for s in seeds_of(cfg):
+            d = Path(cfg.paths.runs) / holdout_run(n, s, season)
+            r = RunData(network_id(**n), int(s), d)
+            r.stress = _maybe(d / "stress" / "episodes.parquet", r.problems)
+            runs.append(r)
+        out[network_id(**n)] = runs
+    return season, out
+
+
 def load_references(cfg: DictConfig) -> dict[str, list[RunData]]:
     """{"reference-<kind>": [RunData per seed]} of the references stage's outputs that exist: roadsim's
     (runs/references/<kind>-s<seed>/simulate/) as episodes and conditions, VISTA's

@@ -144,6 +144,25 @@ def table_breaking(data, target: float, n_boot: int, seed: int) -> tuple[pd.Data
     return num, pd.DataFrame(out)
 
 
+def table_holdout(data, held: dict, season: str, target: float, n_boot: int, seed: int) -> tuple[pd.DataFrame, pd.DataFrame]:
+    """The season hold-out: breaking points in the season training left out, for the networks trained on
+    ``season`` alone beside the same networks trained on both seasons (their ladders in that season)."""
+    other = "winter" if season == "summer" else "summer"
+    if not any(r.stress is not None for rs in held.values() for r in rs):
+        return pd.DataFrame(), pd.DataFrame()
+    both, only = table_breaking(data, target, n_boot, seed)[0], table_breaking(held, target, n_boot, seed)[0]
+    num = pd.concat([both.assign(trained="both seasons"), only.assign(trained=f"{season} only")], ignore_index=True)
+    num = num[num.season == other]
+    rows = []
+    for net in data:
+        for trained in ("both seasons", f"{season} only"):
+            sub = num[(num.network == net) & (num.trained == trained)].set_index("family")
+            rows.append({"network": label(net), "trained on": trained, f"driven in": other,
+                         **{f: _bp_cell(sub.loc[f].to_dict(), sub.loc[f, "top"]) if f in sub.index else DASH
+                            for f in families_of(data)}})
+    return num, pd.DataFrame(rows)
+
+
 def _rates(per: list[tuple]) -> np.ndarray:
     """(L,) the pooled crash rate per level."""
     k = sum(k for k, _ in per)
