@@ -264,6 +264,7 @@ simulate:
 stress:
   families:
   - noise
+  - fog
   - defocus_blur
   - contrast
   - darken
@@ -278,10 +279,17 @@ stress:
   - 1.0
   - 1.5
   - 2.0
+  fog_visibility_m:
+  - 500
+  - 250
+  - 125
+  - 80
+  - 50
+  - 30
   ladders: null
   looks:
-  - fog
   - dusk
+  - autumn
   seasons:
   - summer
   - winter

@@ -221,6 +221,9 @@ def _stress_blocks(cfg, st, data, stress) -> list:
     units = "; ".join(f"{f}: {FAMILIES[f].unit}, levels {', '.join(f'{v:g}' for v in ST.levels_of(data, f)[1:])}"
                       for f in ST.families_of(data) if f in FAMILIES)
     noise = ", ".join(f"{v:g}" for v in ST.levels_of(data, ST.NOISE)[1:])
+    fog = ", ".join(f"{1000 / v:g}" for v in ST.levels_of(data, ST.FOG)[1:][::-1])
+    if fog:
+        units = f"fog: summer's scene at visibility {fog} m, level 1000 / visibility (1/km); " + units
     target = float(cfg.stress.target)
     b += [("p", f"Every trained instance drove each ladder: the clean run, camera noise (std {noise} on [0, 1] pixels) "
                 f"and camera corruptions ({units}); episode e is the same road, spawn and draw at every severity. "

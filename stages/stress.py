@@ -5,7 +5,8 @@ stress.episodes cars: the clean run, camera noise at each std of stress.noise_la
 of stress.families (synbench.perception.corruptions) at each severity of its ladder. Episode e is the same road,
 spawn and per-episode draw in every group (and the same road and spawn as the simulate stage's episode e), so the
 clean and corrupted runs of an episode differ by the corruption alone. Each look of stress.looks (roadsim
-scenes training never saw: synbench.roadsim.looks.UNSEEN_LOOKS) is driven clean on the same roads.
+scenes training never saw: synbench.roadsim.looks.UNSEEN_LOOKS) is driven clean on the same roads, and the fog
+ladder (summer's scene at each visibility of stress.fog_visibility_m) one drive per density.
 
 Reads runs/<run>/checkpoint.pt; writes runs/<run>/stress/ (episodes.parquet: one row per season x family x level
 x episode with crashed, time_s (s driven until the crash or the episode's end: censored when not crashed),
@@ -30,12 +31,14 @@ from synbench.metrics.driving import crash_likelihood
 from synbench.paths import checkpoint_path, run_dir
 from synbench.seeding import resolve_device, seed_everything
 
-NOISE, CLEAN, LOOK = "noise", "clean", "look"   # families besides the corruptions: camera noise, the clean run, a look
+NOISE, FOG, CLEAN, LOOK = "noise", "fog", "clean", "look"   # families besides the corruptions (camera noise, fog), the
+#                                                              clean run and an unseen look
 
 
 def ladders(cfg: DictConfig) -> dict[str, list[float]]:
-    """{family: severities} of cfg.stress in display order: noise (stress.noise_ladder) and each corruption
-    of stress.families (its default ladder, or stress.ladders[family]). Severity 0 (the clean run) is not listed."""
+    """{family: severities} of cfg.stress in display order: noise (stress.noise_ladder), fog (fog density 1000 /
+    visibility in m, from stress.fog_visibility_m) and each corruption of stress.families (its default ladder, or
+    stress.ladders[family]). Severity 0 (the clean run) is not listed."""
     from synbench.perception.corruptions import FAMILIES
 
     sc = cfg.stress
@@ -44,10 +47,13 @@ def ladders(cfg: DictConfig) -> dict[str, list[float]]:
     for f in [str(x) for x in sc.families]:
         if f == NOISE:
             out[f] = override.get(f, [float(x) for x in sc.noise_ladder])
+        elif f == FOG:
+            out[f] = override.get(f, sorted(1000.0 / float(v) for v in sc.fog_visibility_m))
         elif f in FAMILIES:
             out[f] = override.get(f, list(FAMILIES[f].ladder))
         else:
-            raise UserError(f"config key stress.families: unknown family {f!r}; valid: {NOISE}, {', '.join(FAMILIES)}")
+            raise UserError(f"config key stress.families: unknown family {f!r}; valid: {NOISE}, {FOG}, "
+                            f"{', '.join(FAMILIES)}")
     bad = [k for k in override if k not in out]
     if bad:
         raise UserError(f"config key stress.ladders: {bad[0]!r} is not among stress.families={list(out)}")
@@ -58,15 +64,22 @@ def ladders(cfg: DictConfig) -> dict[str, list[float]]:
 
 
 def conditions(cfg: DictConfig) -> list[tuple[str, float]]:
-    """The groups of one season's closed loop: (clean, 0), then (family, level) along every ladder."""
-    return [(CLEAN, 0.0)] + [(f, v) for f, lv in ladders(cfg).items() for v in lv]
+    """The groups of one season's closed loop: (clean, 0), then (family, level) along every ladder but fog's
+    (a fog is a look of the renderer: each density is a drive of its own, :func:`fog_drives`)."""
+    return [(CLEAN, 0.0)] + [(f, v) for f, lv in ladders(cfg).items() if f != FOG for v in lv]
+
+
+def fog_drives(cfg: DictConfig) -> list[tuple[str, float]]:
+    """(look name, fog density) of each fog drive: summer's scene at each visibility of stress.fog_visibility_m."""
+    from synbench.roadsim.looks import fog_look
+    return [(fog_look(1000.0 / d), d) for d in ladders(cfg).get(FOG, [])]
 
 
 def stress_frames(cfg: DictConfig) -> int:
     """Frames the head sees at most: (seasons x conditions + looks) x episodes x steps."""
     dt = float(cfg.roadsim.dt)
     steps = max(1, int(round(float(cfg.stress.seconds) / dt)))
-    groups = len(cfg.stress.seasons) * len(conditions(cfg)) + len(cfg.stress.looks)
+    groups = len(cfg.stress.seasons) * len(conditions(cfg)) + len(cfg.stress.looks) + len(fog_drives(cfg))
     return groups * int(cfg.stress.episodes) * steps
 
 
@@ -87,7 +100,7 @@ def drive_conditions(cfg: DictConfig, policy, device, season: str, conds: list[t
 
     e, seed = int(cfg.stress.episodes), int(cfg.seed)
     stds = [v if f == NOISE else 0.0 for f, v in conds]
-    perturbs = [make_corruption(f, v, seed, e) if f not in (NOISE, CLEAN, LOOK) else None for f, v in conds]
+    perturbs = [make_corruption(f, v, seed, e) if f not in (NOISE, FOG, CLEAN, LOOK) else None for f, v in conds]
     wc = _world_cfg(cfg, season)
     layers = {k: list(v) for k, v in getattr(getattr(policy, "net", None), "layers", {}).items()}
     rows = []
@@ -132,9 +145,9 @@ def run(cfg: DictConfig) -> dict:
     bad = [x for x in looks if x not in UNSEEN_LOOKS]
     if bad:
         raise UserError(f"config key stress.looks: unknown look {bad[0]!r}; valid: {', '.join(UNSEEN_LOOKS)}")
-    if looks and str(cfg.sim.name) != "roadsim":
-        raise UserError(f"config key stress.looks={looks}: looks are roadsim scenes (sim=roadsim), not sim={cfg.sim.name}; "
-                        "give stress.looks=[]")
+    if (looks or fog_drives(cfg)) and str(cfg.sim.name) != "roadsim":
+        raise UserError(f"config key stress.looks={looks}, stress.families: looks and fog are roadsim scenes "
+                        f"(sim=roadsim), not sim={cfg.sim.name}; give stress.looks=[] and no fog family")
     seed_everything(int(cfg.seed))
     device = resolve_device(str(cfg.device))
     policy = load_policy(ckpt, device=device)
@@ -148,6 +161,9 @@ def run(cfg: DictConfig) -> dict:
     parts: dict = {}
     eps = [drive_conditions(cfg, policy, device, str(s), conds, parts) for s in sc.seasons]
     eps += [drive_conditions(cfg, policy, device, look, [(LOOK, 0.0)], parts) for look in looks]
+    for look, density in fog_drives(cfg):      # summer in fog: its rows join summer's ladders (no clean twin inside)
+        e = drive_conditions(cfg, policy, device, look, [(FOG, density)], parts)
+        eps.append(e.assign(season="summer", similarity=np.nan, position_gap_m=np.nan))
     eps = pd.concat(eps, ignore_index=True)
     wall = time.perf_counter() - t0
     conds_t = conditions_table(eps)

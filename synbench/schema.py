@@ -67,8 +67,8 @@ FRAME_SOURCES = ("dataset", "roadsim")                                    # synb
 CRASH_MODES = ("bootstrap", "barnard", "fisher")                          # synbench.report.claims.CRASH_MODES
 STAGE_ORDER = ("ingest", "augment", "render", "wiring", "train", "export", "evaluate", "simulate", "stress", "trace",
                "vista", "references", "saliency", "ssim", "report")       # synbench.jobs.STAGE_ORDER
-STRESS_FAMILIES = ("noise", "defocus_blur", "motion_blur", "contrast", "darken", "overexpose", "dirt",
-                   "jpeg")                          # "noise" + synbench.perception.corruptions.FAMILIES
+STRESS_FAMILIES = ("noise", "fog", "defocus_blur", "motion_blur", "contrast", "darken", "overexpose", "dirt",
+                   "jpeg")                          # noise, fog + synbench.perception.corruptions.FAMILIES
 UNSEEN_LOOKS = ("fog", "dusk", "autumn")                                          # synbench.roadsim.looks.UNSEEN_LOOKS
 AUTO_TRUE_FALSE = ("auto", "true", "false")   # perf.compile, reproduce.vista.run, bench.simulate_vista, report.screenshot
 SEASON_CHOICES = ("summer", "winter", "all")
@@ -650,6 +650,7 @@ def _increasing(v) -> str | None:
 class Stress(Group):
     families: list_(Leaf("name", names=STRESS_FAMILIES, label="stress family"), min_len=1, distinct=True)
     noise_ladder: list_(F_POS, min_len=1, extra=_increasing)
+    fog_visibility_m: list_(F_POS, distinct=True)
     ladders: dict_(null=True)
     looks: list_(Leaf("name", names=UNSEEN_LOOKS, label="look"), distinct=True)
     seasons: list_(Leaf("name", names=ROADSIM_SEASONS), min_len=1, distinct=True)

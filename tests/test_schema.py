@@ -176,10 +176,10 @@ def test_name_copies_equal_the_code():
     assert schema.CONSTRAINTS == tuple(CONSTRAINTS) and schema.OUTPUT_SCALINGS == tuple(OUTPUT_SCALINGS)
     assert schema.AUTO_TRUE_FALSE == tuple(MODES) and schema.GPL_VIEWS == tuple(VIEWS)
     assert schema.PRECISIONS == tuple(PRECISIONS) and schema.MEMORY_FORMATS == tuple(MEMORY_FORMATS)
-    from synbench.stages.stress import NOISE
+    from synbench.stages.stress import FOG, NOISE
     from synbench.perception.corruptions import FAMILIES
     from synbench.roadsim.looks import UNSEEN_LOOKS
-    assert schema.STRESS_FAMILIES == (NOISE, *FAMILIES) and schema.UNSEEN_LOOKS == tuple(UNSEEN_LOOKS)
+    assert schema.STRESS_FAMILIES == (NOISE, FOG, *FAMILIES) and schema.UNSEEN_LOOKS == tuple(UNSEEN_LOOKS)
 
 
 # ------------------------------------------------------------------------- values drawn from a Leaf

@@ -104,7 +104,7 @@ def test_a_group_that_has_crashed_is_not_driven_and_changes_nothing():
 
 
 @pytest.mark.parametrize("over, match", [
-    (["stress.families=[noise,fog]"], "stress.families"),
+    (["stress.families=[noise,smog]"], "stress.families"),
     (["stress.ladders={dirt:[0.2]}", "stress.families=[noise]"], "stress.ladders"),
     (["stress.ladders={contrast:[0.3,0.2]}"], "stress.ladders.contrast"),
     (["stress.noise_ladder=[0.3,0.2]"], "stress.noise_ladder"),
@@ -124,5 +124,32 @@ def test_ladders_default_to_the_families_own():
     lad = stress.ladders(cfg)
     assert list(lad) == list(cfg.stress.families)
     for f, v in lad.items():
-        assert v == ([float(x) for x in cfg.stress.noise_ladder] if f == "noise" else list(FAMILIES[f].ladder))
-    assert stress.conditions(cfg)[0] == ("clean", 0.0) and len(stress.conditions(cfg)) == 1 + sum(map(len, lad.values()))
+        want = ([float(x) for x in cfg.stress.noise_ladder] if f == "noise" else
+                sorted(1000 / float(x) for x in cfg.stress.fog_visibility_m) if f == "fog" else list(FAMILIES[f].ladder))
+        assert v == want
+    conds = stress.conditions(cfg)
+    assert conds[0] == ("clean", 0.0) and len(conds) == 1 + sum(len(v) for f, v in lad.items() if f != "fog")
+    fog = stress.fog_drives(cfg)                     # one drive per visibility, densest last
+    assert [name for name, _ in fog] == [f"fog-{v:g}m" for v in sorted(cfg.stress.fog_visibility_m, reverse=True)]
+
+
+def test_a_fog_ladder_thickens_the_haze_of_summers_scene():
+    """fog-<v>m is summer's fog look with haze_dist = v / 3.912 m; denser fog lowers the frame's contrast."""
+    from synbench.roadsim import Camera, Fleet, make_roads
+    from synbench.roadsim.looks import SEASONS, look_params
+    assert look_params("fog-47m")["haze_dist"] == pytest.approx(47 / 3.912)
+    assert look_params("fog-47m")["haze"] == SEASONS["fog"]["haze"]
+    with pytest.raises(UserError, match="fog-<visibility>m"):
+        look_params("fog-thick")
+    cfg = compose(BASE)
+    cam = Camera.from_cfg(cfg.roadsim.camera)
+    roads = list(make_roads(cfg.roadsim, split="test", n=2, seed=0))
+    std = []
+    for v in (500, 80, 30):
+        fleet = Fleet(roads, cam, cfg.roadsim, season=f"fog-{v}m", seed=0)
+        fleet.reset()
+        std.append(float(fleet.observe().astype(float).std()))
+    assert std[0] > std[1] > std[2]
+    cfg = compose(BASE + ["stress.families=[noise,fog]"])
+    eps = stress.drive_conditions(cfg, _policy(cfg), "cpu", "fog-80m", [("fog", 1000 / 80)])
+    assert set(eps["family"]) == {"fog"} and len(eps) == 3 and set(eps["season"]) == {"fog-80m"}

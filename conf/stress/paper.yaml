@@ -2,7 +2,7 @@
 defaults:
   - default
   - _self_
-families: [noise, defocus_blur, motion_blur, contrast, darken, overexpose, dirt, jpeg]   # every ladder
-looks: [fog, dusk, autumn]   # every unseen look
+families: [noise, fog, defocus_blur, motion_blur, contrast, darken, overexpose, dirt, jpeg]   # every ladder
+looks: [dusk, autumn]        # every unseen look but fog (its ladder)
 episodes: 25                 # episodes per season x severity and seed (5 seeds pool 125, the paper's count per cell)
 seconds: 30.0                # episode length, s (the paper preset's simulate.seconds)

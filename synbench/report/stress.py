@@ -16,7 +16,7 @@ from synbench.metrics.stats import bootstrap_diff, wilson_interval
 from synbench.networks import label
 from synbench.report.collect import RunData
 
-CLEAN, NOISE, LOOK = "clean", "noise", "look"      # stages/stress.py's families besides the corruptions
+CLEAN, NOISE, FOG, LOOK = "clean", "noise", "fog", "look"   # stages/stress.py's families besides the corruptions
 REFERENCE = "ctrnn-fully64"   # the corruption error's reference network: the paper's all-to-all electrical baseline
 DASH = "—"
 

@@ -24,6 +24,7 @@ world-fixed textures and geometry) in conditions training never saw, for the str
 """
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from functools import lru_cache
 
@@ -132,13 +133,31 @@ def textures(seed: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]
     return f32(tex), f32(tex_low), f32(fine), (tl - tl.min()) / (tl.max() - tl.min())
 
 
+def fog_look(visibility_m: float) -> str:
+    """The name of the fog look at meteorological visibility ``visibility_m`` (m): ``fog-<v>m``."""
+    return f"fog-{float(visibility_m):g}m"
+
+
+def look_params(name: str) -> dict:
+    """SEASONS[name], or for ``fog-<v>m`` (:func:`fog_look`) the fog look with haze_dist = v / 3.912 (m): the
+    distance at which the haze weight 1 - exp(-d / haze_dist) reaches 98 % (Koschmieder's 2 % contrast)."""
+    if name in SEASONS:
+        return SEASONS[name]
+    if name.startswith("fog-") and name.endswith("m"):
+        try:
+            v = float(name[4:-1])
+        except ValueError:
+            v = math.nan
+        if v > 0 and math.isfinite(v):
+            return {**SEASONS["fog"], "haze_dist": v / 3.912}
+    raise UserError(f"roadsim: unknown season or look {name!r}; valid: {', '.join(SEASONS)}, fog-<visibility>m")
+
+
 @lru_cache(maxsize=32)
 def look_for(cam: Camera, season: str, texture_seed: int = 0) -> Look:
-    """The Look of ``season`` (a training season, summer | winter, or an unseen look, fog | dusk | autumn)
-    for camera ``cam``."""
-    if season not in SEASONS:
-        raise UserError(f"roadsim: unknown season or look {season!r}; valid: {', '.join(SEASONS)}")
-    p = SEASONS[season]
+    """The Look of ``season`` (a training season, summer | winter, an unseen look, fog | dusk | autumn, or fog at
+    a visibility, :func:`fog_look`) for camera ``cam``."""
+    p = look_params(season)
     rays = cam.rays
     t = np.clip(rays.elev / 0.35, 0, 1)[:, None]      # sky gradient: horizon colour -> zenith colour
     sky = np.asarray(p["sky_horizon"], float) * (1 - t) + np.asarray(p["sky_top"], float) * t
