@@ -229,7 +229,7 @@ def _stress_blocks(cfg, st, data, stress) -> list:
                 f"and camera corruptions ({units}); episode e is the same road, spawn and draw at every severity. "
                 f"The breaking point is the severity where the isotonic (non-decreasing) crash curve pooled over seeds "
                 f"crosses {target:.0%} crashes, interpolated linearly between ladder levels; \"> top\": not reached "
-                "within the ladder. Each network's first row pools both seasons (what the claims test), then one row per "
+                "within the ladder; \"(< first)\": crossed between the clean run and the ladder's first severity. Each network's first row pools both seasons (what the claims test), then one row per "
                 "season: a ladder that breaks one season long before the other (overexposure: the white winter verge "
                 "saturates first) has its pooled crossing where that season fails."),
           ("table", tb[1], "Breaking point [95 % two-level bootstrap interval: seeds, then episodes] per network, "

@@ -165,3 +165,14 @@ def test_the_season_holdout_table_sets_one_season_training_beside_both():
     assert noise["summer only"] < noise["both seasons"]
     assert list(disp["trained on"]) == ["both seasons", "summer only"] and set(disp["driven in"]) == {"winter"}
     assert S.table_holdout(data, {"ltc-ncp19": [RunData("ltc-ncp19", 0, Path("/x"))]}, "summer", 0.5, 100, 0)[0].empty
+
+
+def test_a_season_without_the_ladder_is_a_gap_and_a_crossing_below_the_first_severity_is_marked():
+    data = {"ltc-ncp19": _net("ltc-ncp19", 0.35)}
+    for r in data["ltc-ncp19"]:           # drop winter's contrast ladder: only its clean run is left there
+        r.stress = r.stress[~((r.stress.season == "winter") & (r.stress.family == "contrast"))]
+    num, disp = S.table_breaking(data, 0.5, 200, 0)
+    assert np.isnan(num[(num.family == "contrast") & (num.season == "winter")]["point"]).all()
+    assert disp.loc[2, "contrast"] == S.DASH and disp.loc[1, "contrast"] != S.DASH
+    early = {"ltc-ncp19": _net("ltc-ncp19", 0.03)}      # breaks before the first severity (0.1)
+    assert "(< 0.1)" in S.table_breaking(early, 0.5, 200, 0)[1].loc[0, "noise"]

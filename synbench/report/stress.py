@@ -70,7 +70,8 @@ def ladder_counts(runs: list[RunData], family: str, levels: np.ndarray, season: 
         ok = (idx < levels.size) & np.isclose(levels[np.minimum(idx, levels.size - 1)], lv)
         k = np.bincount(idx[ok], weights=d["crashed"].to_numpy(bool)[ok], minlength=levels.size).astype(int)
         n = np.bincount(idx[ok], minlength=levels.size).astype(int)
-        out.append((k, n))
+        if n[1:].sum():           # a season the ladder was not driven in (fog: summer only) has its clean run alone
+            out.append((k, n))
     return out
 
 
@@ -101,10 +102,13 @@ def severity_near_half(data, family: str, season: str | None = None, target: flo
     return float(lv[int(np.nanargmin(np.abs(rate - target)))])
 
 
-def _bp_cell(r: dict, top: float) -> str:
+def _bp_cell(r: dict, top: float, first: float) -> str:
+    """'point [lo, hi]'; '> top' beyond the ladder; a point below the ladder's first severity (interpolated from
+    the clean run) is marked '< first'."""
     if not np.isfinite(r["point"]) and np.isnan(r["point"]):
         return DASH
-    point = f"> {top:g}" if math.isinf(r["point"]) else f"{r['point']:.3g}"
+    point = (f"> {top:g}" if math.isinf(r["point"]) else
+             f"{r['point']:.3g} (< {first:g})" if r["point"] < first else f"{r['point']:.3g}")
     hi = f"> {top:g}" if math.isinf(r["hi"]) else f"{r['hi']:.3g}"
     lo = f"> {top:g}" if math.isinf(r["lo"]) else f"{r['lo']:.3g}"
     return f"{point} [{lo}, {hi}]"
@@ -127,6 +131,7 @@ def table_breaking(data, target: float, n_boot: int, seed: int) -> tuple[pd.Data
                 rows.append({"network": net, "family": fam, "season": season or "both", "point": r["point"],
                              "lo": r["lo"], "hi": r["hi"], "t_lo": t["lo"], "t_hi": t["hi"], "seeds": r["seeds"],
                              "episodes": r["episodes"], "censored_share": r["censored_share"], "top": float(lv[-1]),
+                             "first": float(lv[1]) if lv.size > 1 else math.nan,
                              "top_rate": top_k / top_n if top_n else math.nan,
                              "per_seed": ", ".join("inf" if math.isinf(v) else f"{v:.3g}" for v in r["per_seed"])})
     num = pd.DataFrame(rows)
@@ -137,7 +142,8 @@ def table_breaking(data, target: float, n_boot: int, seed: int) -> tuple[pd.Data
         for season in ["both", *seasons]:
             sub = num[(num.network == net) & (num.season == season)].set_index("family")
             row = {"network": label(net), "seasons": season}
-            row.update({f: _bp_cell(sub.loc[f].to_dict(), sub.loc[f, "top"]) if f in sub.index else DASH for f in fams})
+            row.update({f: _bp_cell(sub.loc[f].to_dict(), sub.loc[f, "top"], sub.loc[f, "first"]) if f in sub.index
+                        else DASH for f in fams})
             top = sub["top_rate"].min() if len(sub) else math.nan
             row["lowest crash rate at a ladder's top"] = f"{top:.2f}" if np.isfinite(top) else DASH
             out.append(row)
@@ -158,8 +164,8 @@ def table_holdout(data, held: dict, season: str, target: float, n_boot: int, see
         for trained in ("both seasons", f"{season} only"):
             sub = num[(num.network == net) & (num.trained == trained)].set_index("family")
             rows.append({"network": label(net), "trained on": trained, f"driven in": other,
-                         **{f: _bp_cell(sub.loc[f].to_dict(), sub.loc[f, "top"]) if f in sub.index else DASH
-                            for f in families_of(data)}})
+                         **{f: _bp_cell(sub.loc[f].to_dict(), sub.loc[f, "top"], sub.loc[f, "first"])
+                            if f in sub.index else DASH for f in families_of(data)}})
     return num, pd.DataFrame(rows)
 
 
