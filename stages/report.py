@@ -106,7 +106,7 @@ def run(cfg: DictConfig) -> dict:
     tp = T.table_provenance(data)
     tb = ST.table_breaking(data, float(cfg.stress.target), st["n_boot"], st["seed"])
     tce = ST.table_ce(data)
-    tl = ST.table_looks(data, st["n_boot"], st["seed"])
+    tl = ST.table_looks(data)
     held_season, held = load_holdout(cfg)
     th = ST.table_holdout(data, held, held_season, float(cfg.stress.target), st["n_boot"], st["seed"]) \
         if held_season else (pd.DataFrame(), pd.DataFrame())

@@ -151,7 +151,7 @@ def test_figures_draw(tmp_path):
     data = {"ltc-ncp19": _net("ltc-ncp19", 0.35), "ctrnn-ncp19": _net("ctrnn-ncp19", 0.5, seed0=1)}
     assert S.crash_curves_figure(data, tmp_path / "c.png", 200, 0).stat().st_size > 10_000
     assert S.survival_figure(data, tmp_path / "s.png").stat().st_size > 5_000
-    num, disp = S.table_looks(data, 200, 0)
+    num, disp = S.table_looks(data)
     fog = num[(num.network == "ltc-ncp19") & (num.world == "fog")].iloc[0]
     assert fog["crashes"] == 15 and fog["episodes"] == 50 and fog["unseen"]
 

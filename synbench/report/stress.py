@@ -199,9 +199,9 @@ def table_ce(data, reference: str = REFERENCE) -> tuple[pd.DataFrame, pd.DataFra
     return num, disp
 
 
-def table_looks(data, n_boot: int, seed: int) -> tuple[pd.DataFrame, pd.DataFrame]:
+def table_looks(data) -> tuple[pd.DataFrame, pd.DataFrame]:
     """Crash likelihood clean in each season and in each unseen look (episodes pooled over seeds, Wilson
-    interval), and the mean time driven (s) with its bootstrap interval over seeds, then episodes."""
+    interval), and the mean over seeds of each seed's mean time driven (s)."""
     looks, seasons = looks_of(data), seasons_of(data)
     rows = []
     for net, runs in data.items():
