@@ -137,15 +137,19 @@ class Policy(nn.Module):
         if self._state is None or self._state.shape[0] != frames.shape[0]:
             raise ValueError(f"call reset({frames.shape[0]}) before step() "
                              f"(state is for {None if self._state is None else self._state.shape[0]} cars)")
-        p = next(self.net.parameters())
+        return self.advance(self.inputs(frames, noise_std, generators, perturb))
+
+    def inputs(self, frames, noise_std: float = 0.0, generators=None, perturb=None) -> torch.Tensor:
+        """uint8 frames (B, H, W, 3) -> float (B, 3, H, W) in [0, 1] with the step's noise and corruption, on the
+        policy's device: what :meth:`advance` takes (timed as ``input``)."""
         timer = self.timer
         t0 = time.perf_counter() if timer is not None else 0.0
-        x = noisy_frames(frames, float(noise_std), generators, device=p.device)
+        x = noisy_frames(frames, float(noise_std), generators, device=next(self.net.parameters()).device)
         if perturb is not None:
             x = perturb(x)
         if timer is not None:
             timer["input"] = timer.get("input", 0.0) + (time.perf_counter() - t0)
-        return self.advance(x)
+        return x
 
     @torch.no_grad()
     def advance(self, x: torch.Tensor, rows: torch.Tensor | None = None):

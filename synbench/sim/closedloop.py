@@ -28,7 +28,7 @@ from synbench import console
 from synbench.errors import UserError
 from synbench.metrics.activity import CONSTANT_POLICIES, activity_correlation
 from synbench.metrics.driving import crash_likelihood, lipschitz, mean_std, position_gap, trajectory_similarity
-from synbench.perception.noise import StepNoise, noise_std, noisy_frames
+from synbench.perception.noise import StepNoise, noise_std
 
 #: per-step fields recorded from the world's state (before the action of that step)
 STATE_FIELDS = ("t", "x", "y", "yaw", "lateral_offset", "heading_error", "road_curvature")
@@ -122,7 +122,7 @@ def drive(world, policy, noise_stds, episodes: int, steps: int, dt: float, seed:
         xs = []
         noise.next_step()
         if batched:
-            kappa, x_all = _batched_step(policy, frames, stds, perturbs, noise, on_road, episodes, parts)
+            kappa, x_all = _batched_step(policy, frames, stds, perturbs, noise, on_road, episodes)
             _check_finite(kappa, t, dt, "the stress ladders")
         for g, (p, std, f) in enumerate(zip(policies, stds, perturbs)):
             sl = slice(g * episodes, (g + 1) * episodes)
@@ -182,28 +182,22 @@ def _check_finite(k, t: int, dt: float, where: str) -> None:
                         "there are not finite")
 
 
-def _batched_step(policy, frames, stds, perturbs, noise, on_road, episodes: int, parts) -> tuple[np.ndarray, np.ndarray]:
+def _batched_step(policy, frames, stds, perturbs, noise, on_road, episodes: int) -> tuple[np.ndarray, np.ndarray]:
     """One Policy.advance for every group with a car on the road -> kappa (N,), states (N, neurons); the rows
     of groups no longer driving are 0. Each group's frames get its own noise (the step's shared draw) and
     corruption first, as Policy.step would give them."""
-    t0 = time.perf_counter() if parts is not None else 0.0
-    dev = next(policy.net.parameters()).device
     xs, rows = [], []
     for g, (std, f) in enumerate(zip(stds, perturbs)):
         sl = slice(g * episodes, (g + 1) * episodes)
-        if not on_road[sl].any():
-            continue
-        x = noisy_frames(frames[sl], std, noise if std > 0 else None, device=dev)
-        xs.append(f(x) if f is not None else x)
-        rows.append(np.arange(sl.start, sl.stop))
-    if parts is not None:
-        parts["input"] = parts.get("input", 0.0) + (time.perf_counter() - t0)
+        if on_road[sl].any():
+            xs.append(policy.inputs(frames[sl], std, noise if std > 0 else None, f))
+            rows.append(np.arange(sl.start, sl.stop))
     n = on_road.size
     kappa = np.zeros(n)
     states = np.zeros((n, len(policy.neurons)), np.float32)
     if xs:
         idx = np.concatenate(rows)
-        k, x = policy.advance(torch.cat(xs), torch.as_tensor(idx, device=dev))
+        k, x = policy.advance(torch.cat(xs), torch.as_tensor(idx, device=xs[0].device))
         kappa[idx], states[idx] = k, x
     return kappa, states
 
