@@ -163,12 +163,11 @@ def _stack(per_seed: Sequence[tuple], L: int) -> tuple[np.ndarray, np.ndarray]:
     return np.array(ks), np.array(ns)
 
 
-def _boot_pooled(K: np.ndarray, N: np.ndarray, levels: np.ndarray, target: float,
-                 rng: np.random.Generator, n_boot: int) -> np.ndarray:
-    """(n_boot,) two-level bootstrap replicates of the pooled breaking point (seeds, then episodes).
+def boot_counts(K: np.ndarray, N: np.ndarray, rng: np.random.Generator, n_boot: int) -> tuple[np.ndarray, np.ndarray]:
+    """Two-level bootstrap of per-seed counts K, N (S, L): (k*, n*) pooled over the drawn seeds, each (n_boot, L).
 
     Replicate: draw S seeds with replacement; for each drawn seed and level, k* ~ Binomial(n, k/n)
-    (= resampling its n episodes with replacement); pool k*, n over the drawn seeds; breaking point.
+    (= resampling its n episodes with replacement); pool k*, n over the drawn seeds.
     """
     S = K.shape[0]
     pick = rng.integers(0, S, (n_boot, S))
@@ -176,8 +175,13 @@ def _boot_pooled(K: np.ndarray, N: np.ndarray, levels: np.ndarray, target: float
     with np.errstate(divide="ignore", invalid="ignore"):
         p = np.where(N > 0, K / N, 0.0)
     k_star = rng.binomial(n_pick.astype(np.int64), p[pick])
-    rates = _iso_batch(k_star.sum(axis=1), n_pick.sum(axis=1))
-    return _crossing_batch(levels, rates, target)
+    return k_star.sum(axis=1), n_pick.sum(axis=1)
+
+
+def _boot_pooled(K: np.ndarray, N: np.ndarray, levels: np.ndarray, target: float,
+                 rng: np.random.Generator, n_boot: int) -> np.ndarray:
+    """(n_boot,) two-level bootstrap replicates of the pooled breaking point (:func:`boot_counts`)."""
+    return _crossing_batch(levels, _iso_batch(*boot_counts(K, N, rng, n_boot)), target)
 
 
 def _quantiles(x: np.ndarray, qs: Sequence[float]) -> list[float]:

@@ -333,14 +333,9 @@ def mce_test(ra, rb, data, alpha: float, n_boot: int, seed: int) -> dict:
 
 
 def _boot_rates(per: list[tuple], rng: np.random.Generator, n_boot: int) -> np.ndarray:
-    """(n_boot, L) pooled crash rates of seeds resampled with replacement, then episodes (binomial) per level."""
-    K = np.array([k for k, _ in per], float)
-    N = np.array([n for _, n in per], float)
-    pick = rng.integers(0, K.shape[0], (n_boot, K.shape[0]))
-    n = N[pick]
-    k = rng.binomial(n.astype(int), np.where(n > 0, K[pick] / np.maximum(n, 1), 0.0))
-    tot = n.sum(1)
-    return np.where(tot > 0, k.sum(1) / np.maximum(tot, 1), np.nan)
+    """(n_boot, L) pooled crash rates of seeds resampled with replacement, then episodes (B.boot_counts)."""
+    k, n = B.boot_counts(np.array([k for k, _ in per], float), np.array([n for _, n in per], float), rng, n_boot)
+    return np.where(n > 0, k / np.maximum(n, 1), np.nan)
 
 
 def _welch_df(a, b) -> float:
