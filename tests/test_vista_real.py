@@ -340,3 +340,42 @@ def test_expert_stays_on_a_curved_trace_that_the_zero_command_leaves(rec):
     crashed, alive, cut = got["expert"]
     assert not crashed.any() and (alive == steps).all() and not cut.any()
     assert got["zero"][0].all()
+
+
+def test_image_grid_is_vistas_pixel_loop():
+    _vista()
+    from vista.entities.sensors.camera_utils.ViewSynthesis import ViewSynthesis
+    va.patch_view_synthesis()
+    original = ViewSynthesis._synbench_original_grid
+    for h, w in ((2, 2), (5, 7), (78, 200)):
+        cam = SimpleNamespace(get_height=lambda h=h: h, get_width=lambda w=w: w)
+        want_coords, want_faces = original(None, cam, get_mesh=True)
+        coords, faces = va.image_grid(h, w)
+        assert coords.dtype == want_coords.dtype and faces.dtype == want_faces.dtype
+        np.testing.assert_array_equal(coords, want_coords)
+        np.testing.assert_array_equal(faces, want_faces)
+        np.testing.assert_array_equal(ViewSynthesis._get_homogeneous_image_coords(None, cam), original(None, cam))
+
+
+def test_fast_view_synthesis_renders_vistas_frames_bit_for_bit(rec, monkeypatch):
+    """The numpy image grid and the skipped empty object scene change no pixel: the same cars, offset off the
+    recorded path and driven a few steps, render the same frames with VISTA's own grid loop and object render."""
+    _, traces, _, _ = rec
+    from vista.entities.sensors.camera_utils.ViewSynthesis import ViewSynthesis
+
+    def drive():
+        w = _world(traces, 3, lateral=np.array([0.0, 0.4, -0.3]), yaw=np.array([0.0, 0.05, -0.08]),
+                   starts=[(0, 0, 40)] * 3)
+        frames = [w.observe()]
+        for _ in range(3):
+            w.step(np.array([0.02, -0.03, 0.0]))
+            frames.append(w.observe())
+        return w, np.stack(frames)
+
+    w, fast = drive()
+    assert all(isinstance(s.view_synthesis._renderer, va.SkipEmptyScene) for c in w.cars for s in c.sensors)
+    monkeypatch.setattr(ViewSynthesis, "_get_homogeneous_image_coords", ViewSynthesis._synbench_original_grid)
+    monkeypatch.setattr(va, "SkipEmptyScene", lambda renderer: renderer)
+    _, slow = drive()
+    assert fast.std() > 10          # real frames, not blank ones
+    np.testing.assert_array_equal(fast, slow)

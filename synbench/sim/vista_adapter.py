@@ -25,6 +25,10 @@ cars directly; what it changes against VISTA's defaults, and why (docs/reference
 - Crashes: ``crashed`` is synbench's rule (docs/science.md §5.2) on those lane-centre offsets;
   ``crashed_vista`` is VISTA's own lane-boundary rule (|relative_state.x| > road_width / 2 or
   |relative_state.yaw| > pi/10, from the recorded path) over the same steps, reported beside it.
+- Speed, with the same frames: VISTA meshes every camera's image grid in a Python loop over its pixels (about 1 s
+  a camera at 200x78), twice per camera; :func:`patch_view_synthesis` builds the grid with numpy, once per size.
+  And every VISTA frame renders a second, object scene that holds no object here; a renderer wrapped by
+  :class:`SkipEmptyScene` returns that empty scene's frame (black, zero depth) without drawing it.
 - Frames: VISTA renders at ``sim.render_scale`` x the trace's camera size (its column 0 and last
   row are black: the principal point moves to w/2), then the frame goes through the crop and
   resize of the policy's training data (its world contract, synbench.contract), the final shrink
@@ -110,6 +114,59 @@ def patch_logging(vlog=None) -> bool:
         setattr(vlog, name, make(name))
     vlog._synbench_patched = True
     return True
+
+
+@functools.lru_cache(maxsize=8)
+def image_grid(height: int, width: int) -> tuple[np.ndarray, np.ndarray]:
+    """VISTA's background mesh of an (height, width) px image: (homogeneous pixel coordinates (3, H*W) int64,
+    rows x, y, 1 in row-major pixel order; triangles (3, 2 (H-1)(W-1)) int64 of flat pixel indices, for each
+    pixel (i, j) but the last row and column, row-major, first (i, j) (i, j+1) (i+1, j+1), then (i, j) (i+1, j+1)
+    (i+1, j)): the arrays ViewSynthesis._get_homogeneous_image_coords builds pixel by pixel. Read-only."""
+    yy, xx = np.mgrid[0:height, 0:width]
+    coords = np.stack((xx.reshape(-1), yy.reshape(-1), np.ones(height * width, np.int64))).astype(np.int64)
+    b = (np.arange(height - 1)[:, None] * width + np.arange(width - 1)[None, :]).reshape(-1).astype(np.int64)
+    upper = np.stack((b, b + 1, b + width + 1))
+    lower = np.stack((b, b + width + 1, b + width))
+    faces = np.stack((upper, lower), axis=2).reshape(3, -1)
+    coords.flags.writeable = faces.flags.writeable = False
+    return coords, faces
+
+
+def patch_view_synthesis(vs_class=None) -> bool:
+    """Make VISTA's ViewSynthesis build its image grids with :func:`image_grid` (numpy, cached per size) in place
+    of its loop over every pixel; the same arrays. Idempotent; returns True once patched. ``vs_class``: the class
+    (default: import it)."""
+    if vs_class is None:
+        from vista.entities.sensors.camera_utils.ViewSynthesis import ViewSynthesis as vs_class
+    if getattr(vs_class, "_synbench_patched", False):
+        return True
+
+    def grid(self, camera_param, get_mesh=False):
+        coords, faces = image_grid(int(camera_param.get_height()), int(camera_param.get_width()))
+        return (coords.copy(), faces.copy()) if get_mesh else coords.copy()
+
+    vs_class._synbench_original_grid = vs_class._get_homogeneous_image_coords
+    vs_class._get_homogeneous_image_coords = grid
+    vs_class._synbench_patched = True
+    return True
+
+
+class SkipEmptyScene:
+    """A pyrender OffscreenRenderer that renders a scene with no mesh on a black background as what drawing it
+    gives, without drawing: colour (H, W, 3) uint8 zeros and depth (H, W) float32 zeros (pyrender's depth is 0
+    where nothing is drawn). Everything else is the wrapped renderer's."""
+
+    def __init__(self, renderer):
+        self._wrapped = renderer
+
+    def __getattr__(self, name):
+        return getattr(self._wrapped, name)
+
+    def render(self, scene, flags=0, seg_node_map=None):
+        if scene.mesh_nodes or flags or seg_node_map is not None or np.any(np.asarray(scene.bg_color)[:3]):
+            return self._wrapped.render(scene, flags, seg_node_map)
+        h, w = int(self._wrapped.viewport_height), int(self._wrapped.viewport_width)
+        return np.zeros((h, w, 3), np.uint8), np.zeros((h, w), np.float32)
 
 
 #: what a machine needs for VISTA besides the vista extra (the README and the skip reasons name it)
@@ -282,6 +339,7 @@ class VistaWorld:
                                                                 int(sc.render_scale), sc.get("camera_size"), self.view)
             if self.view is not None and bool(sc.get("render_view_only", True)):
                 self.window, self.box = view_window(raw_hw, self.render, self.view, self.box)
+        patch_view_synthesis()
         self.world = vista.World([str(p) for p in traces], trace_config={"road_width": float(sc.road_width)})
         self.lanes = [read_lane(Path(p)) for p in traces]
         car_cfg = {"length": float(sc.car_length), "width": float(sc.car_width), "wheel_base": float(sc.wheel_base),
@@ -295,6 +353,7 @@ class VistaWorld:
                     _RENDERERS.append(cam.view_synthesis._renderer)
                     if self.window is not None:
                         _RENDERERS.append(narrow_camera(cam, self.window))
+                    cam.view_synthesis._renderer = SkipEmptyScene(cam.view_synthesis._renderer)
             self.cars.append(car)
         self.dt = float(sc.dt)
         need_s = self.steps * self.dt + END_MARGIN_S
