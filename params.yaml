@@ -321,6 +321,7 @@ saliency:
 report:
   alpha: 0.05
   crash_test: bootstrap
+  multiplicity: holm
   converge_tol: 0.02
   outlier_factor: 1.5
   n_boot: 2000

@@ -45,8 +45,27 @@ def _settings(cfg: DictConfig) -> dict:
         raise UserError(f"config key report.converge_tol={tol}: must be >= 0 (a relative improvement)")
     if not factor >= 1:
         raise UserError(f"config key report.outlier_factor={factor}: must be >= 1 (times the network's median)")
-    return {"alpha": float(rc.alpha), "crash_test": str(rc.crash_test), "n_boot": int(rc.n_boot),
+    return {"alpha": float(rc.alpha), "crash_test": str(rc.crash_test), "multiplicity": str(rc.multiplicity),
+            "n_boot": int(rc.n_boot),
             "seed": int(rc.boot_seed), "noisy": float(rc.noisy_level), "converge_tol": tol, "outlier_factor": factor}
+
+
+#: report.multiplicity -> its name in the report
+ADJ_NAMES = {"holm": "Holm", "bh": "Benjamini-Hochberg", "none": "unadjusted"}
+#: the columns that make a claim test distinct (two claims may share one)
+TEST_KEYS = ["metric", "a", "b", "direction", "noise", "season", "family"]
+
+
+def _multiplicity_rule(st: dict, m: int) -> str:
+    """The rule line's clause on the adjustment for the number of tests."""
+    if st["multiplicity"] == "none":
+        return "No correction for multiple comparisons (report.multiplicity=none): read each interval on its own."
+    what = {"holm": "Holm's step-down, which keeps the chance of any false verdict among them at most alpha",
+            "bh": "Benjamini-Hochberg, which keeps the expected share of false verdicts among the decided ones at "
+                  "most alpha"}[st["multiplicity"]]
+    return (f"Adjusted for the number of tests (report.multiplicity={st['multiplicity']}): the two-sided p of each of "
+            f"the {m} distinct tests is adjusted by {what}; a verdict stands adjusted only where its adjusted p < "
+            f"{st['alpha']:g}, and the adjusted claim verdict is built from those.")
 
 
 def _ssim_levels(data) -> list[float]:
@@ -110,7 +129,7 @@ def run(cfg: DictConfig) -> dict:
     held_season, held = load_holdout(cfg)
     th = ST.table_holdout(data, held, held_season, float(cfg.stress.target), st["n_boot"], st["seed"]) \
         if held_season else (pd.DataFrame(), pd.DataFrame())
-    tests, claims = evaluate_claims(data, st["alpha"], st["crash_test"], st["n_boot"], st["seed"])
+    tests, claims = evaluate_claims(data, st["alpha"], st["crash_test"], st["n_boot"], st["seed"], st["multiplicity"])
     tables = {"table1": t1[0], "table2": t2[0], "convergence": tc[0], "table3": t3[0], "table4_lipschitz": t4l[0],
               "table4_similarity": t4s[0], "table5": t5[0], "ssim": t6[0], "ssim_abs": t6abs[0],
               "cross_sim": tx[0], "provenance": tp[0], "breaking_points": tb[0], "corruption_error": tce[0],
@@ -155,6 +174,7 @@ def run(cfg: DictConfig) -> dict:
     return {"report": str(res / "report.md"), "html": str(res / "report.html") if cfg.report.html else None,
             "screenshot": str(shot) if shot else None,
             "runs": n_runs, "figures": [str(p) for p, _ in shown], "claims": verdicts,
+            "claims_adjusted": dict(zip(claims["claim"], claims["verdict_adj"])),
             "gaps": len(_gaps(data))}
 
 
@@ -279,22 +299,28 @@ def _document(cfg, st, data, seasons, levels, t1, t2, t3, t4l, t4s, t5, t6, t6ab
               "the claimed side (closed-loop metrics: two-level bootstrap over seeds, then episodes or frames; "
               "open-loop MSE: Welch t over seeds); it contradicts when it excludes 0 on the other side; otherwise we "
               "cannot tell. " + _crash_rule(st) + "A claim is supported when some test supports it and none "
-              "contradicts (mixed: both). No correction for multiple comparisons."
+              "contradicts (mixed: both). " + _multiplicity_rule(st, len(tests.drop_duplicates(TEST_KEYS)))
               + (" With one seed per network the tests compare trained instances: seed-to-seed variation is not "
                  "captured and open-loop claims cannot be tested." if len(seeds) < 2 else "")),
         _flag_block(st, tc),
-        ("table", claims[["claim", "text", "where", "verdict", "supports", "contradicts", "cannot_tell"]].astype(str), ""),
+        ("table", claims[["claim", "text", "where", "verdict", "verdict_adj", "supports", "contradicts", "cannot_tell"]]
+         .rename(columns={"verdict_adj": f"verdict, {ADJ_NAMES[st['multiplicity']]}"}).astype(str),
+         "supports / contradicts / cannot_tell count the raw verdicts of the claim's tests."),
     ]
     rows = []
     for _, r in tests.iterrows():
         est = T._f(r["estimate"], 4)
         iv = f"[{T._f(r['lo'], 4)}, {T._f(r['hi'], 4)}]" if pd.notna(r["lo"]) else T.DASH
         rows.append({"claim": r["claim"], "test of": describe_test(r), "difference A − B": est, "interval": iv,
-                     "p": T.DASH if pd.isna(r["p"]) else f"{r['p']:.3g}", "n A/B": f"{r['n_a']}/{r['n_b']}",
+                     "p": T.DASH if pd.isna(r["p_test"]) else f"{r['p_test']:.3g}",
+                     "p adjusted": T.DASH if pd.isna(r["p_adj"]) else f"{r['p_adj']:.3g}", "n A/B": f"{r['n_a']}/{r['n_b']}",
                      "detectable": T.DASH if pd.isna(r.get("detectable")) else f"{r['detectable']:.3g}",
-                     "test": r["test"], "verdict": r["verdict"], "note": r["note"]})
+                     "test": r["test"], "verdict": r["verdict"], "adjusted verdict": r["verdict_adj"],
+                     "note": r["note"]})
     b.append(("table", pd.DataFrame(rows), "Each test of each claim. Crash differences are in likelihood; "
-              "p for bootstrap rows is the bootstrap share of replicates on the wrong side; a crash row's note gives "
+              "p: the p whose being below alpha decides the raw verdict (two-sided, of the test the interval inverts; "
+              "bootstrap rows: twice the smaller share of replicates on one side of 0); p adjusted: "
+              f"{ADJ_NAMES[st['multiplicity']]}; a crash row's note gives "
               "how its crashes spread over seeds and the one-sided exact p on the episodes pooled over seeds. Detectable: for a "
               "\"cannot tell\" row, the smallest |A − B| its sample could have detected (two-sided, alpha "
               f"{alpha:g}, power 0.8, seeds as the unit). Rows marked stress are on the stress stage's ladders."))

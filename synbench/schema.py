@@ -65,6 +65,7 @@ CONSTANT_POLICIES = ("zero", "skip")                                      # synb
 VARIANTS = ("ncp2020", "original")                                        # synbench.perception.visualbackprop
 FRAME_SOURCES = ("dataset", "roadsim")                                    # synbench.stages.saliency.FRAME_SOURCES
 CRASH_MODES = ("bootstrap", "barnard", "fisher")                          # synbench.report.claims.CRASH_MODES
+ADJUSTMENTS = ("holm", "bh", "none")                                      # synbench.metrics.stats.ADJUSTMENTS
 STAGE_ORDER = ("ingest", "augment", "render", "wiring", "train", "export", "evaluate", "simulate", "stress", "trace",
                "vista", "references", "saliency", "ssim", "report")       # synbench.jobs.STAGE_ORDER
 STRESS_FAMILIES = ("noise", "fog", "defocus_blur", "motion_blur", "contrast", "darken", "overexpose", "dirt",
@@ -714,6 +715,7 @@ class Saliency(Group):
 class Report(Group):
     alpha: float_(gt=0, lt=1)
     crash_test: name(CRASH_MODES)
+    multiplicity: name(ADJUSTMENTS)
     converge_tol: NONNEG
     outlier_factor: float_(ge=1)
     n_boot: int_(ge=100)

@@ -169,3 +169,37 @@ def test_convergence_table_flags_the_outlier_and_the_falling_curve():
     # a stricter factor flags nobody; a looser tolerance unflags the falling curve
     num2, _ = table_convergence({A: runs}, converge_tol=0.1, outlier_factor=2.5)
     assert not num2["outlier"].any() and not num2["still_falling"].any()
+
+
+def test_holm_keeps_the_strong_difference_and_drops_the_marginal_one(monkeypatch):
+    """Three distinct crash tests (one shared by two claims): a difference no adjustment removes, one whose
+    pooled exact p lies between alpha / 2 and alpha (raw: supports; Holm, second smallest of 3: times 2, cannot
+    tell), and a null."""
+    from synbench.metrics.stats import adjust_p
+    from synbench.report import claims as C
+    nets = ("ltc-ncp19", "ltc-fully19", "ctrnn-ncp19", "ctrnn-ncp64", "ctrnn-fully64")
+    counts = {nets[0]: [(0, 30)], nets[1]: [(15, 30)], nets[2]: [(4, 30)], nets[3]: [(10, 30)], nets[4]: [(5, 30)]}
+    data = {n: _runs(n, c) for n, c in counts.items()}
+    strong, marginal, null = (ClaimTest("crash", nets[0], nets[1], "less"), ClaimTest("crash", nets[2], nets[3], "less"),
+                              ClaimTest("crash", nets[4], nets[2], "less"))
+    monkeypatch.setattr(C, "CLAIMS", (C.Claim("x", "x", "", (strong, marginal)), C.Claim("y", "y", "", (strong,)),
+                                      C.Claim("z", "z", "", (marginal, null))))
+    p_marginal = barnard_exact(4, 30, 10, 30, "less")
+    assert 0.05 / 2 < p_marginal < 0.05
+    tests, claims = C.evaluate_claims(data, 0.05, "barnard", 200, 0, "holm")
+    assert len(tests) == 5                              # rows per claim; the shared test computed once
+    distinct = tests.drop_duplicates(["a", "b"])
+    assert len(distinct) == 3
+    np.testing.assert_allclose(distinct["p_adj"], adjust_p(distinct["p_test"], "holm"))
+    row = dict(zip(zip(tests["a"], tests["b"]), tests.to_dict("records")))
+    assert row[(nets[0], nets[1])]["verdict"] == row[(nets[0], nets[1])]["verdict_adj"] == "supports"
+    assert row[(nets[2], nets[3])]["p_test"] == pytest.approx(p_marginal)
+    assert row[(nets[2], nets[3])]["verdict"] == "supports" and row[(nets[2], nets[3])]["verdict_adj"] == "cannot tell"
+    assert row[(nets[4], nets[2])]["verdict_adj"] == "cannot tell"
+    v = claims.set_index("claim")
+    assert list(v["verdict"]) == ["supported", "supported", "supported"]
+    assert list(v["verdict_adj"]) == ["supported", "supported", "cannot tell"]
+    _, none = C.evaluate_claims(data, 0.05, "barnard", 200, 0, "none")
+    assert list(none["verdict_adj"]) == list(none["verdict"])
+    with pytest.raises(ValueError, match="holm"):
+        C.evaluate_claims(data, 0.05, "barnard", 200, 0, "sidak")

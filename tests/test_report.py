@@ -139,6 +139,13 @@ def test_report_tables_and_claims(root):
     ci = ttest_ind([0.5, 0.7], [0.3, 0.31], equal_var=False).confidence_interval(0.95)
     assert (r.lo, r.hi) == pytest.approx((ci.low, ci.high)) and r.estimate == pytest.approx(0.295)
     assert r.verdict == ("contradicts" if ci.low > 0 else "cannot tell")
+    assert r.p_test == pytest.approx(ttest_ind([0.5, 0.7], [0.3, 0.31], equal_var=False).pvalue)
+    distinct = tests.drop_duplicates(["metric", "a", "b", "direction", "noise", "season", "family"])
+    from synbench.metrics.stats import adjust_p
+    np.testing.assert_allclose(distinct["p_adj"], adjust_p(distinct["p_test"], "holm"))   # report.multiplicity=holm
+    kept = distinct[distinct.verdict != "cannot tell"]
+    assert ((kept.verdict_adj == kept.verdict) == (kept.p_adj < 0.05)).all()
+    assert "Adjusted for the number of tests (report.multiplicity=holm)" in md and "verdict, Holm" in md
     act = verdict("activity", "activity_corr", "ltc-fully19", "ctrnn-fully64")
     assert act.verdict == "supports" and act.estimate == pytest.approx(0.3, abs=0.01)
     claims = read_parquet(res / "tables" / "claims.parquet").set_index("claim")

@@ -220,3 +220,28 @@ def test_crash_indicators_and_empty_runs():
     r = crash_bootstrap([(0, 0), (1, 4), (0, 4)], [(0, 4), (0, 4)], n_boot=200)   # a run without episodes drops out
     assert (r["seeds_a"], r["n_a"], r["crash_seeds_a"]) == (2, 8, 1)
     assert math.isnan(crash_bootstrap([], [(1, 4)], n_boot=200)["diff"])
+
+
+def test_welch_p_is_the_test_the_welch_interval_inverts():
+    from synbench.metrics.stats import welch_interval, welch_p
+    a, b = [1.0, 1.4, 0.9, 1.2, 1.1], [0.7, 0.95, 0.6, 1.0, 0.8]
+    p = welch_p(a, b)
+    lo, _ = welch_interval(a, b, 1 - p)      # the interval at level 1 - p just touches 0
+    assert abs(lo) < 1e-9
+    assert welch_p([1.0, 1.0], [2.0, 2.0]) == 0.0 and welch_p([1.0, 1.0], [1.0, 1.0]) == 1.0
+    assert np.isnan(welch_p([1.0], [1.0, 2.0]))
+
+
+def test_holm_and_bh_adjust_as_their_definitions():
+    from scipy.stats import false_discovery_control
+    from synbench.metrics.stats import adjust_p, two_sided
+    p = np.array([0.01, 0.04, 0.03, 0.005, np.nan])
+    # Holm by hand: ascending 0.005, 0.01, 0.03, 0.04 times 4, 3, 2, 1 = 0.02, 0.03, 0.06, 0.04 -> running max
+    np.testing.assert_allclose(adjust_p(p, "holm"), [0.03, 0.06, 0.06, 0.02, np.nan])
+    np.testing.assert_allclose(adjust_p(p, "bh")[:4], false_discovery_control(p[:4], method="bh"))
+    assert np.isnan(adjust_p(p, "bh")[4])
+    np.testing.assert_array_equal(adjust_p(p, "none"), p)
+    assert adjust_p([0.5, 0.9], "holm").max() == 1.0        # capped at 1
+    assert two_sided(0.01, 0.99) == 0.02 and two_sided(0.7, 0.6) == 1.0
+    with pytest.raises(ValueError, match="valid: holm, bh, none"):
+        adjust_p(p, "bonferroni")

@@ -4,6 +4,7 @@ crash_test: bootstrap  # what decides a crash test's verdict, one of:
 #   bootstrap: two-level bootstrap (seeds, then episodes) of the crash indicator, as the other metrics; < 2 seeds on a side: falls back to barnard, said in the row
 #   barnard:   Barnard's unconditional exact test on episodes pooled over seeds (counts one instance's episodes as independent evidence)
 #   fisher:    Fisher's exact test on episodes pooled over seeds (conditional on the total crashes; less power than barnard)
+multiplicity: holm     # adjustment of the claims' tests for their number, one of: holm (family-wise error <= alpha) | bh (Benjamini-Hochberg false-discovery rate <= alpha) | none; the report shows the adjusted verdict beside the raw one
 converge_tol: 0.02     # training table: "still falling" when the best epoch is the last and beat the best before it by more than this (relative)
 outlier_factor: 1.5    # training table: "outlier" when a seed's best val MSE is above this times its network's median
 n_boot: 2000           # bootstrap replicates for intervals of means and of differences

@@ -164,6 +164,56 @@ def welch_interval(a: Sequence[float], b: Sequence[float], conf: float = 0.95) -
     return d - half, d + half
 
 
+def welch_p(a: Sequence[float], b: Sequence[float]) -> float:
+    """Two-sided p of Welch's t test of mean(a) = mean(b), the test :func:`welch_interval` inverts; NaN when a
+    group has < 2 values; with no spread at all, 0 if the means differ, else 1."""
+    a, b = np.asarray(a, dtype=float), np.asarray(b, dtype=float)
+    if a.size < 2 or b.size < 2:
+        return math.nan
+    if a.var() == 0 and b.var() == 0:
+        return 0.0 if a.mean() != b.mean() else 1.0
+    return float(sps.ttest_ind(a, b, equal_var=False).pvalue)
+
+
+def two_sided(p_less: float, p_greater: float) -> float:
+    """Two-sided p from the two one-sided ones (bootstrap shares or exact tests): min(1, 2 min(p_less, p_greater))."""
+    if not (np.isfinite(p_less) and np.isfinite(p_greater)):
+        return math.nan
+    return float(min(1.0, 2.0 * min(p_less, p_greater)))
+
+
+#: report.multiplicity -> what the adjustment controls
+ADJUSTMENTS = {
+    "holm": "Holm's step-down: the family-wise error rate (the chance of any false verdict) <= alpha",
+    "bh": "Benjamini-Hochberg: the false-discovery rate (the expected share of false verdicts among the decided) "
+          "<= alpha",
+    "none": "no adjustment: each test at alpha on its own",
+}
+
+
+def adjust_p(p: Sequence[float], method: str = "holm") -> np.ndarray:
+    """p-values (m,) adjusted for the m tests among them with a finite p (NaN stays NaN, and is not counted):
+    Holm: p_(i) -> max_{j <= i} min(1, (m - j + 1) p_(j)) over the ascending order; BH: p_(i) -> min_{j >= i}
+    min(1, m p_(j) / j); none: unchanged. A test is decided at level alpha when its adjusted p < alpha."""
+    if method not in ADJUSTMENTS:
+        raise ValueError(f"multiplicity method {method!r}; valid: {', '.join(ADJUSTMENTS)}")
+    p = np.asarray(p, dtype=float)
+    out = np.full(p.shape, math.nan)
+    ok = np.flatnonzero(np.isfinite(p))
+    m = ok.size
+    if m == 0 or method == "none":
+        out[ok] = p[ok]
+        return out
+    order = ok[np.argsort(p[ok], kind="stable")]
+    ps = p[order]
+    if method == "holm":
+        adj = np.maximum.accumulate(np.minimum(1.0, (m - np.arange(m)) * ps))
+    else:
+        adj = np.minimum.accumulate((np.minimum(1.0, m * ps / np.arange(1, m + 1)))[::-1])[::-1]
+    out[order] = adj
+    return out
+
+
 # ------------------------------------------------------------------------------ bootstrap
 def _resample_mean(groups: list[np.ndarray], rng: np.random.Generator, n_boot: int) -> np.ndarray:
     """Two-level bootstrap of the pooled mean: resample runs (seeds), then values within each run.

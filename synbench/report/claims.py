@@ -29,7 +29,12 @@ the paper's own difference would need at our between-seed spread.
 
 A claim holds several tests; it is "supported" if some test supports it and none contradicts,
 "contradicted" if some contradicts and none supports, "mixed" if both, else "cannot tell".
-No multiple-comparison correction is applied: read each p-value / interval on its own.
+
+Many tests, controlled (``report.multiplicity``, default holm): every distinct test's ``p_test``, the p whose
+being < alpha decides its raw verdict (two-sided: Welch's t for a Welch interval, 2 min(share <= 0, share >= 0)
+for a bootstrap interval; the pooled exact modes, whose rule is one-sided on each side: the smaller of the two),
+is adjusted over all the claims' tests together, and a verdict stands adjusted only where the adjusted p <
+alpha. The report shows both: the raw verdict (each interval on its own) and the adjusted one.
 """
 from __future__ import annotations
 
@@ -43,7 +48,8 @@ from scipy import stats as sps
 
 from synbench.metrics.breaking import (crash_detectable_difference, detectable_difference, episodes_needed,
                                        seeds_needed, welch_df)
-from synbench.metrics.stats import CRASH_TESTS, bootstrap_diff, crash_bootstrap, welch_interval
+from synbench.metrics.stats import (ADJUSTMENTS, CRASH_TESTS, adjust_p, bootstrap_diff, crash_bootstrap, two_sided,
+                                    welch_interval, welch_p)
 from synbench.networks import label
 from synbench.report.collect import RunData
 from synbench.report.tables import crash_seed_counts, run_values, seed_values
@@ -158,7 +164,7 @@ def run_test(t: Test, data: dict[str, list[RunData]], alpha: float, crash_test: 
     row = {"metric": t.metric, "a": t.a, "b": t.b, "direction": t.direction,
            "noise": "all" if t.noise is None else ",".join(f"{v:g}" for v in t.noise),
            "season": t.season or "both", "family": t.family or "", "estimate": math.nan, "lo": math.nan, "hi": math.nan,
-           "p": math.nan, "n_a": 0, "n_b": 0, "test": "", "verdict": "cannot tell", "note": "",
+           "p": math.nan, "p_test": math.nan, "n_a": 0, "n_b": 0, "test": "", "verdict": "cannot tell", "note": "",
            # crash rows only: the pooled-episode exact p (claimed side, opposite) and seeds (with crashes)
            "p_pooled": math.nan, "p_pooled_opposite": math.nan, "seeds_a": math.nan, "seeds_b": math.nan,
            "crash_seeds_a": math.nan, "crash_seeds_b": math.nan, "detectable": math.nan}
@@ -179,6 +185,7 @@ def run_test(t: Test, data: dict[str, list[RunData]], alpha: float, crash_test: 
             row["note"] = "needs >= 2 seeds per network"
             return row
         lo, hi = welch_interval(va, vb, 1 - alpha)
+        row["p_test"] = welch_p(va, vb)
         row["df"] = welch_df(float(va.std(ddof=1)), va.size, float(vb.std(ddof=1)), vb.size)
     else:
         source = METRICS[t.metric][0]
@@ -187,7 +194,7 @@ def run_test(t: Test, data: dict[str, list[RunData]], alpha: float, crash_test: 
         r = bootstrap_diff(ga, gb, n_boot=n_boot, conf=1 - alpha, seed=seed)
         row.update(n_a=r["n_a"], n_b=r["n_b"], estimate=r["diff"],
                    test=f"bootstrap (seeds, then {'frames' if source == 'ssim' else 'episodes'}) {1 - alpha:.0%} interval",
-                   p=r["p_less"] if t.direction == "less" else r["p_greater"])
+                   p=r["p_less"] if t.direction == "less" else r["p_greater"], p_test=two_sided(r["p_less"], r["p_greater"]))
         if not (r["n_a"] and r["n_b"]):
             row["note"] = "no data"
             return row
@@ -312,11 +319,11 @@ def _crash_row(row: dict, t: Test, ra: list[RunData], rb: list[RunData], alpha: 
     if seed_level:
         r = crash_bootstrap([(k, n) for _, k, n in ca], [(k, n) for _, k, n in cb], n_boot, 1 - alpha, seed)
         row.update(lo=r["lo"], hi=r["hi"], p=r["p_less"] if t.direction == "less" else r["p_greater"],
-                   verdict=_interval_verdict(r["lo"], r["hi"], t.direction))
+                   p_test=two_sided(r["p_less"], r["p_greater"]), verdict=_interval_verdict(r["lo"], r["hi"], t.direction))
         notes.append(f"within-instance figure ({exact.capitalize()} on pooled episodes): p = {p:.3g} claimed side, "
                      f"{q:.3g} opposite")
     else:
-        row.update(p=p, verdict="supports" if p < alpha else "contradicts" if q < alpha else "cannot tell")
+        row.update(p=p, p_test=min(p, q), verdict="supports" if p < alpha else "contradicts" if q < alpha else "cannot tell")
         notes.append(f"p in the opposite direction {q:.3g}")
         if mode == "bootstrap":
             row["test"] += f" (fallback: < {MIN_SEEDS} seeds on a side)"
@@ -334,17 +341,36 @@ def claim_verdict(verdicts: list[str]) -> str:
 
 
 def evaluate_claims(data: dict[str, list[RunData]], alpha: float = 0.05, crash_test: str = "bootstrap",
-                    n_boot: int = 2000, seed: int = 0) -> tuple[pd.DataFrame, pd.DataFrame]:
-    """(per-test rows, per-claim summary) for every claim in CLAIMS."""
-    tests, claims = [], []
+                    n_boot: int = 2000, seed: int = 0, multiplicity: str = "holm") -> tuple[pd.DataFrame, pd.DataFrame]:
+    """(per-test rows, per-claim summary) for every claim in CLAIMS. Each row's decision p (``p_test``) is
+    adjusted over the distinct tests of all claims (a test two claims share counts once) by ``multiplicity``
+    (ADJUSTMENTS): ``p_adj``, and ``verdict_adj``, the raw verdict where p_adj < alpha, else "cannot tell". Each
+    claim has both verdicts, ``verdict`` from its tests' raw verdicts and ``verdict_adj`` from the adjusted."""
+    if multiplicity not in ADJUSTMENTS:
+        raise ValueError(f"multiplicity must be one of {tuple(ADJUSTMENTS)}, got {multiplicity!r}")
+    done: dict[Test, dict] = {}
+    rows = []
     for c in CLAIMS:
-        rows = [{"claim": c.id, **run_test(t, data, alpha, crash_test, n_boot, seed)} for t in c.tests]
-        tests.extend(rows)
-        v = [r["verdict"] for r in rows]
+        for t in c.tests:
+            if t not in done:
+                done[t] = run_test(t, data, alpha, crash_test, n_boot, seed)
+            rows.append((c.id, t))
+    distinct = list(done)
+    adj = adjust_p([done[t]["p_test"] for t in distinct], multiplicity)
+    for t, pa in zip(distinct, adj):
+        r = done[t]
+        r["p_adj"] = float(pa)
+        keep = multiplicity == "none" or pa < alpha
+        r["verdict_adj"] = r["verdict"] if keep else "cannot tell"
+    tests = pd.DataFrame([{"claim": cid, **done[t]} for cid, t in rows])
+    claims = []
+    for c in CLAIMS:
+        v = [done[t]["verdict"] for t in c.tests]
         claims.append({"claim": c.id, "text": c.text, "where": c.where, "verdict": claim_verdict(v),
+                       "verdict_adj": claim_verdict([done[t]["verdict_adj"] for t in c.tests]),
                        "supports": v.count("supports"), "contradicts": v.count("contradicts"),
                        "cannot_tell": v.count("cannot tell")})
-    return pd.DataFrame(tests), pd.DataFrame(claims)
+    return tests, pd.DataFrame(claims)
 
 
 def describe_test(r: dict) -> str:

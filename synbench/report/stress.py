@@ -12,7 +12,7 @@ import numpy as np
 import pandas as pd
 
 from synbench.metrics import breaking as B
-from synbench.metrics.stats import bootstrap_diff, wilson_interval
+from synbench.metrics.stats import bootstrap_diff, two_sided, welch_interval, welch_p, wilson_interval
 from synbench.networks import label
 from synbench.report.collect import RunData
 
@@ -245,13 +245,13 @@ def breaking_test(ra: list[RunData], rb: list[RunData], data, family: str, direc
     per = (f"per-seed breaking points {', '.join(f'{v:.3g}' for v in sa)} vs {', '.join(f'{v:.3g}' for v in sb)}; "
            f"pooled {_g(r['point_a'], lv)} vs {_g(r['point_b'], lv)}")
     if finite:
-        from synbench.metrics.stats import welch_interval
         lo, hi = welch_interval(sa, sb, 1 - alpha)
-        out.update(estimate=float(np.mean(sa) - np.mean(sb)), lo=lo, hi=hi,
+        out.update(estimate=float(np.mean(sa) - np.mean(sb)), lo=lo, hi=hi, p_test=welch_p(sa, sb),
                    test=f"Welch t interval over seeds' breaking points, {1 - alpha:.0%}", df=_welch_df(sa, sb))
         out["note"] = per + f"; pooled-crossing bootstrap [{_g(r['lo'], lv)}, {_g(r['hi'], lv)}]"
     else:
         out.update(lo=r["lo"], hi=r["hi"], p=r["p_less"] if direction == "less" else r["p_greater"],
+                   p_test=two_sided(r["p_less"], r["p_greater"]),
                    test=f"bootstrap (seeds, then episodes) {1 - alpha:.0%} interval of the pooled crossings")
         why = "a seed never reaches the target within the ladder" if len(sa) >= 2 and len(sb) >= 2 else "< 2 seeds a side"
         out["note"] = per + f"; {why}: the pooled-crossing bootstrap decides (dropped replicates " \
@@ -281,10 +281,11 @@ def survival_test(ra, rb, data, family: str, direction: str, alpha: float, n_boo
             f"crashed {int(ca.sum())}/{ca.size} vs {int(cb.sum())}/{cb.size}; log-rank on pooled episodes p = "
             f"{lr['pvalue']:.3g} (claimed side)")
     if len(per_a) >= 2 and len(per_b) >= 2:
-        out.update(lo=r["welch_lo"], hi=r["welch_hi"], test=f"Welch t interval over seeds' RMST, {1 - alpha:.0%}",
+        out.update(lo=r["welch_lo"], hi=r["welch_hi"], p_test=welch_p(r["rmst_a"], r["rmst_b"]), test=f"Welch t interval over seeds' RMST, {1 - alpha:.0%}",
                    df=_welch_df(r["rmst_a"], r["rmst_b"]))
     else:
         out.update(lo=r["boot_lo"], hi=r["boot_hi"], p=r["p_less"] if direction == "less" else r["p_greater"],
+                   p_test=two_sided(r["p_less"], r["p_greater"]),
                    test=f"bootstrap (seeds, then episodes) {1 - alpha:.0%} interval (< 2 seeds a side)")
     out["note"] = note
     return out
@@ -298,7 +299,8 @@ def similarity_test(ra, rb, data, family: str, alpha: float, n_boot: int, seed: 
     gb = [d["similarity"].to_numpy(float) for d in ladder_episodes(rb, family, level)] if np.isfinite(level) else []
     r = bootstrap_diff(ga, gb, n_boot=n_boot, conf=1 - alpha, seed=seed)
     return {"n_a": r["n_a"], "n_b": r["n_b"], "estimate": r["diff"], "lo": r["lo"], "hi": r["hi"],
-            "p": r["p_greater"], "test": f"bootstrap (seeds, then episodes) {1 - alpha:.0%} interval",
+            "p": r["p_greater"], "p_test": two_sided(r["p_less"], r["p_greater"]),
+            "test": f"bootstrap (seeds, then episodes) {1 - alpha:.0%} interval",
             "note": f"at {family} {level:g}" if np.isfinite(level) else "no stress episodes"}
 
 
@@ -328,6 +330,8 @@ def mce_test(ra, rb, data, alpha: float, n_boot: int, seed: int) -> dict:
     lo, hi = (np.quantile(mreps, [alpha / 2, 1 - alpha / 2]) if mreps.size else (math.nan, math.nan))
     return {"estimate": m - 1, "lo": float(lo) - 1, "hi": float(hi) - 1, "n_a": 0, "n_b": 0,
             "p": float((np.sum(mreps >= 1) + 1) / (mreps.size + 1)) if mreps.size else math.nan,
+            "p_test": two_sided((np.sum(mreps >= 1) + 1) / (mreps.size + 1), (np.sum(mreps <= 1) + 1) / (mreps.size + 1))
+            if mreps.size else math.nan,
             "test": f"bootstrap (seeds, then episodes) {1 - alpha:.0%} interval of mCE − 1",
             "note": f"mCE {m:.2f} over {len(point)} corruption families ({', '.join(fams)}), B the reference"}
 
