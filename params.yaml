@@ -320,7 +320,8 @@ saliency:
   plot_frames: 3
 report:
   alpha: 0.05
-  crash_test: bootstrap
+  interval: welch
+  crash_test: seeds
   multiplicity: holm
   converge_tol: 0.02
   outlier_factor: 1.5

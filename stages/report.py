@@ -25,6 +25,7 @@ from synbench.networks import label, network_id, networks_of
 from synbench.report import figures as figs
 from synbench.report import stress as ST
 from synbench.report import tables as T
+from synbench.metrics.seed_tests import INTERVALS
 from synbench.report.claims import CRASH_MODES, MIN_SEEDS, WITHIN, describe_test, evaluate_claims
 from synbench.report.collect import built_counts, load_experiment, load_holdout, load_references
 from synbench.report.html import to_html, to_markdown
@@ -36,6 +37,8 @@ def _settings(cfg: DictConfig) -> dict:
     rc = cfg.report
     if str(rc.crash_test) not in CRASH_MODES:
         raise UserError(f"config key report.crash_test={rc.crash_test!r}; valid: {', '.join(CRASH_MODES)}")
+    if str(rc.interval) not in INTERVALS:
+        raise UserError(f"config key report.interval={rc.interval!r}; valid: {', '.join(INTERVALS)}")
     if not 0 < float(rc.alpha) < 1:
         raise UserError(f"config key report.alpha={rc.alpha}: must lie in (0, 1)")
     if int(rc.n_boot) < 100:
@@ -46,6 +49,7 @@ def _settings(cfg: DictConfig) -> dict:
     if not factor >= 1:
         raise UserError(f"config key report.outlier_factor={factor}: must be >= 1 (times the network's median)")
     return {"alpha": float(rc.alpha), "crash_test": str(rc.crash_test), "multiplicity": str(rc.multiplicity),
+            "interval": str(rc.interval),
             "n_boot": int(rc.n_boot),
             "seed": int(rc.boot_seed), "noisy": float(rc.noisy_level), "converge_tol": tol, "outlier_factor": factor}
 
@@ -129,7 +133,8 @@ def run(cfg: DictConfig) -> dict:
     held_season, held = load_holdout(cfg)
     th = ST.table_holdout(data, held, held_season, float(cfg.stress.target), st["n_boot"], st["seed"]) \
         if held_season else (pd.DataFrame(), pd.DataFrame())
-    tests, claims = evaluate_claims(data, st["alpha"], st["crash_test"], st["n_boot"], st["seed"], st["multiplicity"])
+    tests, claims = evaluate_claims(data, st["alpha"], st["crash_test"], st["n_boot"], st["seed"], st["multiplicity"],
+                                    st["interval"])
     tables = {"table1": t1[0], "table2": t2[0], "convergence": tc[0], "table3": t3[0], "table4_lipschitz": t4l[0],
               "table4_similarity": t4s[0], "table5": t5[0], "ssim": t6[0], "ssim_abs": t6abs[0],
               "cross_sim": tx[0], "provenance": tp[0], "breaking_points": tb[0], "corruption_error": tce[0],
@@ -202,12 +207,20 @@ def _screenshot(cfg: DictConfig, page: Path, png: Path) -> Path | None:
         return None
 
 
+def _interval_name(st: dict) -> str:
+    """The seed-level interval of ``report.interval``, in words, with its measured coverage."""
+    return {"welch": "Welch's t interval over the per-seed means (seeds as the unit; coverage 0.94-0.97 at 5 seeds "
+                     "a side, measured by simulation)",
+            "bootstrap": "the two-level percentile bootstrap over seeds, then episodes or frames (report.interval="
+                         "bootstrap; coverage 0.88-0.99 at 5 seeds a side, below 0.93 where the seeds differ)"}[st["interval"]]
+
+
 def _crash_rule(st: dict) -> str:
     """The rule line's clause on crash tests, for ``report.crash_test``."""
-    if st["crash_test"] == "bootstrap":
+    if st["crash_test"] == "seeds":
         return (f"Crash likelihood is tested like every other closed-loop metric, with the trained instance as the "
-                f"unit of evidence: the two-level bootstrap (seeds, then episodes) of the 0/1 crash indicator gives "
-                f"the {1 - st['alpha']:.0%} interval of the difference; {WITHIN.capitalize()}'s exact p on the "
+                f"unit of evidence: {_interval_name(st)}, on each seed's crash likelihood, gives the "
+                f"{1 - st['alpha']:.0%} interval of the difference; {WITHIN.capitalize()}'s exact p on the "
                 f"episodes pooled over seeds, which counts one instance's episodes as independent evidence, is "
                 f"shown in the note as the within-instance figure and decides only where a side has fewer than "
                 f"{MIN_SEEDS} seeds (the row says so). ")
@@ -296,8 +309,8 @@ def _document(cfg, st, data, seasons, levels, t1, t2, t3, t4l, t4s, t5, t6, t6ab
           if cfg.report.get("notes") else []),
         ("h", 2, "Claims"),
         ("p", f"Rule: a test supports a claim when its {1 - alpha:.0%} interval of the difference A − B excludes 0 on "
-              "the claimed side (closed-loop metrics: two-level bootstrap over seeds, then episodes or frames; "
-              "open-loop MSE: Welch t over seeds); it contradicts when it excludes 0 on the other side; otherwise we "
+              f"the claimed side (closed-loop metrics: {_interval_name(st)}; open-loop MSE: Welch t over seeds); it "
+              "contradicts when it excludes 0 on the other side; otherwise we "
               "cannot tell. " + _crash_rule(st) + "A claim is supported when some test supports it and none "
               "contradicts (mixed: both). " + _multiplicity_rule(st, len(tests.drop_duplicates(TEST_KEYS)))
               + (" With one seed per network the tests compare trained instances: seed-to-seed variation is not "

@@ -64,7 +64,8 @@ WEIGHT_BY = ("target", "prediction")                                      # synb
 CONSTANT_POLICIES = ("zero", "skip")                                      # synbench.metrics.activity
 VARIANTS = ("ncp2020", "original")                                        # synbench.perception.visualbackprop
 FRAME_SOURCES = ("dataset", "roadsim")                                    # synbench.stages.saliency.FRAME_SOURCES
-CRASH_MODES = ("bootstrap", "barnard", "fisher")                          # synbench.report.claims.CRASH_MODES
+CRASH_MODES = ("seeds", "barnard", "fisher")                              # synbench.report.claims.CRASH_MODES
+INTERVALS = ("welch", "bootstrap")                                        # synbench.metrics.seed_tests.INTERVALS
 ADJUSTMENTS = ("holm", "bh", "none")                                      # synbench.metrics.stats.ADJUSTMENTS
 STAGE_ORDER = ("ingest", "augment", "render", "wiring", "train", "export", "evaluate", "simulate", "stress", "trace",
                "vista", "references", "saliency", "ssim", "report")       # synbench.jobs.STAGE_ORDER
@@ -715,6 +716,7 @@ class Saliency(Group):
 class Report(Group):
     alpha: float_(gt=0, lt=1)
     crash_test: name(CRASH_MODES)
+    interval: name(INTERVALS)
     multiplicity: name(ADJUSTMENTS)
     converge_tol: NONNEG
     outlier_factor: float_(ge=1)

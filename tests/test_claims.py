@@ -35,50 +35,67 @@ def _runs(net: str, counts: list[tuple[int, int]], conditions: bool = False) -> 
     return out
 
 
-def _test(a_counts, b_counts, direction="less", mode="bootstrap", conditions=False) -> dict:
+def _test(a_counts, b_counts, direction="less", mode="seeds", conditions=False, interval="welch") -> dict:
     data = {A: _runs(A, a_counts, conditions), B: _runs(B, b_counts, conditions)}
-    return run_test(ClaimTest("crash", A, B, direction), data, 0.05, mode, N_BOOT, 0)
+    return run_test(ClaimTest("crash", A, B, direction), data, 0.05, mode, N_BOOT, 0, interval)
 
 
 def _mc_tol(p: float, n: int = N_BOOT) -> float:
     return 4.5 * math.sqrt(p * (1 - p) / n) + 2 / (n + 1)
 
 
+def _welch(a_counts, b_counts, direction):
+    """scipy's Welch test on the per-seed crash likelihoods: (interval at 95 %, one-sided p)."""
+    from scipy.stats import ttest_ind
+    ra, rb = [k / n for k, n in a_counts], [k / n for k, n in b_counts]
+    ci = ttest_ind(ra, rb, equal_var=False).confidence_interval(0.95)
+    return (ci.low, ci.high), ttest_ind(ra, rb, equal_var=False, alternative=direction).pvalue
+
+
 def test_crashes_in_one_of_five_seeds_cannot_tell_though_pooled_episodes_would():
     """The old study's shape at noise 0.2: 15/40 crashes in one LTC NCP-19 seed, none in its other four.
-    A replicate has no crash of A exactly when the crashing seed is never drawn (a drawn seed shows none
-    of its 15 crashes with P = (25/40)^40 < 1e-8): P = (4/5)^5 = 0.32768. Against a crash-free B the
-    one-sided p that A crashes more is that share and the interval's lower end is 0: cannot tell. The
-    pooled-episode Barnard test (15/200 vs 0/200) would call it a contradiction."""
+    Seeds as the unit: likelihoods (0.375, 0, 0, 0, 0) against none, mean 0.075 with se 0.075 (t = 1, 4 df), so
+    Welch's interval holds 0: cannot tell. The pooled-episode Barnard test (15/200 vs 0/200) would call it a
+    contradiction."""
     a = [(15, 40)] + [(0, 40)] * 4
     for b in ([(0, 40)] * 5, [(3, 40), (3, 40), (0, 40), (0, 40), (0, 40)]):
         r = _test(a, b, "less")
-        assert r["verdict"] == "cannot tell" and r["test"].startswith("bootstrap (seeds, then episodes)")
-        assert r["lo"] <= 0 <= r["hi"]
+        (lo, hi), p = _welch(a, b, "less")
+        assert r["verdict"] == "cannot tell" and r["test"].startswith("Welch t interval over per-seed crash likelihoods")
+        assert (r["lo"], r["hi"], r["p"]) == pytest.approx((lo, hi, p)) and r["lo"] <= 0 <= r["hi"]
         assert r["p_pooled_opposite"] == pytest.approx(barnard_exact(15, 200, sum(k for k, _ in b), 200, "greater"))
         assert "all of LTC NCP-19's crashes in seed 0" in r["note"]
     r = _test(a, [(0, 40)] * 5, "less")
+    assert r["estimate"] == pytest.approx(0.075) and r["df"] == pytest.approx(4.0)
     assert r["p_pooled_opposite"] < 1e-4                          # pooled episodes: "contradicts"
-    assert r["p"] == 1.0 and r["lo"] == 0.0                       # A - B >= 0 in every replicate
     assert "15/200 vs 0/200 crashed; seeds with crashes 1/5 vs 0/5" in r["note"]
-    assert _test(a, [(0, 40)] * 5, "greater")["p"] == pytest.approx(0.8 ** 5, abs=_mc_tol(0.33))
     # the same data under the old rule (pooled episodes decide) contradicts: the rule is what changed
     assert _test(a, [(0, 40)] * 5, "less", mode="barnard")["verdict"] == "contradicts"
 
 
+def test_two_level_bootstrap_is_still_there_as_report_interval_bootstrap():
+    """report.interval=bootstrap: a replicate has no crash of A exactly when the crashing seed is never drawn
+    (a drawn seed shows none of its 15 crashes with P = (25/40)^40 < 1e-8): P = (4/5)^5 = 0.32768, the one-sided
+    p that A crashes more; the interval's lower end is 0."""
+    a = [(15, 40)] + [(0, 40)] * 4
+    r = _test(a, [(0, 40)] * 5, "less", interval="bootstrap")
+    assert r["test"].startswith("bootstrap (seeds, then episodes)") and r["verdict"] == "cannot tell"
+    assert r["p"] == 1.0 and r["lo"] == 0.0                       # A - B >= 0 in every replicate
+    assert _test(a, [(0, 40)] * 5, "greater", interval="bootstrap")["p"] == pytest.approx(0.8 ** 5, abs=_mc_tol(0.33))
+
+
 def test_crashes_spread_over_every_seed_decide():
-    """4/20 crashes in each of five seeds against none: a replicate of A has no crash with P = (16/20)^100
-    ~ 2e-10, so the bootstrap p is its floor 1/(n_boot + 1) and the interval excludes 0 on both readings."""
-    r = _test([(0, 20)] * 5, [(4, 20)] * 5, "less")
-    assert r["verdict"] == "supports" and r["p"] == pytest.approx(1 / (N_BOOT + 1))
-    assert r["hi"] < 0 and r["estimate"] == pytest.approx(-0.2) and "seeds with crashes 0/5 vs 5/5" in r["note"]
-    assert _test([(0, 20)] * 5, [(4, 20)] * 5, "greater")["verdict"] == "contradicts"
-    # three of five seeds crashing (all 20 episodes): no crash in a replicate needs only the other two
-    # drawn, P = (2/5)^5 = 0.01024 < 0.025, so the 95 % interval still excludes 0; two of five, (3/5)^5 = 0.078: not
+    """4 ± 1 of 20 crashes in each of five seeds against none: Welch's interval excludes 0, as scipy's does; three of
+    five seeds crashing in every episode against none is mean 0.6, se 0.245, t = 2.45 < t_4 = 2.78: not decided."""
+    b = [(4, 20), (3, 20), (5, 20), (4, 20), (4, 20)]
+    r = _test([(0, 20)] * 5, b, "less")
+    (lo, hi), p = _welch([(0, 20)] * 5, b, "less")
+    assert r["verdict"] == "supports" and (r["lo"], r["hi"], r["p"]) == pytest.approx((lo, hi, p)) and hi < 0
+    assert r["estimate"] == pytest.approx(-0.2) and "seeds with crashes 0/5 vs 5/5" in r["note"]
+    assert _test([(0, 20)] * 5, b, "greater")["verdict"] == "contradicts"
     three = _test([(0, 20)] * 5, [(20, 20)] * 3 + [(0, 20)] * 2, "less")
-    assert three["verdict"] == "supports" and three["p"] == pytest.approx(0.4 ** 5, abs=_mc_tol(0.01))
-    two = _test([(0, 20)] * 5, [(20, 20)] * 2 + [(0, 20)] * 3, "less")
-    assert two["verdict"] == "cannot tell" and two["p"] == pytest.approx(0.6 ** 5, abs=_mc_tol(0.078))
+    assert three["verdict"] == "cannot tell" and three["estimate"] == pytest.approx(-0.6)
+    assert (three["lo"], three["hi"]) == pytest.approx(_welch([(0, 20)] * 5, [(20, 20)] * 3 + [(0, 20)] * 2, "less")[0])
 
 
 def test_no_crashes_on_either_side_has_no_power():
@@ -104,7 +121,7 @@ def test_pooled_modes_decide_by_the_exact_test():
         assert r["verdict"] == ("supports" if p < 0.05 else "cannot tell") and "fallback" not in r["test"]
         assert r["test"] == f"{mode} exact on episodes pooled over seeds, one-sided"
         assert r["note"] == f"3/120 vs 12/120 crashed; seeds with crashes 3/3 vs 3/3; p in the opposite direction {q:.3g}"
-    with pytest.raises(ValueError, match="bootstrap"):
+    with pytest.raises(ValueError, match="seeds"):
         _test([(1, 40)] * 2, [(1, 40)] * 2, mode="chi2")
 
 
@@ -116,14 +133,15 @@ def test_conditions_counts_give_the_same_test_as_episode_flags():
 
 def test_invalid_crash_test_names_every_valid_value():
     from stages.report import _settings
-    rc = {"alpha": 0.05, "crash_test": "chi2", "n_boot": 200, "boot_seed": 0, "noisy_level": 0.1}
+    rc = {"alpha": 0.05, "crash_test": "chi2", "n_boot": 200, "boot_seed": 0, "noisy_level": 0.1,
+          "multiplicity": "holm", "interval": "welch"}
     with pytest.raises(UserError) as e:
         _settings(OmegaConf.create({"report": rc}))
     assert str(e.value) == "config key report.crash_test='chi2'; valid: " + ", ".join(CRASH_MODES)
-    assert tuple(CRASH_MODES) == ("bootstrap", "barnard", "fisher")
+    assert tuple(CRASH_MODES) == ("seeds", "barnard", "fisher")
     for key, bad in (("converge_tol", -0.1), ("outlier_factor", 0.5)):
         with pytest.raises(UserError, match=f"report.{key}"):
-            _settings(OmegaConf.create({"report": {**rc, "crash_test": "bootstrap", key: bad}}))
+            _settings(OmegaConf.create({"report": {**rc, "crash_test": "seeds", key: bad}}))
 
 
 # ------------------------------------------------------------------------------ training convergence

@@ -116,19 +116,16 @@ def test_report_tables_and_claims(root):
         return r.iloc[0]
 
     assert verdict("crash-noise", "crash", "ctrnn-ncp64", "ctrnn-fully64").verdict == "supports"
-    # 0/160 vs 4/160 at noise 0.2 (both seasons, 2 seeds of 0/80 vs 2/80 each): the verdict comes from the
-    # bootstrap over seeds, then episodes; Barnard on the pooled table is the within-instance figure beside it
+    # 0/160 vs 4/160 at noise 0.2 (both seasons, 2 seeds of 0/80 vs 2/80 each): every seed of a side crashed alike,
+    # so Welch's interval over the seeds' likelihoods has no width and Barnard on the pooled table decides, saying so
     from synbench.metrics.stats import barnard_exact
     r = verdict("crash-noise", "crash", "ltc-ncp19", "ltc-fully19")
     ref = barnard_exact(0, 160, 4, 160, "less")
-    assert (r.n_a, r.n_b) == (160, 160) and r.p_pooled == pytest.approx(ref, rel=1e-4)
-    assert r.test.startswith("bootstrap (seeds, then episodes)") and "(Barnard on pooled episodes)" in r.note
+    assert (r.n_a, r.n_b) == (160, 160) and r.p_pooled == pytest.approx(ref, rel=1e-4) == r.p
+    assert r.test == "barnard exact on episodes pooled over seeds, one-sided (fallback: no spread between seeds on " \
+                     "either side)" and "Welch's interval has no width" in r.note
     assert "seeds with crashes 0/2 vs 2/2" in r.note and (r.seeds_a, r.crash_seeds_b) == (2, 2)
-    # both fully-19 seeds crash at 1/40: a replicate has A - B >= 0 only when none of its 160 resampled
-    # fully-19 episodes crashed, P = (39/40)^160; the bootstrap p is that share (+1)/(n_boot + 1), n_boot = 400
-    exact = (39 / 40) ** 160
-    assert r.p == pytest.approx(exact, abs=4 * math.sqrt(exact * (1 - exact) / 400) + 1 / 401)
-    assert r.verdict == ("supports" if r.hi < 0 else "cannot tell") and r.lo <= r.estimate <= r.hi
+    assert r.verdict == ("supports" if ref < 0.05 else "cannot tell")
     r = verdict("crash-order", "crash", "ltc-ncp19", "ctrnn-fully64")   # 0/320 vs 24/320 at noise <= 0.1
     assert r.verdict == "supports" and r.estimate == pytest.approx(-24 / 320)
     assert verdict("ncp-ltc", "lipschitz", "ltc-ncp19", "ltc-fully19").verdict == "contradicts"
@@ -196,7 +193,7 @@ def test_report_refuses_overwrite_and_cli_errors(root):
     assert r.returncode == 2 and "overwrite" in r.stderr
     r = run_cli("report", "experiment=smoke", f"root={root}", "--overwrite", "report.crash_test=chi2")
     assert r.returncode == 2 and "report.crash_test" in r.stderr
-    assert "valid: bootstrap, barnard, fisher" in r.stderr
+    assert "valid: seeds, barnard, fisher" in r.stderr
     assert len(r.stderr.strip().splitlines()) == 1
 
 

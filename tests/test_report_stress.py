@@ -98,7 +98,7 @@ def test_corruption_error_is_one_for_identical_networks_and_ordered_otherwise():
 
 
 def _row(t: ClaimTest, data) -> dict:
-    return run_test(t, data, 0.05, "bootstrap", 400, 0)
+    return run_test(t, data, 0.05, "seeds", 400, 0)
 
 
 def test_stress_rows_decide_a_clear_difference_and_state_power_for_a_tie():
@@ -134,7 +134,7 @@ def test_crash_rows_without_crashes_state_a_detectable_difference_and_what_the_p
             out.append(r)
         return out
     data = {"ltc-ncp19": runs("ltc-ncp19"), "ltc-fully19": runs("ltc-fully19")}
-    r = run_test(ClaimTest("crash", "ltc-ncp19", "ltc-fully19", "less", (0.2,)), data, 0.05, "bootstrap", 300, 0)
+    r = run_test(ClaimTest("crash", "ltc-ncp19", "ltc-fully19", "less", (0.2,)), data, 0.05, "seeds", 300, 0)
     assert r["verdict"] == "cannot tell" and np.isfinite(r["detectable"]) and r["detectable"] > 0
     assert "the paper's difference" in r["note"] and "seeds of 20 episodes" in r["note"]
 

@@ -1,7 +1,8 @@
 # Report stage: Tables I-V beside the paper's, figures and claims -> results/report.md, report.html
 alpha: 0.05            # significance level of the claim tests (intervals are two-sided at 1 - alpha)
-crash_test: bootstrap  # what decides a crash test's verdict, one of:
-#   bootstrap: two-level bootstrap (seeds, then episodes) of the crash indicator, as the other metrics; < 2 seeds on a side: falls back to barnard, said in the row
+interval: welch        # seed-level interval of the closed-loop metrics and crash likelihood: welch (Welch t over the per-seed means; coverage 0.94-0.97 at 5 seeds) | bootstrap (two-level percentile bootstrap, seeds then episodes; 0.88-0.99)
+crash_test: seeds      # what decides a crash test's verdict, one of:
+#   seeds:     the seed-level interval of `interval` on each seed's crash likelihood, as the other metrics; < 2 seeds on a side: falls back to barnard, said in the row
 #   barnard:   Barnard's unconditional exact test on episodes pooled over seeds (counts one instance's episodes as independent evidence)
 #   fisher:    Fisher's exact test on episodes pooled over seeds (conditional on the total crashes; less power than barnard)
 multiplicity: holm     # adjustment of the claims' tests for their number, one of: holm (family-wise error <= alpha) | bh (Benjamini-Hochberg false-discovery rate <= alpha) | none; the report shows the adjusted verdict beside the raw one

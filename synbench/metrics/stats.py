@@ -175,6 +175,23 @@ def welch_p(a: Sequence[float], b: Sequence[float]) -> float:
     return float(sps.ttest_ind(a, b, equal_var=False).pvalue)
 
 
+def welch_one_sided(a: Sequence[float], b: Sequence[float], direction: str) -> float:
+    """One-sided p of Welch's t test for mean(a) < mean(b) (``direction`` "less") or > ("greater"); NaN when a
+    group has < 2 values; with no spread at all, 0 if the means differ that way, else 1."""
+    a, b = np.asarray(a, dtype=float), np.asarray(b, dtype=float)
+    if a.size < 2 or b.size < 2:
+        return math.nan
+    if a.var() == 0 and b.var() == 0:
+        d = a.mean() - b.mean()
+        return 0.0 if (d < 0 if direction == "less" else d > 0) else 1.0
+    return float(sps.ttest_ind(a, b, equal_var=False, alternative=direction).pvalue)
+
+
+def seed_means(groups: Sequence[np.ndarray]) -> np.ndarray:
+    """(seeds,) the mean of each run's finite values (a run with none is left out)."""
+    return np.array([g.mean() for g in _groups(list(groups))]) if len(groups) else np.zeros(0)
+
+
 def two_sided(p_less: float, p_greater: float) -> float:
     """Two-sided p from the two one-sided ones (bootstrap shares or exact tests): min(1, 2 min(p_less, p_greater))."""
     if not (np.isfinite(p_less) and np.isfinite(p_greater)):

@@ -3,23 +3,22 @@
 A test compares network A with network B on one metric in the direction the paper claims
 ("less": A's value is lower, e.g. fewer crashes, smoother; "greater": higher). Verdicts:
 
-- crash likelihood (``report.crash_test``, CRASH_MODES): by default ("bootstrap") the unit of
-  evidence is the trained instance, as for the other closed-loop metrics: the two-level bootstrap
-  interval (seeds, then episodes) of the 0/1 crash indicator's mean(A) - mean(B) at 1 - alpha
-  decides, the same rule as below; Barnard's exact p on the episodes pooled over seeds is shown in
-  the note as the within-instance figure (it treats one instance's episodes as independent evidence
-  about the network type, which they are not). With < 2 seeds on a side the bootstrap cannot see
-  seed-to-seed variation: the row falls back to the pooled exact test and says so. "barnard" /
-  "fisher": the one-sided pooled exact test decides ("supports" if p < alpha in the claimed
-  direction, "contradicts" if p < alpha in the opposite one). Every crash row's note says how the
-  crashes spread over seeds.
-- episode / frame metrics: two-level bootstrap interval (seeds, then episodes) of mean(A) - mean(B)
-  at 1 - alpha: "supports" if it excludes 0 on the claimed side, "contradicts" on the other side.
+- episode / frame metrics: the seed-level interval of ``report.interval`` (synbench.metrics.seed_tests:
+  Welch's t over the per-seed means by default, the two-level bootstrap on request) of mean(A) - mean(B) at
+  1 - alpha: "supports" if it excludes 0 on the claimed side, "contradicts" on the other side.
+- crash likelihood (``report.crash_test``, CRASH_MODES): by default ("seeds") the unit of evidence is the
+  trained instance, as for the other closed-loop metrics: the same seed-level interval on each seed's crash
+  likelihood decides; Barnard's exact p on the episodes pooled over seeds is shown in the note as the
+  within-instance figure (it treats one instance's episodes as independent evidence about the network type,
+  which they are not). With < 2 seeds on a side, or no spread between seeds on either side (Welch's interval
+  has no width), the row falls back to the pooled exact test and says so. "barnard" / "fisher": the one-sided
+  pooled exact test decides ("supports" if p < alpha in the claimed direction, "contradicts" if p < alpha in
+  the opposite one). Every crash row's note says how the crashes spread over seeds.
 - open-loop MSE (one value per seed): Welch t interval over seeds; needs >= 2 seeds per network.
 - the stress axis (tests with a ``family``: the stress stage's ladders, synbench.report.stress): breaking points
   (Welch over the seeds' own breaking points, or the pooled crossings' bootstrap where a seed never breaks
   within the ladder), the restricted mean time driven before a crash at the family's severity nearest 50 %
-  crashes (Welch over seeds), similarity there (bootstrap), and the mean corruption error against B (bootstrap
+  crashes (Welch over seeds), similarity there (the seed-level interval), and the mean corruption error against B (bootstrap
   interval of mCE − 1).
 
 Every "cannot tell" row states the smallest difference its sample could have detected (two-sided alpha,
@@ -48,20 +47,20 @@ from scipy import stats as sps
 
 from synbench.metrics.breaking import (crash_detectable_difference, detectable_difference, episodes_needed,
                                        seeds_needed, welch_df)
-from synbench.metrics.stats import (ADJUSTMENTS, CRASH_TESTS, adjust_p, bootstrap_diff, crash_bootstrap, two_sided,
-                                    welch_interval, welch_p)
+from synbench.metrics.seed_tests import seed_interval
+from synbench.metrics.stats import ADJUSTMENTS, CRASH_TESTS, adjust_p, crash_bootstrap, two_sided, welch_interval, welch_p
 from synbench.networks import label
 from synbench.report.collect import RunData
 from synbench.report.tables import crash_seed_counts, run_values, seed_values
 
 #: report.crash_test -> what decides a crash test's verdict (conf/report/default.yaml lists the same)
 CRASH_MODES = {
-    "bootstrap": "two-level bootstrap (seeds, then episodes) of the crash indicator, as the other metrics; "
-                 "needs >= 2 seeds per side, else the row falls back to barnard and says so",
+    "seeds": "the seed-level interval of report.interval on each seed's crash likelihood, as the other metrics; "
+             "needs >= 2 seeds per side, else the row falls back to barnard and says so",
     "barnard": "Barnard's exact test on episodes pooled over seeds (episodes as independent evidence)",
     "fisher": "Fisher's exact test on episodes pooled over seeds (conditional on the total crashes)",
 }
-WITHIN = "barnard"  # the pooled-episode test shown beside the bootstrap (and its fallback)
+WITHIN = "barnard"  # the pooled-episode test shown beside the seed-level one (and its fallback)
 MIN_SEEDS = 2       # seeds per side a seed-level crash test needs
 
 #: metric -> (data source, what it is)
@@ -159,7 +158,7 @@ def _levels(noise):
 
 
 def run_test(t: Test, data: dict[str, list[RunData]], alpha: float, crash_test: str, n_boot: int,
-             seed: int) -> dict:
+             seed: int, interval: str = "welch") -> dict:
     """One row of the claims table: estimate, interval or p-value, test used, verdict."""
     row = {"metric": t.metric, "a": t.a, "b": t.b, "direction": t.direction,
            "noise": "all" if t.noise is None else ",".join(f"{v:g}" for v in t.noise),
@@ -173,9 +172,9 @@ def run_test(t: Test, data: dict[str, list[RunData]], alpha: float, crash_test: 
         row["note"] = f"{t.a if ra is None else t.b} is not in this experiment"
         return row
     if t.metric == "crash":
-        return _with_power(_crash_row(row, t, ra, rb, alpha, crash_test, n_boot, seed), t, ra, rb, alpha)
+        return _with_power(_crash_row(row, t, ra, rb, alpha, crash_test, n_boot, seed, interval), t, ra, rb, alpha)
     if t.family is not None:
-        return _with_power(_stress_row(row, t, ra, rb, data, alpha, n_boot, seed), t, ra, rb, alpha)
+        return _with_power(_stress_row(row, t, ra, rb, data, alpha, n_boot, seed, interval), t, ra, rb, alpha)
     if t.metric in ("mse", "wmse"):
         va, vb = seed_values(ra, t.metric), seed_values(rb, t.metric)
         row.update(n_a=int(va.size), n_b=int(vb.size), test=f"Welch t interval over seeds, {1 - alpha:.0%}")
@@ -191,22 +190,20 @@ def run_test(t: Test, data: dict[str, list[RunData]], alpha: float, crash_test: 
         source = METRICS[t.metric][0]
         ga = run_values(ra, t.metric, t.season, _levels(t.noise), source)
         gb = run_values(rb, t.metric, t.season, _levels(t.noise), source)
-        r = bootstrap_diff(ga, gb, n_boot=n_boot, conf=1 - alpha, seed=seed)
-        row.update(n_a=r["n_a"], n_b=r["n_b"], estimate=r["diff"],
-                   test=f"bootstrap (seeds, then {'frames' if source == 'ssim' else 'episodes'}) {1 - alpha:.0%} interval",
-                   p=r["p_less"] if t.direction == "less" else r["p_greater"], p_test=two_sided(r["p_less"], r["p_greater"]))
+        r = seed_interval(ga, gb, t.direction, alpha, interval, n_boot, seed, "frames" if source == "ssim" else "episodes")
+        row.update({k: v for k, v in r.items() if k not in ("lo", "hi")})
         if not (r["n_a"] and r["n_b"]):
             row["note"] = "no data"
             return row
         lo, hi = r["lo"], r["hi"]
-        if t.metric == "activity_corr" and np.isfinite(r["diff"]):
+        if t.metric == "activity_corr" and np.isfinite(r["estimate"]):
             ma, mb = np.concatenate(ga).mean(), np.concatenate(gb).mean()
-            row["note"] = f"ratio {ma / mb:.2f}" if mb > 0 else ""
+            row["note"] = "; ".join(x for x in (row["note"], f"ratio {ma / mb:.2f}" if mb > 0 else "") if x)
     row.update(lo=lo, hi=hi, verdict=_interval_verdict(lo, hi, t.direction))
     return _with_power(row, t, ra, rb, alpha)
 
 
-def _stress_row(row: dict, t: Test, ra, rb, data, alpha: float, n_boot: int, seed: int) -> dict:
+def _stress_row(row: dict, t: Test, ra, rb, data, alpha: float, n_boot: int, seed: int, interval: str) -> dict:
     """A stress-axis row (synbench.report.stress): the test's estimate, interval and note; the verdict by
     the interval (mCE: of mCE − 1, "less" = A crashes less than the reference B)."""
     from synbench.report import stress as S
@@ -221,7 +218,7 @@ def _stress_row(row: dict, t: Test, ra, rb, data, alpha: float, n_boot: int, see
     elif t.metric == "mce":
         r = S.mce_test(ra, rb, data, alpha, n_boot, seed)
     else:
-        r = S.similarity_test(ra, rb, data, t.family, alpha, n_boot, seed)
+        r = S.similarity_test(ra, rb, data, t.family, alpha, n_boot, seed, interval)
     row.update({k: v for k, v in r.items() if k in row or k == "df"})
     if np.isfinite(row["lo"]) or np.isinf(row["lo"]):
         row["verdict"] = _interval_verdict(row["lo"], row["hi"], t.direction)
@@ -293,7 +290,7 @@ def _spread(name: str, c: list[tuple[int, int, int]]) -> str:
 
 
 def _crash_row(row: dict, t: Test, ra: list[RunData], rb: list[RunData], alpha: float, mode: str,
-               n_boot: int, seed: int) -> dict:
+               n_boot: int, seed: int, interval: str = "welch") -> dict:
     """The crash-likelihood row under ``report.crash_test`` = ``mode`` (CRASH_MODES)."""
     if mode not in CRASH_MODES:
         raise ValueError(f"crash_test must be one of {tuple(CRASH_MODES)}, got {mode!r}")
@@ -303,10 +300,9 @@ def _crash_row(row: dict, t: Test, ra: list[RunData], rb: list[RunData], alpha: 
     kb, nb = sum(k for _, k, _ in cb), sum(n for _, _, n in cb)
     sa, sb = sum(k > 0 for _, k, _ in ca), sum(k > 0 for _, k, _ in cb)
     row.update(n_a=na, n_b=nb, seeds_a=len(ca), seeds_b=len(cb), crash_seeds_a=sa, crash_seeds_b=sb)
-    exact = WITHIN if mode == "bootstrap" else mode
-    seed_level = mode == "bootstrap" and len(ca) >= MIN_SEEDS and len(cb) >= MIN_SEEDS
-    pooled = f"{exact} exact on episodes pooled over seeds, one-sided"
-    row["test"] = f"bootstrap (seeds, then episodes) {1 - alpha:.0%} interval" if seed_level else pooled
+    exact = WITHIN if mode == "seeds" else mode
+    seed_level = mode == "seeds" and len(ca) >= MIN_SEEDS and len(cb) >= MIN_SEEDS
+    row["test"] = f"{exact} exact on episodes pooled over seeds, one-sided"
     if na == 0 or nb == 0:
         row["note"] = "no episodes"
         return row
@@ -316,16 +312,30 @@ def _crash_row(row: dict, t: Test, ra: list[RunData], rb: list[RunData], alpha: 
     row.update(estimate=ka / na - kb / nb, p_pooled=p, p_pooled_opposite=q)
     notes = [f"{ka}/{na} vs {kb}/{nb} crashed; seeds with crashes {sa}/{len(ca)} vs {sb}/{len(cb)}"]
     notes += [x for x in (_spread(t.a, ca), _spread(t.b, cb)) if x]
-    if seed_level:
-        r = crash_bootstrap([(k, n) for _, k, n in ca], [(k, n) for _, k, n in cb], n_boot, 1 - alpha, seed)
-        row.update(lo=r["lo"], hi=r["hi"], p=r["p_less"] if t.direction == "less" else r["p_greater"],
-                   p_test=two_sided(r["p_less"], r["p_greater"]), verdict=_interval_verdict(r["lo"], r["hi"], t.direction))
+    rates_a, rates_b = [k / n for _, k, n in ca if n], [k / n for _, k, n in cb if n]
+    flat = seed_level and interval == "welch" and (ka or kb) and np.ptp(rates_a) == 0 and np.ptp(rates_b) == 0
+    if seed_level and not flat:
+        if interval == "welch":
+            r = seed_interval([np.array([v]) for v in rates_a], [np.array([v]) for v in rates_b], t.direction, alpha,
+                              "welch", n_boot, seed)
+            row.update(estimate=r["estimate"], lo=r["lo"], hi=r["hi"], p=r["p"], p_test=r["p_test"], df=r["df"],
+                       test=r["test"].replace("per-seed means", "per-seed crash likelihoods"))
+        else:
+            r = crash_bootstrap([(k, n) for _, k, n in ca], [(k, n) for _, k, n in cb], n_boot, 1 - alpha, seed)
+            row.update(lo=r["lo"], hi=r["hi"], p=r["p_less"] if t.direction == "less" else r["p_greater"],
+                       p_test=two_sided(r["p_less"], r["p_greater"]),
+                       test=f"bootstrap (seeds, then episodes) {1 - alpha:.0%} interval")
+        row["verdict"] = _interval_verdict(row["lo"], row["hi"], t.direction)
         notes.append(f"within-instance figure ({exact.capitalize()} on pooled episodes): p = {p:.3g} claimed side, "
                      f"{q:.3g} opposite")
     else:
         row.update(p=p, p_test=min(p, q), verdict="supports" if p < alpha else "contradicts" if q < alpha else "cannot tell")
         notes.append(f"p in the opposite direction {q:.3g}")
-        if mode == "bootstrap":
+        if flat:
+            row["test"] += " (fallback: no spread between seeds on either side)"
+            notes.append("every seed of a side crashed in the same share of its episodes: Welch's interval has no "
+                         "width, so the pooled exact test decides")
+        elif mode == "seeds":
             row["test"] += f" (fallback: < {MIN_SEEDS} seeds on a side)"
             notes.append(f"a seed-level test needs >= {MIN_SEEDS} seeds per side, here {len(ca)} vs {len(cb)}: "
                          "the verdict is about these trained instances, not the network types")
@@ -340,8 +350,9 @@ def claim_verdict(verdicts: list[str]) -> str:
     return "mixed" if s and c else "supported" if s else "contradicted" if c else "cannot tell"
 
 
-def evaluate_claims(data: dict[str, list[RunData]], alpha: float = 0.05, crash_test: str = "bootstrap",
-                    n_boot: int = 2000, seed: int = 0, multiplicity: str = "holm") -> tuple[pd.DataFrame, pd.DataFrame]:
+def evaluate_claims(data: dict[str, list[RunData]], alpha: float = 0.05, crash_test: str = "seeds",
+                    n_boot: int = 2000, seed: int = 0, multiplicity: str = "holm",
+                    interval: str = "welch") -> tuple[pd.DataFrame, pd.DataFrame]:
     """(per-test rows, per-claim summary) for every claim in CLAIMS. Each row's decision p (``p_test``) is
     adjusted over the distinct tests of all claims (a test two claims share counts once) by ``multiplicity``
     (ADJUSTMENTS): ``p_adj``, and ``verdict_adj``, the raw verdict where p_adj < alpha, else "cannot tell". Each
@@ -353,7 +364,7 @@ def evaluate_claims(data: dict[str, list[RunData]], alpha: float = 0.05, crash_t
     for c in CLAIMS:
         for t in c.tests:
             if t not in done:
-                done[t] = run_test(t, data, alpha, crash_test, n_boot, seed)
+                done[t] = run_test(t, data, alpha, crash_test, n_boot, seed, interval)
             rows.append((c.id, t))
     distinct = list(done)
     adj = adjust_p([done[t]["p_test"] for t in distinct], multiplicity)

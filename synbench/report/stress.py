@@ -12,7 +12,8 @@ import numpy as np
 import pandas as pd
 
 from synbench.metrics import breaking as B
-from synbench.metrics.stats import bootstrap_diff, two_sided, welch_interval, welch_p, wilson_interval
+from synbench.metrics.seed_tests import seed_interval
+from synbench.metrics.stats import two_sided, welch_interval, welch_p, wilson_interval
 from synbench.networks import label
 from synbench.report.collect import RunData
 
@@ -291,17 +292,16 @@ def survival_test(ra, rb, data, family: str, direction: str, alpha: float, n_boo
     return out
 
 
-def similarity_test(ra, rb, data, family: str, alpha: float, n_boot: int, seed: int) -> dict:
-    """A − B of trajectory similarity to the clean run at the severity of ``family`` nearest 50 % crashes
-    (two-level bootstrap over seeds, then episodes; a crashed episode's similarity is over the steps it drove)."""
+def similarity_test(ra, rb, data, family: str, alpha: float, n_boot: int, seed: int, interval: str = "welch") -> dict:
+    """A − B of trajectory similarity to the clean run at the severity of ``family`` nearest 50 % crashes, by the
+    seed-level interval ``interval`` (synbench.metrics.seed_tests; a crashed episode's similarity is over the
+    steps it drove)."""
     level = severity_near_half(data, family)
     ga = [d["similarity"].to_numpy(float) for d in ladder_episodes(ra, family, level)] if np.isfinite(level) else []
     gb = [d["similarity"].to_numpy(float) for d in ladder_episodes(rb, family, level)] if np.isfinite(level) else []
-    r = bootstrap_diff(ga, gb, n_boot=n_boot, conf=1 - alpha, seed=seed)
-    return {"n_a": r["n_a"], "n_b": r["n_b"], "estimate": r["diff"], "lo": r["lo"], "hi": r["hi"],
-            "p": r["p_greater"], "p_test": two_sided(r["p_less"], r["p_greater"]),
-            "test": f"bootstrap (seeds, then episodes) {1 - alpha:.0%} interval",
-            "note": f"at {family} {level:g}" if np.isfinite(level) else "no stress episodes"}
+    r = seed_interval(ga, gb, "greater", alpha, interval, n_boot, seed)
+    where = f"at {family} {level:g}" if np.isfinite(level) else "no stress episodes"
+    return {**r, "note": "; ".join(x for x in (where, r["note"]) if x)}
 
 
 def mce_test(ra, rb, data, alpha: float, n_boot: int, seed: int) -> dict:

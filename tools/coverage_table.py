@@ -1,0 +1,34 @@
+"""Print docs/science.md §5.8's coverage table: each seed-level interval's coverage at 5 seeds a side, measured on
+simulated studies with a known difference (synbench.metrics.coverage). Usage: python tools/coverage_table.py [STUDIES]"""
+from __future__ import annotations
+
+import sys
+
+from synbench.metrics.coverage import METHODS, coverage
+
+#: (what, kind, network mean, difference, between-seed sd, within sd, episodes per seed)
+SCENARIOS = (
+    ("seeds alike", "normal", 0.0, 0.1, 0.0, 1.0, 20),
+    ("between-seed sd 0.5 x within", "normal", 0.0, 0.1, 0.5, 1.0, 20),
+    ("between-seed sd = within", "normal", 0.0, 0.1, 1.0, 1.0, 80),
+    ("between-seed sd 5 x within", "normal", 0.0, 0.1, 5.0, 1.0, 80),
+    ("crashes, rare, seeds alike", "bernoulli", 0.05, 0.03, 0.0, 0.0, 80),
+    ("crashes near 10 %, seed sd 0.05", "bernoulli", 0.1, 0.05, 0.05, 0.0, 20),
+    ("crashes near 50 %, seed sd 0.2", "bernoulli", 0.5, 0.1, 0.2, 0.0, 20),
+    ("crashes near 50 %, seed sd 0.3", "bernoulli", 0.5, 0.2, 0.3, 0.0, 20),
+)
+
+
+def main(studies: int = 1000) -> None:
+    print("| scenario (5 seeds a side) | episodes per seed | " + " | ".join(METHODS) + " |")
+    print("|---|---|" + "---|" * len(METHODS))
+    for what, kind, mean, delta, sb, sw, eps in SCENARIOS:
+        cells = []
+        for m in METHODS:
+            r = coverage(m, kind, mean, delta, sb, sw, episodes=eps, studies=studies, seed=11)
+            cells.append(f"{r['coverage']:.3f} ± {r['se']:.3f}")
+        print(f"| {what} | {eps} | " + " | ".join(cells) + " |", flush=True)
+
+
+if __name__ == "__main__":
+    main(int(sys.argv[1]) if len(sys.argv) > 1 else 1000)
