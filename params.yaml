@@ -332,6 +332,7 @@ report:
   screenshot: auto
   figures: true
   notes: []
+  compare: null
 bench:
   what: cells
   repeats: 20

@@ -27,6 +27,7 @@ from synbench.report import stress as ST
 from synbench.report import tables as T
 from synbench.metrics.seed_tests import INTERVALS
 from synbench.report.claims import CRASH_MODES, MIN_SEEDS, WITHIN, describe_test, evaluate_claims
+from synbench.report.replication import compare_claims, compare_tests, load_compare
 from synbench.report.collect import built_counts, load_experiment, load_holdout, load_references
 from synbench.report.html import to_html, to_markdown
 
@@ -107,6 +108,7 @@ def run(cfg: DictConfig) -> dict:
     res = Path(cfg.paths.results)
     refuse_overwrite(res / "report.md", bool(cfg.overwrite))
     st = _settings(cfg)
+    other = load_compare(cfg.report.compare, res) if cfg.report.get("compare") else None
     data = load_experiment(cfg)
     seasons, levels = T.conditions_of(data)
     seasons = seasons or ["summer", "winter"]
@@ -139,6 +141,10 @@ def run(cfg: DictConfig) -> dict:
               "table4_similarity": t4s[0], "table5": t5[0], "ssim": t6[0], "ssim_abs": t6abs[0],
               "cross_sim": tx[0], "provenance": tp[0], "breaking_points": tb[0], "corruption_error": tce[0],
               "looks": tl[0], "holdout": th[0], "claim_tests": tests, "claims": claims}
+    replication = None
+    if other is not None:
+        replication = (compare_claims(claims, other[0]), compare_tests(tests, other[1]), str(cfg.report.compare))
+        tables.update(replication_claims=replication[0], replication_tests=replication[1])
     for name, df in tables.items():
         write_parquet(df, res / "tables" / f"{name}.parquet", {"kind": f"report_{name}"})
 
@@ -161,7 +167,7 @@ def run(cfg: DictConfig) -> dict:
         shown += [(p, f"{p.stem} (from another stage)") for p in sorted(fig_dir.glob("*.png")) if p.name not in mine]
 
     blocks = _document(cfg, st, data, seasons, levels, t1, t2, t3, t4l, t4s, t5, t6, t6abs, tests, claims, shown,
-                       res, tx, tc, tp, (tb, tce, tl, th, held_season))
+                       res, tx, tc, tp, (tb, tce, tl, th, held_season), replication)
     shot = None
     if bool(cfg.report.html):
         with atomic_path(res / "report.html") as tmp:
@@ -180,6 +186,7 @@ def run(cfg: DictConfig) -> dict:
             "screenshot": str(shot) if shot else None,
             "runs": n_runs, "figures": [str(p) for p, _ in shown], "claims": verdicts,
             "claims_adjusted": dict(zip(claims["claim"], claims["verdict_adj"])),
+            "replication": None if replication is None else dict(zip(replication[0]["claim"], replication[0]["status"])),
             "gaps": len(_gaps(data))}
 
 
@@ -243,6 +250,33 @@ def _flag_block(st: dict, tc) -> tuple:
                  "in mind): " + "; ".join(lines) + ". See the convergence table.")
 
 
+def _replication_blocks(rc: pd.DataFrame, rt: pd.DataFrame, where: str) -> list:
+    """The claims and tests beside another study's (report.compare)."""
+    n_rep = int((rc["status"] == "replicated").sum())
+    fragile = list(rc.loc[rc["status"] == "fragile", "claim"])
+    disp = rc.rename(columns={"verdict": "verdict here", "verdict_other": "verdict there", "verdict_adj": "adjusted here",
+                              "verdict_adj_other": "adjusted there"}).astype(str)
+    flips = rt[~rt["agree"]]
+
+    def iv(r, sfx=""):
+        if pd.isna(r.get("estimate" + sfx)):
+            return T.DASH
+        return f"{T._f(r['estimate' + sfx], 4)} [{T._f(r['lo' + sfx], 4)}, {T._f(r['hi' + sfx], 4)}]"
+
+    rows = [{"claim": r["claim"], "test of": describe_test(r), "here": iv(r), "verdict here": r["verdict"],
+             "there": iv(r, "_other"), "verdict there": str(r["verdict_other"]) if pd.notna(r["verdict_other"])
+             else "not in the other study"} for _, r in flips.iterrows()]
+    b = [("h", 2, "Replication"),
+         ("p", f"Beside the study whose report is in `{where}` (report.compare): {n_rep} of {len(rc)} claims have the "
+               "same verdict in both (replicated)" + (f"; fragile: {', '.join(fragile)}" if fragile else "") +
+               f". {int(rt['agree'].sum())} of {len(rt)} test rows agree."),
+         ("table", disp, "Each claim's raw and adjusted verdicts in this study and the other; fragile: the raw verdicts "
+                         "differ, so the verdict is not a finding of either study alone.")]
+    if rows:
+        b.append(("table", pd.DataFrame(rows), "The tests whose verdicts differ: estimate [interval] of A − B in each study."))
+    return b
+
+
 def _stress_blocks(cfg, st, data, stress) -> list:
     """The robustness section: breaking points, corruption errors, unseen looks (the stress stage)."""
     tb, tce, tl, th, held_season = stress
@@ -285,7 +319,7 @@ def _stress_blocks(cfg, st, data, stress) -> list:
 
 
 def _document(cfg, st, data, seasons, levels, t1, t2, t3, t4l, t4s, t5, t6, t6abs, tests, claims, shown,
-              res, tx=None, tc=None, tp=None, stress=None) -> list:
+              res, tx=None, tc=None, tp=None, stress=None, replication=None) -> list:
     alpha = st["alpha"]
     seeds = sorted({r.seed for rs in data.values() for r in rs})
     noise_note = ("the level is the standard deviation of Gaussian noise on [0, 1] pixels (lineage code)"
@@ -337,6 +371,8 @@ def _document(cfg, st, data, seasons, levels, t1, t2, t3, t4l, t4s, t5, t6, t6ab
               "how its crashes spread over seeds and the one-sided exact p on the episodes pooled over seeds. Detectable: for a "
               "\"cannot tell\" row, the smallest |A − B| its sample could have detected (two-sided, alpha "
               f"{alpha:g}, power 0.8, seeds as the unit). Rows marked stress are on the stress stage's ladders."))
+    if replication is not None:
+        b += _replication_blocks(*replication)
     b += [
         ("h", 2, "Table I — network sizes"),
         ("table", t1[1], "Neurons, synapses and trainable cell parameters counted from the wiring (input and output "

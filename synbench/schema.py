@@ -727,6 +727,7 @@ class Report(Group):
     screenshot: name(AUTO_TRUE_FALSE, bools=True, lower=True)
     figures: BOOL
     notes: list_(Leaf("str"))
+    compare: str_(null=True)
 
 
 class Bench(Group):

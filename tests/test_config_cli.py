@@ -18,7 +18,7 @@ def test_compose_defaults_and_overrides():
 @pytest.mark.parametrize("override, needle", [
     ("model=nope", "valid: cfc, ctrnn, eec, lstm, ltc, mixed, sctrnn, sltc"),
     ("wiring=star", "valid: fully, ncp, random"),
-    ("experiment=huge", "valid: default, paper, smoke"),
+    ("experiment=huge", "valid: default, paper, replication, smoke"),
     ("season=spring", "valid: summer, winter, all"),
     ("nosuchkey=1", "nosuchkey"),
 ])

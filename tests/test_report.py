@@ -243,3 +243,37 @@ def test_a_root_without_runs_is_said_at_the_top_of_the_report(root):
     make_runs(root)
     _report(root, "report.n_boot=200", "overwrite=true")
     assert "No runs were found" not in (root / "results" / "report.md").read_text()
+
+
+def test_report_compare_sets_another_studys_verdicts_beside_and_marks_the_fragile(root, tmp_path):
+    """The same runs reported twice agree everywhere; a copy of the first report with one claim's and one test's
+    verdict changed makes that claim fragile and lists that test, with both studies' intervals."""
+    make_runs(root)
+    _report(root, "report.n_boot=200", "report.figures=false", "report.html=false")
+    other = tmp_path / "other"
+    for name in ("claims", "claim_tests"):
+        df = read_parquet(root / "results" / "tables" / f"{name}.parquet")
+        if name == "claims":
+            df.loc[df.claim == "ssim", "verdict"] = "contradicted"
+        else:
+            df.loc[(df.claim == "ssim") & (df.b == "ctrnn-fully64"), "verdict"] = "contradicts"
+        write_parquet(df, other / "tables" / f"{name}.parquet")
+    out = _report(root, "report.n_boot=200", "report.figures=false", "report.html=false", "overwrite=true",
+                  f"report.compare={root / 'results'}", f"paths.results={tmp_path / 'again'}")
+    assert set(out["replication"].values()) == {"replicated"}
+    rt = read_parquet(tmp_path / "again" / "tables" / "replication_tests.parquet")
+    assert rt["agree"].all() and len(rt) == len(read_parquet(root / "results" / "tables" / "claim_tests.parquet"))
+    out = _report(root, "report.n_boot=200", "report.figures=false", "report.html=false", "overwrite=true",
+                  f"report.compare={other}", f"paths.results={tmp_path / 'again'}")
+    assert out["replication"]["ssim"] == "fragile" and out["replication"]["ncp-ltc"] == "replicated"
+    rt = read_parquet(tmp_path / "again" / "tables" / "replication_tests.parquet")
+    flip = rt[~rt["agree"]]
+    assert list(zip(flip.claim, flip.b, flip.verdict_other)) == [("ssim", "ctrnn-fully64", "contradicts")]
+    assert (flip.estimate == flip.estimate_other).all()
+    md = (tmp_path / "again" / "report.md").read_text()
+    assert "## Replication" in md and "fragile: ssim" in md and f"{len(rt) - 1} of {len(rt)} test rows agree" in md
+    r = run_cli("report", "experiment=smoke", f"root={root}", "--overwrite", f"report.compare={tmp_path / 'none'}")
+    assert r.returncode == 2 and len(r.stderr.strip().splitlines()) == 1
+    assert f"report.compare={tmp_path / 'none'}: no {tmp_path / 'none' / 'tables' / 'claims.parquet'}" in r.stderr
+    r = run_cli("report", "experiment=smoke", f"root={root}", "--overwrite", f"report.compare={root / 'results'}")
+    assert r.returncode == 2 and "this report's own results folder" in r.stderr

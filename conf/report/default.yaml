@@ -15,3 +15,4 @@ html: true             # also write report.html beside report.md
 screenshot: auto       # report.png beside report.html, the first screen as headless Chromium draws it: auto (when chromium is installed) | true | false
 figures: true          # draw the report's figures and gather the other stages' into results/figures/
 notes: []              # lines set at the top of the report (reproduce lists its optional jobs that failed or were skipped, and why)
+compare: null          # another study's results folder (its tables/claims.parquet, claim_tests.parquet): each claim's and test's verdict set beside this one's, a claim whose verdicts differ marked fragile -> tables/replication.parquet (experiment=replication sets it to the default study's)
