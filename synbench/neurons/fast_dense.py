@@ -26,12 +26,12 @@ from __future__ import annotations
 import numpy as np
 import torch
 
-from synbench.neurons import fast
+from synbench.neurons.fast_math import KERNELS, available
 
-if fast.available():
+if available():
     from numba import njit
 
-    from synbench.neurons.fast import _sigmoid as _sig, _tanh
+    from synbench.neurons.fast_math import _sigmoid as _sig, _tanh
 
     @njit(cache=True, error_model="numpy")
     def _wtx(W, x, z):
@@ -288,7 +288,7 @@ def _kernel(fn):
     return kernel
 
 
-fast.KERNELS.update({
+KERNELS.update({
     ("ctrnn", "euler"): _kernel(_ctrnn_euler),
     ("sctrnn", "euler"): _kernel(_sctrnn(False)),
     ("sctrnn", "saturated_euler"): _kernel(_sctrnn(True)),

@@ -91,14 +91,16 @@ class Network(nn.Module):
         return torch.stack(out, dim=1)                           # (B, T, state_size)
 
     def _fast_sequence(self, u: torch.Tensor, state: torch.Tensor) -> torch.Tensor | None:
-        """A fused sequence kernel (synbench.neurons.fast.KERNELS) for this cell and solver, if one applies
+        """A fused sequence kernel (synbench.neurons.fast_math.KERNELS, where synbench.neurons.fast and fast_dense
+        register theirs) for this cell and solver, if one applies
         (CPU, numba installed, ``model.fast``; a state clip only where the kernel takes it, never while
         torch.export traces, e.g. for ONNX: a numba call is opaque to it); None -> the generic torch path, the reference."""
         if not (self.fast and u.device.type == "cpu") or torch.compiler.is_exporting():
             return None
-        from synbench.neurons import fast
-        kernel = fast.KERNELS.get((self.name, self.solver_name))
-        if kernel is None or not fast.available() or (self.state_clip and not getattr(kernel, "clips", False)):
+        from synbench.neurons import fast, fast_dense  # noqa: F401 - importing them registers their kernels
+        from synbench.neurons.fast_math import KERNELS, available
+        kernel = KERNELS.get((self.name, self.solver_name))
+        if kernel is None or not available() or (self.state_clip and not getattr(kernel, "clips", False)):
             return None
         clip = {"clip": self.state_clip} if self.state_clip else {}   # only kernels marked ``clips`` take it
         return kernel(self.cell, u, state, self.elapsed / self.unfolds, self.unfolds, self.epsilon, **clip)
