@@ -44,8 +44,10 @@ from synbench.sim.reference import REFERENCES
 from synbench.stages.bench import BENCHES
 
 # ------------------------------------------------------------------- name sets (copies: see the docstring)
-CELLS = ("cfc", "ctrnn", "eec", "lstm", "ltc", "mixed", "sctrnn", "sltc")   # synbench.neurons.CELLS
-DISCRETE_CELLS = ("cfc", "lstm")            # cells whose update() replaces the solver (cell.discrete)
+CELLS = ("cfc", "ctrnn", "eec", "lrc", "lstm", "ltc", "mixed", "sctrnn", "sltc")   # synbench.neurons.CELLS
+DISCRETE_CELLS = ("cfc", "lrc", "lstm")     # cells whose update() replaces the solver (cell.discrete)
+ELASTANCES = ("interp", "asymmetric", "symmetric")   # synbench.neurons.lrc.ELASTANCES
+LRC_UPDATES = ("explicit", "hybrid")                 # synbench.neurons.lrc.UPDATES
 SATURATED_CELLS = ("sctrnn", "sltc")        # cells the saturated_euler solver takes (hasattr(cell, "saturated"))
 SOLVERS = ("euler", "fused", "rk4", "saturated_euler")                    # synbench.neurons.SOLVERS
 CONSTRAINTS = ("softplus", "clamp")                                       # synbench.neurons.cells.CONSTRAINTS
@@ -344,7 +346,7 @@ class Group(BaseModel):
 class Model(Group):
     name: name(CELLS, registry="synbench.neurons.cells:CELLS")
     solver: name(SOLVERS, null=True, registry="synbench.neurons.solvers:SOLVERS",
-                 note="null only for the discrete cells cfc, lstm")
+                 note="null only for the discrete cells cfc, lstm, lrc")
     ode_unfolds: int_(ge=1) = None
     elapsed_time: POS = None
     state_clip: NONNEG = None
@@ -352,6 +354,9 @@ class Model(Group):
     constraint: name(CONSTRAINTS) = None
     fast: BOOL = None
     gap_init: pair(F_NONNEG) = None
+    elastance: name(ELASTANCES) = None      # lrc only
+    forget_gate: BOOL = None                # lrc only
+    update: name(LRC_UPDATES) = None        # lrc only
 
 
 class NcpPreset(Group):

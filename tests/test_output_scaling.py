@@ -16,7 +16,7 @@ from synbench.policy import build_policy
 from synbench.roadsim import make_roads
 from synbench.training import init_output_map
 
-CELLS = ["ltc", "ctrnn", "sltc", "sctrnn", "eec", "mixed", "cfc", "lstm"]
+CELLS = ["ltc", "ctrnn", "sltc", "sctrnn", "eec", "mixed", "cfc", "lstm", "lrc"]
 SIZE = (48, 128)
 
 
@@ -50,11 +50,14 @@ def test_label_tails_are_reachable_at_init(model, scale):
     assert (r_hi - r_lo) == pytest.approx(2 * (q_hi - q_lo), rel=1e-5)
 
 
-@pytest.mark.parametrize("model", ["ltc", "ctrnn", "sltc", "sctrnn", "cfc", "lstm"])
+@pytest.mark.parametrize("model", ["ltc", "ctrnn", "sltc", "sctrnn", "cfc", "lstm", "lrc",
+                                   "lrc model.elastance=symmetric model.update=hybrid model.elastance=asymmetric",
+                                   "lrc model.forget_gate=false model.elastance=asymmetric model.elapsed_time=1.6"])
 def test_state_bounds_are_invariants(model):
     """Drive the network with large random inputs: every state stays inside its bound."""
     torch.manual_seed(0)
-    policy = build_policy(compose([f"model={model}", "seed=1"]), SIZE)
+    name, *extra = model.split()
+    policy = build_policy(compose([f"model={name}", "seed=1", *extra]), SIZE)
     net = policy.net
     lo, hi = state_bound(net)
     with torch.no_grad():

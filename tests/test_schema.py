@@ -153,6 +153,7 @@ def test_name_copies_equal_the_code():
     from synbench.perception.precision import MEMORY_FORMATS, PRECISIONS
     from synbench.perception.visualbackprop import VARIANTS
     from synbench.metrics.seed_tests import INTERVALS
+    from synbench.neurons import lrc
     from synbench.metrics.stats import ADJUSTMENTS
     from synbench.report.claims import CRASH_MODES
     from synbench.roadsim import SEASONS
@@ -172,6 +173,7 @@ def test_name_copies_equal_the_code():
     assert schema.VARIANTS == builtin(VARIANTS) and schema.FRAME_SOURCES == builtin(FRAME_SOURCES)
     assert schema.SOURCES == tuple(sorted(SOURCES)) and schema.CRASH_MODES == tuple(CRASH_MODES)
     assert schema.ADJUSTMENTS == tuple(ADJUSTMENTS) and schema.INTERVALS == tuple(INTERVALS)
+    assert schema.ELASTANCES == tuple(lrc.ELASTANCES) and schema.LRC_UPDATES == tuple(lrc.UPDATES)
     assert schema.INTERPOLATIONS == tuple(INTERPOLATIONS) and schema.CAMERAS == tuple(CAMERAS)
     assert schema.ROADSIM_SEASONS == tuple(SEASONS) and schema.DATA_SEASONS == tuple(DATA_SEASONS)
     assert schema.SPLITS == tuple(road.SPLITS) and schema.STAGE_ORDER == tuple(STAGE_ORDER)

@@ -6,9 +6,9 @@
     net.counts()                  # Table I: neurons, synapses, params (+ input/output map params)
 
 CELLS is complete once this package is imported: the cell modules, cells (the synapse models) and
-baselines (cfc, lstm, built on cells.Cell), register their classes when imported here.
+baselines (cfc, lstm) and lrc, built on cells.Cell, register their classes when imported here.
 """
-from synbench.neurons import baselines  # noqa: F401  (registers cfc, lstm)
+from synbench.neurons import baselines, lrc  # noqa: F401  (register cfc, lstm; lrc)
 from synbench.neurons.cells import CELLS
 from synbench.neurons.network import Network, build_network
 from synbench.neurons.solvers import SOLVERS
