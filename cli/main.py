@@ -29,7 +29,7 @@ STAGES: dict[str, tuple[str, str]] = {
     "saliency": ("saliency", "VisualBackprop maps, clean and noisy, with PNG grids."),
     "ssim": ("ssim", "SSIM between clean and noisy saliency maps."),
     "report": ("report", "Tables I-V beside the paper's, figures and claims: results/report.md."),
-    "reproduce": ("reproduce", "Every stage in order (experiment=smoke|default|replication|paper)."),
+    "reproduce": ("reproduce", "Every stage in order (experiment=smoke|default|replication|lineage|paper)."),
     "wiring": ("wiring", "Build a network, print its synapse/parameter counts, draw its wiring."),
     "render": ("render", "Preview roadsim: contact sheet of summer/winter frames, bird's-eye road plot."),
     "export-trace": ("export_trace", "Write a roadsim recording as a VISTA trace folder."),

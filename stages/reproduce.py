@@ -1,6 +1,6 @@
 """reproduce stage: every stage of the study in order, from nothing to results/report.md.
 
-``synbench reproduce [experiment=smoke|default|replication|paper] [KEY=VALUE ...]`` runs ingest (summer and
+``synbench reproduce [experiment=smoke|default|replication|lineage|paper] [KEY=VALUE ...]`` runs ingest (summer and
 winter), augment, render, wiring, then train / evaluate / simulate / saliency / ssim for each of the
 preset's ``networks`` x ``seeds`` (trained on season=all), the cross-simulator step (trace, then vista:
 every network and, as job ``vista-references``, the reference drivers in VISTA), the references, then report. Outputs that are already

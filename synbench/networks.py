@@ -8,7 +8,7 @@ from synbench.errors import UserError
 
 #: display spelling of each model and wiring name (the paper's: "LTC NCP-19", "CT-RNN fully-64")
 MODEL_LABELS = {"ltc": "LTC", "ctrnn": "CT-RNN", "sltc": "sLTC", "sctrnn": "sCT-RNN", "lstm": "LSTM",
-                "cfc": "CfC", "eec": "EEC", "mixed": "mixed"}
+                "cfc": "CfC", "eec": "EEC", "mixed": "mixed", "lrc": "LRC"}
 WIRING_LABELS = {"ncp": "NCP", "fully": "fully", "random": "random"}
 #: the reference drivers' display names (synbench.sim.reference), as rows of Tables III and IV
 REFERENCE_LABELS = {"expert": "expert (reference)", "feedforward": "feed-forward only (reference)",

@@ -221,3 +221,14 @@ def test_holm_keeps_the_strong_difference_and_drops_the_marginal_one(monkeypatch
     assert list(none["verdict_adj"]) == list(none["verdict"])
     with pytest.raises(ValueError, match="holm"):
         C.evaluate_claims(data, 0.05, "barnard", 200, 0, "sidak")
+
+
+def test_the_lineage_claims_join_only_where_both_lrc_networks_ran():
+    from synbench.report.claims import CLAIMS, claims_for
+    five = {n: _runs(n, [(0, 20)] * 2) for n in ("ltc-ncp19", "ltc-fully19", "ctrnn-ncp19", "ctrnn-ncp64", "ctrnn-fully64")}
+    assert claims_for(five) == CLAIMS
+    seven = {**five, "lrc-ncp19": _runs("lrc-ncp19", [(0, 20)] * 2), "lrc-fully19": _runs("lrc-fully19", [(1, 20)] * 2)}
+    extra = claims_for(seven)[len(CLAIMS):]
+    assert [c.id for c in extra] == ["lrc-ncp", "lrc-fully"]
+    assert {(t.a, t.b) for t in extra[0].tests} == {("lrc-ncp19", "ltc-ncp19")}
+    assert {t.metric for t in extra[1].tests} >= {"crash", "lipschitz", "similarity", "mse", "breaking", "mce"}

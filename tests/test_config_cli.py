@@ -16,9 +16,9 @@ def test_compose_defaults_and_overrides():
 
 
 @pytest.mark.parametrize("override, needle", [
-    ("model=nope", "valid: cfc, ctrnn, eec, lstm, ltc, mixed, sctrnn, sltc"),
+    ("model=nope", "valid: cfc, ctrnn, eec, lrc, lstm, ltc, mixed, sctrnn, sltc"),
     ("wiring=star", "valid: fully, ncp, random"),
-    ("experiment=huge", "valid: default, paper, replication, smoke"),
+    ("experiment=huge", "valid: default, lineage, paper, replication, smoke"),
     ("season=spring", "valid: summer, winter, all"),
     ("nosuchkey=1", "nosuchkey"),
 ])
@@ -52,7 +52,7 @@ def test_no_dead_top_level_noise_key():
 WITH_CONSTRAINT = sorted(p.stem for p in (CONF_DIR / "model").glob("*.yaml") if "constraint" in OmegaConf.load(p))
 
 
-@pytest.mark.parametrize("model", [m for m in WITH_CONSTRAINT if m not in ("sltc", "sctrnn")])
+@pytest.mark.parametrize("model", [m for m in WITH_CONSTRAINT if m not in ("sltc", "sctrnn", "lrc")])  # their effective init is the same in both modes
 def test_a_model_group_with_constraint_is_changed_by_it(model):
     """A model group lists `constraint` only if its cell reads it: softplus and clamp give other outputs
     from the same raw parameters (softplus(p) != p)."""

@@ -380,7 +380,7 @@ RULE_CASES = [  # ({key: value} set on the default config, key the line names, w
     ({"saliency.seasons": ["other"]}, "saliency.seasons", "saliency.source=roadsim"),
     ({"saliency.noise_levels": [0.1, 0.2]}, "saliency.noise_levels", "must include 0.0"),
     ({"reproduce.vista.seeds": [0, 7]}, "reproduce.vista.seeds", "seed 7 is not among seeds"),
-    ({"experiment_name": "huge"}, "experiment_name", "default, paper, replication, smoke"),
+    ({"experiment_name": "huge"}, "experiment_name", "default, lineage, paper, replication, smoke"),
 ]
 
 

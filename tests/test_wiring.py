@@ -121,7 +121,7 @@ def test_polarity_has_both_signs_and_ltc_reversal_potential_follows_it():
 def test_unknown_names_list_valid_ones():
     with pytest.raises(UserError, match="valid: fully, ncp, random"):
         build_wiring({"name": "star"}, 19)
-    with pytest.raises(UserError, match="valid: cfc, ctrnn, eec, lstm, ltc, mixed, sctrnn, sltc"):
+    with pytest.raises(UserError, match="valid: cfc, ctrnn, eec, lrc, lstm, ltc, mixed, sctrnn, sltc"):
         build_network({"name": "gru"}, group("wiring", "ncp"), 19)
     with pytest.raises(UserError, match="valid sizes: 19, 64"):
         build_wiring(group("wiring", "ncp"), 30)

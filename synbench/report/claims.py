@@ -153,6 +153,21 @@ CLAIMS: tuple[Claim, ...] = (
 )
 
 
+#: the lineage's next cell beside its ancestor (experiment=lineage): claims made only where both networks ran
+LRC_N, LRC_F = "lrc-ncp19", "lrc-fully19"
+LINEAGE: tuple[Claim, ...] = (
+    Claim("lrc-ncp", "LRC beats LTC on the NCP wiring (LRC NCP-19 vs LTC NCP-19; Farsang & Grosu 2026)",
+          "the lineage, not the paper", _arch(LRC_N, NCP_L) + _stress(LRC_N, NCP_L)),
+    Claim("lrc-fully", "LRC beats LTC all-to-all (LRC fully-19 vs LTC fully-19)", "the lineage, not the paper",
+          _arch(LRC_F, FULL_L) + _stress(LRC_F, FULL_L)),
+)
+
+
+def claims_for(data: dict) -> tuple[Claim, ...]:
+    """The paper's claims, and the lineage's where its networks are in ``data``."""
+    return CLAIMS + tuple(c for c in LINEAGE if all(t.a in data and t.b in data for t in c.tests))
+
+
 def _levels(noise):
     return None if noise is None else tuple(float(v) for v in noise)
 
@@ -353,7 +368,7 @@ def claim_verdict(verdicts: list[str]) -> str:
 def evaluate_claims(data: dict[str, list[RunData]], alpha: float = 0.05, crash_test: str = "seeds",
                     n_boot: int = 2000, seed: int = 0, multiplicity: str = "holm",
                     interval: str = "welch") -> tuple[pd.DataFrame, pd.DataFrame]:
-    """(per-test rows, per-claim summary) for every claim in CLAIMS. Each row's decision p (``p_test``) is
+    """(per-test rows, per-claim summary) for every claim of claims_for(data). Each row's decision p (``p_test``) is
     adjusted over the distinct tests of all claims (a test two claims share counts once) by ``multiplicity``
     (ADJUSTMENTS): ``p_adj``, and ``verdict_adj``, the raw verdict where p_adj < alpha, else "cannot tell". Each
     claim has both verdicts, ``verdict`` from its tests' raw verdicts and ``verdict_adj`` from the adjusted."""
@@ -361,7 +376,8 @@ def evaluate_claims(data: dict[str, list[RunData]], alpha: float = 0.05, crash_t
         raise ValueError(f"multiplicity must be one of {tuple(ADJUSTMENTS)}, got {multiplicity!r}")
     done: dict[Test, dict] = {}
     rows = []
-    for c in CLAIMS:
+    claims = claims_for(data)
+    for c in claims:
         for t in c.tests:
             if t not in done:
                 done[t] = run_test(t, data, alpha, crash_test, n_boot, seed, interval)
@@ -374,14 +390,14 @@ def evaluate_claims(data: dict[str, list[RunData]], alpha: float = 0.05, crash_t
         keep = multiplicity == "none" or pa < alpha
         r["verdict_adj"] = r["verdict"] if keep else "cannot tell"
     tests = pd.DataFrame([{"claim": cid, **done[t]} for cid, t in rows])
-    claims = []
-    for c in CLAIMS:
+    summary = []
+    for c in claims:
         v = [done[t]["verdict"] for t in c.tests]
-        claims.append({"claim": c.id, "text": c.text, "where": c.where, "verdict": claim_verdict(v),
+        summary.append({"claim": c.id, "text": c.text, "where": c.where, "verdict": claim_verdict(v),
                        "verdict_adj": claim_verdict([done[t]["verdict_adj"] for t in c.tests]),
                        "supports": v.count("supports"), "contradicts": v.count("contradicts"),
                        "cannot_tell": v.count("cannot tell")})
-    return tests, pd.DataFrame(claims)
+    return tests, pd.DataFrame(summary)
 
 
 def describe_test(r: dict) -> str:
