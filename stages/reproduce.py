@@ -44,6 +44,7 @@ from synbench import console
 from synbench.config import compose, group_options
 from synbench.errors import UserError, environment_problem, one_line
 from synbench.jobs import Job, passthrough_overrides, plan, status, vista_step
+from synbench.locks import exclusive, lock_path
 
 #: stages whose jobs reproduce.jobs runs side by side (each writes only its own run folder; two stress jobs on one
 #: thread each drove 1.5x the episodes per second of one on two, measured on 2 cores)
@@ -84,6 +85,13 @@ class Composer:
 
 
 def run(cfg: DictConfig) -> dict:
+    if bool(cfg.reproduce.dry_run):
+        return _run(cfg)
+    with exclusive(lock_path(cfg.paths.runs, "reproduce"), f"synbench reproduce on {cfg.paths.runs}"):
+        return _run(cfg)
+
+
+def _run(cfg: DictConfig) -> dict:
     exp = experiment_of(cfg)
     passthrough = passthrough_overrides(cfg, compose([f"experiment={exp}"]))
     jobs = plan(cfg)

@@ -16,6 +16,7 @@ from omegaconf import DictConfig
 
 from synbench import console
 from synbench.dvc_files import write_train_files
+from synbench.locks import exclusive, lock_path
 from synbench.paths import run_dir
 from synbench.training import train
 
@@ -57,7 +58,8 @@ def _swept_keys(path: Path) -> set[str] | None:
 
 def run(cfg: DictConfig) -> dict:
     out = run_dir(cfg, sweep_run_name(cfg))
-    summary = train(cfg, out)
+    with exclusive(lock_path(cfg.paths.runs, f"train-{out.name}"), f"training {out}"):
+        summary = train(cfg, out)
     write_train_files(out, summary)
     console.out.print(f"[green]trained[/] {out}: best epoch {summary['best_epoch']} "
                       f"val MSE {summary['best_val_loss']:.5f} wMSE {summary['best_val_wmse']:.5f}")
