@@ -12,6 +12,8 @@ SCENARIOS = (
     ("between-seed sd 0.5 x within", "normal", 0.0, 0.1, 0.5, 1.0, 20),
     ("between-seed sd = within", "normal", 0.0, 0.1, 1.0, 1.0, 80),
     ("between-seed sd 5 x within", "normal", 0.0, 0.1, 5.0, 1.0, 80),
+    ("the study's Lipschitz (noise 0.1): 0.41 x within", "normal", 0.0, 0.1, 0.41, 1.0, 40),
+    ("the study's similarity (noise 0.1): 0.13 x within", "normal", 0.0, 0.1, 0.13, 1.0, 40),
     ("crashes, rare, seeds alike", "bernoulli", 0.05, 0.03, 0.0, 0.0, 80),
     ("crashes near 10 %, seed sd 0.05", "bernoulli", 0.1, 0.05, 0.05, 0.0, 20),
     ("crashes near 50 %, seed sd 0.2", "bernoulli", 0.5, 0.1, 0.2, 0.0, 20),
