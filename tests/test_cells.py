@@ -149,7 +149,7 @@ def _gradcheck(net):
 
 CASES = [("ltc", "fused"), ("ltc", "euler"), ("ltc", "rk4"), ("ctrnn", "euler"), ("ctrnn", "rk4"),
          ("sltc", "euler"), ("sltc", "saturated_euler"), ("sctrnn", "euler"), ("sctrnn", "saturated_euler"),
-         ("eec", "fused"), ("eec", "rk4"), ("mixed", "fused"), ("cfc", None), ("lstm", None)]
+         ("eec", "fused"), ("eec", "rk4"), ("mixed", "fused"), ("cfc", None), ("lstm", None), ("lrc", None)]
 
 
 @pytest.mark.parametrize("name,solver", CASES)
