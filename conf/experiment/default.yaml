@@ -1,5 +1,5 @@
 # @package _global_
-# The README's main job: the whole study on a 2-core CPU (~2 h 40 min without native bf16: 1 h 50 min, ~47 min to drive all 25 policies in VISTA, and ~16 min (projected from two instances measured side by side) for the stress ladders; 7 epochs took 36 min with bf16).
+# The README's main job: the whole study on a 2-core CPU (~3 h without native bf16: ~1 h 50 min of training, then ~1 h: stress ladders 12 min, VISTA 37 min for all 25 policies, the rest 11 min; 7 epochs took 36 min with bf16).
 defaults:
   - override /roadsim: default
   - override /train: default
