@@ -1,6 +1,7 @@
 """One process at a time per root (``synbench reproduce``) and per training run (``synbench train``).
 
-A lock is an advisory ``flock`` on a file under ``<paths.runs>/.locks/``, held for the life of the stage. The
+A lock is an advisory ``flock`` on a file in the system's temp folder, named after the runs folder it guards (so
+the root itself holds no lock file), held for the life of the stage. The
 kernel drops it when its holder exits however it exits (killed, crashed, out of memory), so a lock never
 outlives its process and never needs clearing by hand. A second holder is refused in one line, naming the lock
 file and the holder's pid, before it does any work. (flock is per host: on a shared filesystem two machines'
@@ -10,7 +11,9 @@ from __future__ import annotations
 
 import contextlib
 import fcntl
+import hashlib
 import os
+import tempfile
 from pathlib import Path
 from typing import Iterator
 
@@ -18,8 +21,9 @@ from synbench.errors import UserError
 
 
 def lock_path(runs: str | Path, name: str) -> Path:
-    """The lock file of ``name`` (e.g. ``reproduce``, ``train-ltc-ncp19-s0``) under the runs folder."""
-    return Path(runs) / ".locks" / f"{name}.lock"
+    """The lock file of ``name`` (e.g. ``reproduce``, ``train-ltc-ncp19-s0``) for the runs folder ``runs``."""
+    key = hashlib.sha1(str(Path(runs).resolve()).encode()).hexdigest()[:16]
+    return Path(tempfile.gettempdir()) / "synbench-locks" / f"{key}-{name}.lock"
 
 
 @contextlib.contextmanager
