@@ -9,9 +9,13 @@ import pytest
 import torch
 import torch.nn.functional as F
 
+from synbench.config import compose
 from synbench.errors import UserError
-from synbench.perception.corruptions import (DIRT_COLOUR, FAMILIES, REFERENCE_WIDTH, disk_area, disk_kernel,
-                                             dirt_alpha, line_kernel, make_corruption)
+from synbench.perception.corruptions import (DIRT_COLOUR, FAMILIES, READ_NOISE_DN, REFERENCE_WIDTH, disk_area,
+                                             disk_kernel, dirt_alpha, exposure_generator, line_kernel,
+                                             make_corruption)
+from synbench.perception.head import standardize
+from synbench.roadsim import Camera, make_roads, render_views
 
 NAMES = list(FAMILIES)
 E = 4
@@ -40,7 +44,7 @@ def test_registry():
     for name, fam in FAMILIES.items():
         assert fam.name == name and fam.unit and fam.doc and "\n" not in fam.doc
         assert len(fam.ladder) == 5 and all(0 < a < b for a, b in zip(fam.ladder, fam.ladder[1:]))
-        assert fam.random == (name == "dirt")
+        assert fam.random == (name in ("darken", "overexpose", "dirt"))
 
 
 @pytest.mark.parametrize("name", NAMES)
@@ -61,7 +65,8 @@ def test_shape_dtype_range_and_memory_format(name, tex):
         assert y.shape == tex.shape and y.dtype == torch.float32
         assert torch.isfinite(y).all() and y.min() >= 0 and y.max() <= 1
         assert not torch.equal(y, tex)
-        torch.testing.assert_close(f(plain), y, atol=1e-6, rtol=0)   # channels-last or not: the same values
+        again = make_corruption(name, level, seed=0, episodes=E)(plain)   # a fresh build: the same draws
+        torch.testing.assert_close(again, y, atol=1e-6, rtol=0)           # channels-last or not: the same values
     with pytest.raises(ValueError, match="one row per episode"):
         make_corruption(name, FAMILIES[name].ladder[0], 0, E)(tex[:2])
 
@@ -77,7 +82,7 @@ def test_deterministic_and_a_row_depends_only_on_its_episode(name, tex):
         other[b] = tex[b]
         yb = make_corruption(name, level, seed=5, episodes=b + 1)(other)[b]
         torch.testing.assert_close(yb, y[b], atol=1e-6, rtol=0)
-        if name == "dirt":
+        if FAMILIES[name].random:
             assert torch.equal(yb, y[b])
 
 
@@ -220,25 +225,56 @@ def test_contrast_keeps_the_mean_and_scales_the_std_then_stores_8_bits():
     assert torch.allclose(flat, (x.mean(dim=(1, 2, 3), keepdim=True) * 255).round().div(255).expand_as(x), atol=1e-6)
 
 
-def test_darken_is_exposure_times_two_to_minus_ev_in_8_bits(tex):
-    for ev in FAMILIES["darken"].ladder:
-        y = make_corruption("darken", ev, 0, E)(tex).double()
-        exact = tex.double() * 2.0 ** -ev
-        assert (y - exact).abs().max() <= 0.5 / 255 + 1e-7
-        q = y * 255
-        assert (q - q.round()).abs().max() < 1e-4                           # stored in 8 bits
-        assert abs(y.mean() - exact.mean()) <= 0.5 / 255
+def exposure_closed_form(x, stops, seed, calls=1):
+    """The exposure families' formula with the noise drawn from their streams (float64): the last of ``calls`` frames."""
+    gens = [exposure_generator(seed, e) for e in range(x.shape[0])]
+    for _ in range(calls):
+        n = torch.stack([torch.randn(x.shape[1:], generator=g) for g in gens]).double()
+    return torch.round((x.double() * 2.0 ** stops + READ_NOISE_DN / 255 * n).clamp(0, 1) * 255) / 255
 
 
-def test_overexpose_clips_at_white(tex):
+@pytest.mark.parametrize("name, sign", [("darken", -1), ("overexpose", 1)])
+def test_exposure_is_gain_plus_read_noise_in_8_bits(name, sign, tex):
     x = tex.clone()
     x[:, :, :5] = 1.0                                                        # already white rows
-    for ev in FAMILIES["overexpose"].ladder:
-        y = make_corruption("overexpose", ev, 0, E)(x).double()
-        exact = (x.double() * 2.0 ** ev).clamp(max=1.0)
-        assert (y - exact).abs().max() <= 0.5 / 255 + 1e-7
-        assert torch.all(y[:, :, :5] == 1.0)
-        assert torch.all(y[x.double() * 2 ** ev >= 1] == 1.0)
+    for ev in FAMILIES[name].ladder:
+        f = make_corruption(name, ev, 3, E)
+        for calls in (1, 2, 3):                                              # a fresh noise frame at every call
+            y = f(x).double()
+            diff = (y - exposure_closed_form(x, sign * ev, 3, calls)).abs()
+            assert diff.max() <= 1 / 255 + 1e-7 and (diff > 1e-7).float().mean() < 1e-3   # float32 at a .5 step
+            q = y * 255
+            assert (q - q.round()).abs().max() < 1e-4                       # stored in 8 bits
+    y = make_corruption("overexpose", 1.0, 3, E)(x)
+    assert torch.all(y[:, :, :5] == 1.0)                                     # white stays white (by 255 sigmas)
+
+
+def test_read_noise_is_one_step_of_eight_bits_and_shared_across_levels():
+    x = torch.full((2, 3, 48, 128), 0.5)
+    y = make_corruption("darken", 1.0, 0, 2)(x) * 255                         # 63.75 DN: never clipped
+    assert abs(float(y.mean()) - 63.75) < 0.02
+    assert abs(float(y.std()) / math.sqrt(READ_NOISE_DN ** 2 + 1 / 12) - 1) < 0.03   # noise and rounding
+    # every level of a ladder draws the same noise (a closed loop's groups differ by the exposure alone)
+    a, b = (make_corruption("darken", ev, 0, 2)(x) * 255 for ev in (1.0, 2.0))
+    assert float(torch.corrcoef(torch.stack([a.flatten(), b.flatten()]))[0, 1]) > 0.85
+
+
+def test_darkening_leaves_less_of_the_road_at_every_step():
+    """What the head sees of a dark frame is its standardisation: its correlation with the clean frame's must
+    fall at every half stop. Without the read noise it did not: at 8 EV only the lane markings keep one grey
+    level above black, a cleaner picture than 7.5 EV's, and the closed loop crashed less at 8 than at 6.5 EV."""
+    rc = compose(["experiment=smoke"]).roadsim
+    roads = make_roads(rc, "test", 12, 0)
+    rng = np.random.default_rng(0)
+    p = np.array([r.pose(s, d) for r, s, d in zip(roads, rng.uniform(5, 380, 12), rng.uniform(-1, 1, 12))])
+    for season in ("summer", "winter"):
+        x = render_views(roads, Camera(48, 128), p[:, 0], p[:, 1], p[:, 2], season, rc)
+        x = torch.from_numpy(x).permute(0, 3, 1, 2).float() / 255
+        z = standardize(x)
+        corr = [float((standardize(make_corruption("darken", ev, 0, 12)(x)) * z).mean())
+                for ev in np.arange(4.0, 9.5, 0.5)]
+        assert all(b < a for a, b in zip(corr, corr[1:])), (season, np.round(corr, 3))
+        assert corr[-1] < 0.05                                               # 9 EV: next to nothing left
 
 
 # ------------------------------------------------------------------------------------------ dirt

@@ -17,8 +17,8 @@ family         level (unit)                            default ladder (severity 
 defocus_blur   disk radius, px at 224 px width         30, 60, 100, 150, 224         x * disk(r = level W/224)
 motion_blur    line length, px at 224 px width         60, 120, 180, 240, 320        x * line(L = level W/224)
 contrast       1 - c (contrast kept: c)                0.98, 0.99, 0.993, 0.995, 0.998 q8((x - m) c + m)
-darken         exposure cut, EV stops                  6.5, 7, 7.5, 8, 9             q8(x 2^-EV)
-overexpose     exposure push, EV stops                 1, 1.5, 2, 2.5, 3             q8(clip(x 2^EV, 0, 1))
+darken         exposure cut, EV stops                  5.5, 6, 6.5, 7, 8             q8(clip(x 2^-EV + n, 0, 1))
+overexpose     exposure push, EV stops                 1, 1.5, 2, 2.5, 3             q8(clip(x 2^EV + n, 0, 1))
 dirt           covered fraction of the image           0.2, 0.35, 0.5, 0.65, 0.8     x (1 - a) + dirt a
 jpeg           100 - JPEG quality                      85, 90, 93, 96, 99            decode(encode(x, q))
 =============  ======================================  ============================  =========================
@@ -34,10 +34,17 @@ jpeg           100 - JPEG quality                      85, 90, 93, 96, 99       
   0.2, 0.1, 0.05 are levels 0.6 ... 0.95), stored in 8 bits as the camera would (q8, below): the head
   standardises each frame, so without the 8-bit step a contrast cut would be invisible to it; level <= 1
   (1: a flat image of the mean).
-* darken / overexpose: exposure times 2^(-EV) / 2^EV, clipped to [0, 1] and stored in 8 bits as the
-  camera would, q8(v) = round(255 v) / 255. The summer road (~0.38) clips to white at
-  log2(1 / 0.38) = 1.4 EV; at 1.5 EV 82 % of the channel values of a summer frame saturate, at 2.5 EV
-  97 % of its pixels are white; the ladder runs to 3 EV, where the networks had all failed.
+* darken / overexpose: exposure times 2^(-EV) / 2^EV plus the sensor's read noise n ~ N(0, (1/255)^2) (one
+  8-bit step, READ_NOISE_DN; per pixel and channel, a fresh frame at every control step from the episode's own
+  stream, the same draws at every level), clipped to [0, 1] and stored in 8 bits as the camera would,
+  q8(v) = round(255 v) / 255. Without the noise the darkening ladder was not monotone: at 8 EV only the lane
+  markings keep one grey level above black, a cleaner picture after the head's standardisation than 7.5 EV's
+  (summer: every episode crashed at 6.5 EV, few at 7 and 7.5); the noise floor makes each stop leave less of the
+  road (the test measures the standardised frame's correlation with the clean one). Shot noise is left out: at
+  the few steps of signal the darkened frames keep it stays below the read noise (about 0.3 step at 4 steps for
+  40 photo-electrons a step). The summer road (~0.38) clips to white at log2(1 / 0.38) = 1.4 EV; at 1.5 EV 82 %
+  of the channel values of a summer frame saturate, at 2.5 EV 97 % of its pixels are white; the ladder runs to
+  3 EV, where the networks had all failed.
 * dirt: opaque mud blobs on the lens, fixed per episode: soft-edged discs of colour (0.22, 0.20, 0.18),
   alpha a = max over blobs of clip(1/E + 1/2 - d / (E r), 0, 1) (E = 0.3: a linear edge ramp of width
   0.3 r centred on the radius r; d the distance to the blob's centre, px), radii log-uniform in
@@ -51,7 +58,7 @@ jpeg           100 - JPEG quality                      85, 90, 93, 96, 99       
   cv2.imdecode (OpenCV's default 4:2:0 chroma subsampling); ImageNet-C's q = 25, 18, 15, 10, 7 are
   levels 75 ... 93; level <= 99.
 
-Only dirt is random. All families run on the tensor's device (jpeg through the CPU). ImageNet-C's
+The exposure families and dirt are random. All families run on the tensor's device (jpeg through the CPU). ImageNet-C's
 pixelate is left out: on these small frames its harm is not monotone in the factor (an exact 2x2
 block average, factor 0.5, changes a summer frame less than factor 0.6 does; integer blocks of 4 and 5
 px tie), so a ladder of it would not read as increasing severity.
@@ -73,6 +80,8 @@ DIRT_COLOUR = (0.22, 0.20, 0.18)
 DIRT_RADII = (0.05, 0.25)        # blob radius range, fraction of the image height (log-uniform)
 DIRT_EDGE = 0.3                  # width of the blob's edge ramp, fraction of its radius
 DIRT_SEED = 0xD1A7               # the per-family constant of the dirt streams
+READ_NOISE_DN = 1.0              # the sensor's read noise in the exposure families, std in 8-bit steps (1/255)
+EXPOSURE_SEED = 0xE1F0           # the per-family constant of the read-noise streams
 _DIRT_CHUNK = 64                 # blobs drawn per block of the episode's list
 _DIRT_MAX_BLOBS = 1 << 16        # past this many blobs (coverage next to 1) the frame is all dirt
 
@@ -93,10 +102,10 @@ FAMILIES: dict[str, Family] = {f.name: f for f in (
            "camera yawing in the exposure: x conv centred horizontal box of length level*W/224 px, anti-aliased ends"),
     Family("contrast", "1 - c, c the contrast kept", (0.98, 0.99, 0.993, 0.995, 0.998), False,
            "flat light: round(255 * ((x - m) * (1 - level) + m)) / 255, m the image's mean over channels and pixels"),
-    Family("darken", "EV stops of under-exposure", (6.5, 7.0, 7.5, 8.0, 9.0), False,
-           "under-exposure: round(255 * x * 2**-level) / 255"),
-    Family("overexpose", "EV stops of over-exposure", (1.0, 1.5, 2.0, 2.5, 3.0), False,
-           "over-exposure: round(255 * clip(x * 2**level, 0, 1)) / 255"),
+    Family("darken", "EV stops of under-exposure", (5.5, 6.0, 6.5, 7.0, 8.0), True,
+           "under-exposure: round(255 * clip(x * 2**-level + n / 255, 0, 1)) / 255, n ~ N(0, 1) read noise per frame"),
+    Family("overexpose", "EV stops of over-exposure", (1.0, 1.5, 2.0, 2.5, 3.0), True,
+           "over-exposure: round(255 * clip(x * 2**level + n / 255, 0, 1)) / 255, n ~ N(0, 1) read noise per frame"),
     Family("dirt", "covered fraction of the image (mean of the dirt alpha)", (0.2, 0.35, 0.5, 0.65, 0.8), True,
            "mud on the lens: x * (1 - a) + (0.22, 0.20, 0.18) * a, a nested soft discs fixed per episode, mean(a) = level"),
     Family("jpeg", "100 - JPEG quality", (85.0, 90.0, 93.0, 96.0, 99.0), False,
@@ -365,12 +374,28 @@ def _contrast(level: float):
     return op
 
 
-def _exposure(stops: float):
-    gain = 2.0 ** stops
+def exposure_generator(seed: int, episode: int, device: torch.device | str = "cpu") -> torch.Generator:
+    """The read-noise stream of one episode of the exposure families: depends only on (seed, episode)."""
+    g = torch.Generator(device=device)
+    g.manual_seed(int(np.random.SeedSequence([int(seed), int(episode), EXPOSURE_SEED]).generate_state(1)[0]))
+    return g
 
-    def op(x: torch.Tensor) -> torch.Tensor:
-        return _quantise((x * gain).clamp_(0.0, 1.0))
-    return op
+
+class _Exposure:
+    """The sensor at an exposure of 2^stops: q8(clip(x 2^stops + (READ_NOISE_DN / 255) n, 0, 1)), n ~ N(0, 1) per
+    pixel and channel, a fresh (3, H, W) draw per call (per control step) from episode e's own stream
+    (:func:`exposure_generator`), created on the first call for its device."""
+
+    def __init__(self, stops: float, seed: int, episodes: int):
+        self.gain, self.seed, self.episodes = 2.0 ** stops, seed, episodes
+        self.generators: dict = {}             # device -> one generator per episode
+
+    def __call__(self, x: torch.Tensor) -> torch.Tensor:
+        gens = self.generators.get(x.device)
+        if gens is None:
+            gens = self.generators[x.device] = [exposure_generator(self.seed, e, x.device) for e in range(self.episodes)]
+        n = torch.stack([torch.randn(x.shape[1:], generator=g, device=x.device, dtype=x.dtype) for g in gens])
+        return _quantise((x * self.gain).add_(n, alpha=READ_NOISE_DN / 255.0).clamp_(0.0, 1.0))
 
 
 def _jpeg(level: float):
@@ -395,8 +420,8 @@ _BUILDERS: dict[str, Callable] = {
     "defocus_blur": lambda v, seed, e: _Defocus(v),
     "motion_blur": lambda v, seed, e: _Motion(v),
     "contrast": lambda v, seed, e: _contrast(v),
-    "darken": lambda v, seed, e: _exposure(-v),
-    "overexpose": lambda v, seed, e: _exposure(v),
+    "darken": lambda v, seed, e: _Exposure(-v, seed, e),
+    "overexpose": lambda v, seed, e: _Exposure(v, seed, e),
     "dirt": lambda v, seed, e: _Dirt(v, seed, e),
     "jpeg": lambda v, seed, e: _jpeg(v),
 }
