@@ -17,9 +17,18 @@ VARIANTS = [dict(zip(("elastance", "forget_gate", "update", "ode_unfolds"), v)) 
             if not (v[2] == "hybrid" and not v[1])]
 
 
-def _net(variant: dict, wiring: str = "ncp", size: int = 19, sensory: int = 6, seed: int = 0):
-    c = compose(["model=lrc", f"wiring={wiring}"] + [f"model.{k}={str(v).lower()}" for k, v in variant.items()])
+def _net(variant: dict, wiring: str = "ncp", size: int = 19, sensory: int = 6, seed: int = 0, fast: bool = True):
+    c = compose(["model=lrc", f"wiring={wiring}", f"model.fast={str(fast).lower()}"]
+                + [f"model.{k}={str(v).lower()}" for k, v in variant.items()])
     return build_network(c.model, c.wiring, size=size, sensory_size=sensory, output_size=1, seed=seed).double()
+
+
+def _moved(net):
+    """net with every parameter moved off its init, so that no term is trivially 0 or 1."""
+    with torch.no_grad():
+        for p in net.cell.parameters():
+            p.add_(0.3 * torch.rand_like(p, generator=torch.Generator().manual_seed(p.numel())))
+    return net
 
 
 def _sig(z):
@@ -71,12 +80,10 @@ def reference(net, u: np.ndarray) -> np.ndarray:
     return out
 
 
+@pytest.mark.parametrize("fast", [True, False], ids=["kernel", "torch"])
 @pytest.mark.parametrize("variant", VARIANTS, ids=lambda v: "-".join(str(x) for x in v.values()))
-def test_every_variant_equals_the_numpy_reference(variant):
-    net = _net(variant, seed=2)
-    with torch.no_grad():                     # move the parameters off their init so no term is trivially 0 or 1
-        for p in net.cell.parameters():
-            p.add_(0.3 * torch.rand_like(p))
+def test_every_variant_equals_the_numpy_reference(variant, fast):
+    net = _moved(_net(variant, seed=2, fast=fast))
     u = np.random.default_rng(1).normal(0.0, 1.5, (3, 5, net.sensory))
     _, x, _ = net(torch.from_numpy(u))
     np.testing.assert_allclose(x.detach().numpy(), reference(net, u), rtol=0, atol=1e-9)
@@ -108,6 +115,7 @@ def test_a_hand_computed_step_with_one_neuron():
                                      {"elastance": "asymmetric", "forget_gate": False, "update": "explicit",
                                       "ode_unfolds": 1}], ids=["interp", "symmetric-hybrid", "asymmetric-tau"])
 def test_gradients_are_exact(variant):
+    """gradcheck of the fused kernel's analytic backward (the torch path's autograd equals it: the test above)."""
     net = _net(variant, sensory=3, seed=4)
     u = torch.randn(1, 2, 3, dtype=torch.float64, requires_grad=True)
     names = [n for n, _ in net.cell.named_parameters()]
@@ -119,8 +127,33 @@ def test_gradients_are_exact(variant):
     assert torch.autograd.gradcheck(f, (u, *[p.detach().clone().requires_grad_(True) for p in params]))
 
 
-def test_absent_synapses_get_exactly_zero_gradient():
-    net = _net({"elastance": "symmetric", "forget_gate": True, "update": "explicit", "ode_unfolds": 2}, sensory=8)
+@pytest.mark.parametrize("variant", VARIANTS, ids=lambda v: "-".join(str(x) for x in v.values()))
+@pytest.mark.parametrize("dtype", [torch.float32, torch.float64], ids=["f32", "f64"])
+def test_the_kernel_equals_the_torch_path_forward_and_backward(variant, dtype):
+    """The fused kernel (synbench.neurons.fast_lrc) against the torch path: states and every gradient."""
+    nets = [_moved(_net(variant, seed=3, fast=fast)).to(dtype) for fast in (True, False)]
+    u = torch.from_numpy(np.random.default_rng(2).normal(0.0, 1.5, (4, 6, 6))).to(dtype)
+    tol = dict(rtol=2e-4, atol=2e-5) if dtype == torch.float32 else dict(rtol=1e-10, atol=1e-12)
+    outs = []
+    for net in nets:
+        uu = u.clone().requires_grad_(True)
+        y, x, _ = net(uu)
+        ((x * torch.linspace(-1, 1, x.shape[-1], dtype=dtype)).sum() + (y ** 2).sum()).backward()
+        outs.append((x.detach(), uu.grad, {n: p.grad for n, p in net.named_parameters()}))
+    (xa, ga, pa), (xb, gb, pb) = outs
+    torch.testing.assert_close(xa, xb, **tol)
+    torch.testing.assert_close(ga, gb, **tol)
+    assert pa.keys() == pb.keys()
+    for name in pa:
+        torch.testing.assert_close(pa[name], pb[name], **tol, msg=name)
+    with torch.no_grad():                      # the closed loop's step: no autograd, the same states
+        torch.testing.assert_close(nets[0](u)[1], xb, **tol)
+
+
+@pytest.mark.parametrize("fast", [True, False], ids=["kernel", "torch"])
+def test_absent_synapses_get_exactly_zero_gradient(fast):
+    net = _net({"elastance": "symmetric", "forget_gate": True, "update": "explicit", "ode_unfolds": 2}, sensory=8,
+               fast=fast)
     c = net.cell
     y, _, _ = net(torch.randn(4, 6, 8, dtype=torch.float64))
     (y ** 2).sum().backward()

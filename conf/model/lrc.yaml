@@ -5,7 +5,7 @@ elapsed_time: 1.0      # time one frame advances the ODE (the authors' dt: 1)
 constraint: clamp      # positivity of g_l, w, tau, delta: clamp after each step (the authors' NonNeg) | softplus (at run time)
 state_clip: 0.0        # unused by lrc (its state is bounded: synbench.neurons.bounds)
 epsilon: 1.0e-8        # unused by lrc
-fast: true             # use a fused kernel when one applies (none yet for lrc: the torch path runs)
+fast: true             # use the fused kernel on the CPU (synbench.neurons.fast_lrc; false: the torch path)
 elastance: interp      # the step's elastance: interp (dt', the authors' default) | asymmetric (S(z) dt') | symmetric ((S(z + delta) - S(z - delta)) dt'), z = [x~, v] W_e + b_e
 forget_gate: true      # decay S(f) from the w synapses (true) or a per-neuron rate tau (false)
 update: explicit       # v <- v + eps v' (explicit) | (v + eps v_l tanh g) / (1 + eps S(f)) (hybrid; needs forget_gate)

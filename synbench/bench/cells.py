@@ -64,7 +64,8 @@ def run(cfg: DictConfig) -> dict:
             nets[name] = build_network(_model_cfg(name), wiring, 19, F, 1, int(cfg.seed))
             _train_step(nets[name], u)()
             first[name] = time.perf_counter() - t0
-    nets["ltc_torch"] = build_network(_model_cfg("ltc", fast=False), wiring, 19, F, 1, int(cfg.seed))
+    for name in ("ltc", "lrc"):     # the torch paths the fused kernels replace
+        nets[f"{name}_torch"] = build_network(_model_cfg(name, fast=False), wiring, 19, F, 1, int(cfg.seed))
     nets["torch_lstm64"] = torch.nn.LSTM(F, 64, batch_first=True)
     fns = {k: _train_step(v, u) for k, v in nets.items()}
     u1 = torch.randn(STEP_B, F)

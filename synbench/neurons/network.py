@@ -97,7 +97,7 @@ class Network(nn.Module):
         torch.export traces, e.g. for ONNX: a numba call is opaque to it); None -> the generic torch path, the reference."""
         if not (self.fast and u.device.type == "cpu") or torch.compiler.is_exporting():
             return None
-        from synbench.neurons import fast, fast_dense  # noqa: F401 - importing them registers their kernels
+        from synbench.neurons import fast, fast_dense, fast_lrc  # noqa: F401 - importing them registers their kernels
         from synbench.neurons.fast_math import KERNELS, available
         kernel = KERNELS.get((self.name, self.solver_name))
         if kernel is None or not available() or (self.state_clip and not getattr(kernel, "clips", False)):
