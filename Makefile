@@ -13,7 +13,7 @@ $(STAMP): pyproject.toml Makefile
 	$(BIN)/python -m pip install -q torch==2.13.0
 	# the dvc extra too: tests/test_dvc.py runs `dvc repro` for real (about 15 s more with pip's cache warm);
 	# the vista extra too: tests/test_vista_real.py drives VISTA for real (also needs ffmpeg and Mesa EGL, see .ci/run)
-	$(BIN)/python -m pip install -q -e '.[test,dvc,vista,export]'
+	$(BIN)/python -m pip install -q -e '.[test,dvc,vista,export,ray]'
 	touch $(STAMP)
 
 install: $(STAMP)

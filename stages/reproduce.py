@@ -27,12 +27,10 @@ import contextlib
 import copy
 import importlib
 import itertools
-import multiprocessing
 import os
 import sys
 import time
 import traceback
-from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from pathlib import Path
 
 from omegaconf import DictConfig, OmegaConf
@@ -43,12 +41,15 @@ from rich.table import Table
 from synbench import console
 from synbench.config import compose, group_options
 from synbench.errors import UserError, environment_problem, one_line
+from synbench.executors import Engine, LocalEngine, Lost, make_engine
 from synbench.jobs import Job, passthrough_overrides, plan, status, vista_step
 from synbench.locks import exclusive, lock_path
 
 #: stages whose jobs reproduce.jobs runs side by side (each writes only its own run folder; two stress jobs on one
 #: thread each drove 1.5x the episodes per second of one on two, measured on 2 cores)
 PARALLEL = ("train", "stress")
+#: stages whose jobs a cluster engine runs (reproduce.executor=ray | slurm): every per-run stage the study needs
+REMOTE = PARALLEL + ("evaluate", "simulate", "saliency", "ssim")
 #: stages whose failure does not sink the study (figures, the cross-simulator step): the jobs that need their
 #: outputs are not run, every other job runs, and the report says what is missing and why
 OPTIONAL = ("render", "wiring", "export", "trace", "vista", "vista-references")
@@ -115,7 +116,11 @@ def _run(cfg: DictConfig) -> dict:
     columns = (SpinnerColumn(), TextColumn("[bold]reproduce[/] {task.description}"), BarColumn(),
                MofNCompleteColumn(), TimeElapsedColumn())
     error: tuple[Job, BaseException, str] | None = None     # the first failed job that the study needs
-    with Progress(*columns, console=console.err, disable=not bool(cfg.reproduce.progress)) as bar:
+    remote = str(cfg.reproduce.executor) != "local"
+    engine: list[Engine] = []      # the cluster engine, started for the first batch that needs it
+    with Progress(*columns, console=console.err, disable=not bool(cfg.reproduce.progress)) as bar, \
+            contextlib.ExitStack() as stack:
+        stack.callback(lambda: [e.close() for e in engine])
         task = bar.add_task("", total=len(jobs))
         i = 0
         while i < len(jobs):
@@ -131,10 +136,13 @@ def _run(cfg: DictConfig) -> dict:
                 bar.advance(task)
                 i += 1
                 continue
-            if job.stage in PARALLEL and n_jobs > 1:
+            if (job.stage in REMOTE and remote) or (job.stage in PARALLEL and n_jobs > 1):
                 batch = list(itertools.takewhile(lambda j: j.stage == job.stage and not set(j.inputs) & set(lost),
                                                  jobs[i:]))
-                failed = _run_parallel(batch, make, n_jobs, int(cfg.threads), logs, rows, bar, task)
+                if remote and not engine:
+                    engine.append(make_engine(cfg, cpu_budget(int(cfg.threads)), logs / "submitit"))
+                failed = _run_parallel(batch, make, n_jobs, int(cfg.threads), logs, rows, bar, task,
+                                       engine[0] if remote else None, int(cfg.reproduce.retries))
                 error = failed or error
                 i += len(batch)
                 continue
@@ -244,33 +252,40 @@ def _row(job: Job, mode: str, why: str, seconds: float) -> dict:
             "seconds": seconds, "why": why}
 
 
-def _child(job: Job, cfg: dict, mode: str, why: str, threads: int, log: str) -> tuple[str, str, float]:
-    """One job in a worker process: ``threads`` CPU threads, everything it prints into ``log``."""
+def _child(job: Job, cfg: dict, threads: int, log: str) -> tuple[str, str, float]:
+    """One job on a worker: ``threads`` CPU threads, everything it prints into ``log``. It finds the job's status
+    itself (synbench.jobs.status), so a job submitted again after its worker was lost resumes or skips."""
     from synbench.seeding import set_threads
 
     c = OmegaConf.create(cfg)
     c.threads = threads
     set_threads(threads)
     t0 = time.perf_counter()
-    with open(log, "w", encoding="utf-8") as f, contextlib.redirect_stdout(f), contextlib.redirect_stderr(f):
+    saved = console.out, console.err
+    with open(log, "a", encoding="utf-8") as f, contextlib.redirect_stdout(f), contextlib.redirect_stderr(f):
         console.out, console.err = (Console(file=f, width=120, soft_wrap=True) for _ in range(2))
         try:
-            mode, why = _execute(job, c, mode, why)
+            mode, why = status(job, c)
+            if mode != "skip":
+                mode, why = _execute(job, c, mode, why)
         except UserError as e:     # what the CLI would print, so the log ends with it
             print(f"error: {e}", flush=True)
             raise
         except BaseException:
             traceback.print_exc()
             raise
+        finally:
+            console.out, console.err = saved      # a job run in this process (submitit's debug executor)
     return mode, why, time.perf_counter() - t0
 
 
 def _run_parallel(batch: list[Job], make: Composer, n_jobs: int, threads: int, logs: Path, rows: list[dict],
-                  bar, task) -> tuple[Job, BaseException, str] | None:
-    """The jobs of one PARALLEL stage, up to n_jobs at a time, each in a spawned process with
-    max(1, threads // n_jobs) threads; rows appended in the batch's order. Returns the first failure as (job,
-    error, one line naming its log) (the jobs not yet started are not run; those running finish, their outputs
-    are atomic or resumable)."""
+                  bar, task, engine: Engine | None = None, retries: int = 0) -> tuple[Job, BaseException, str] | None:
+    """The jobs of one stage on ``engine`` (a cluster's: every ready job submitted at once, its scheduler runs
+    them), or without one up to n_jobs at a time in spawned processes of max(1, threads // n_jobs) threads; rows
+    appended in the batch's order. A job whose worker was lost is submitted again, up to ``retries`` times.
+    Returns the first failure as (job, error, one line naming its log) (the jobs not yet started are not run;
+    those running finish, their outputs are atomic or resumable)."""
     todo, done, error = [], {}, None
     for job in batch:
         c = make(job)
@@ -279,54 +294,73 @@ def _run_parallel(batch: list[Job], make: Composer, n_jobs: int, threads: int, l
             done[job.name] = _row(job, mode, why, 0.0)
             bar.advance(task)
         else:
-            todo.append((job, OmegaConf.to_container(c, resolve=True), mode, why))
+            todo.append((job, OmegaConf.to_container(c, resolve=True)))
     if not todo:
         rows.extend(done[j.name] for j in batch)
         return None
-    n = min(n_jobs, len(todo))
-    each = max(1, cpu_budget(threads) // n)
     logs.mkdir(parents=True, exist_ok=True)
-    bar.update(task, description=f"{batch[0].stage}: {len(todo)} jobs, {n} at a time, {each} thread(s) each")
     env = {"OMP_NUM_THREADS": os.environ.get("OMP_NUM_THREADS")}
-    os.environ["OMP_NUM_THREADS"] = str(each)    # the workers' OpenMP pools are sized when they start
+    if engine is None:
+        n = min(n_jobs, len(todo))
+        each = max(1, cpu_budget(threads) // n)
+        os.environ["OMP_NUM_THREADS"] = str(each)    # the workers' OpenMP pools are sized when they start
+        eng = LocalEngine(n, each)
+    else:
+        n, each, eng = len(todo), engine.cpus, engine
+    where = "" if engine is None else f" on {type(engine).__name__.removesuffix('Engine').lower()}"
+    bar.update(task, description=f"{batch[0].stage}: {len(todo)} jobs{where}, {n} at a time, {each} thread(s) each")
+    tries = {job.name: 0 for job, _ in todo}
     try:
-        with ProcessPoolExecutor(n, mp_context=multiprocessing.get_context("spawn")) as pool:
-            pending = {}
-            queue = list(todo)
-            while queue or pending:
-                while queue and len(pending) < n and error is None:
-                    job, c, mode, why = queue.pop(0)
-                    log = logs / f"{job.name.replace(' ', '-')}.log"
-                    pending[pool.submit(_child, job, c, mode, why, each, str(log))] = (job, log)
-                if error is not None:
-                    for job, *_ in queue:
-                        done[job.name] = {"job": job.name, "status": "not run", "seconds": 0.0,
-                                          "why": "an earlier job failed"}
-                    queue = []
-                if not pending:
-                    break
-                finished, _ = wait(pending, return_when=FIRST_COMPLETED)
-                for fut in finished:
-                    job, log = pending.pop(fut)
-                    try:
-                        mode, why, seconds = fut.result()
-                        done[job.name] = _row(job, mode, why, seconds)
-                        console.err.print(f"{job.name}: {done[job.name]['status']} in {seconds:.0f} s (log {log})",
-                                          soft_wrap=True)
-                    except BaseException as e:  # noqa: BLE001 - summarised, then re-raised by run()
-                        why = f"{one_line(e)} (log {log})"
-                        error = error or (job, e, why)
-                        done[job.name] = _row(job, "failed", why, 0.0)
-                        console.err.print(f"[red]{job.name} failed[/]: {why}", soft_wrap=True, highlight=False)
-                        if not (isinstance(e, UserError) or environment_problem(e)):   # a bug: its traceback
-                            tail = log.read_text(errors="replace").splitlines()[-15:] if log.exists() else []
-                            console.err.print("\n".join(tail), soft_wrap=True, markup=False, highlight=False)
-                    bar.advance(task)
+        pending = {}
+        queue = list(todo)
+        while queue or pending:
+            while queue and len(pending) < n and error is None:
+                job, c = queue.pop(0)
+                log = logs / f"{job.name.replace(' ', '-')}.log"
+                if tries[job.name] == 0:
+                    log.write_text("", encoding="utf-8")
+                pending[eng.submit(_child, job, c, each, str(log))] = (job, c, log)
+            if error is not None:
+                for job, _ in queue:
+                    done[job.name] = {"job": job.name, "status": "not run", "seconds": 0.0,
+                                      "why": "an earlier job failed"}
+                queue = []
+            if not pending:
+                break
+            for fut in eng.finished(list(pending)):
+                job, c, log = pending.pop(fut)
+                try:
+                    mode, why, seconds = eng.result(fut)
+                    if tries[job.name]:
+                        why = f"{why}; submitted {tries[job.name] + 1} times (worker lost)"
+                    done[job.name] = _row(job, mode, why, seconds)
+                    console.err.print(f"{job.name}: {done[job.name]['status']} in {seconds:.0f} s (log {log})",
+                                      soft_wrap=True)
+                except Lost as e:
+                    if tries[job.name] < retries:
+                        tries[job.name] += 1
+                        console.err.print(f"[yellow]{job.name}[/]: its worker was lost ({e}); submitted again "
+                                          f"({tries[job.name]} of {retries})", soft_wrap=True, highlight=False)
+                        queue.insert(0, (job, c))
+                        continue
+                    error = error or (job, e, f"worker lost {retries + 1} times: {e} (log {log})")
+                    done[job.name] = _row(job, "failed", error[2], 0.0)
+                except BaseException as e:  # noqa: BLE001 - summarised, then re-raised by run()
+                    why = f"{one_line(e)} (log {log})"
+                    error = error or (job, e, why)
+                    done[job.name] = _row(job, "failed", why, 0.0)
+                    console.err.print(f"[red]{job.name} failed[/]: {why}", soft_wrap=True, highlight=False)
+                    if not (isinstance(e, UserError) or environment_problem(e)):   # a bug: its traceback
+                        tail = log.read_text(errors="replace").splitlines()[-15:] if log.exists() else []
+                        console.err.print("\n".join(tail), soft_wrap=True, markup=False, highlight=False)
+                bar.advance(task)
     finally:
-        if env["OMP_NUM_THREADS"] is None:
-            os.environ.pop("OMP_NUM_THREADS", None)
-        else:
-            os.environ["OMP_NUM_THREADS"] = env["OMP_NUM_THREADS"]
+        if engine is None:
+            eng.close()
+            if env["OMP_NUM_THREADS"] is None:
+                os.environ.pop("OMP_NUM_THREADS", None)
+            else:
+                os.environ["OMP_NUM_THREADS"] = env["OMP_NUM_THREADS"]
     rows.extend(done[j.name] for j in batch)
     return error
 

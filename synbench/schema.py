@@ -40,6 +40,7 @@ from pydantic_core import PydanticCustomError
 
 from synbench.data.vista_trace import CODECS
 from synbench.errors import UserError
+from synbench.executors import EXECUTORS, SLURM_CLUSTERS
 from synbench.sim.reference import REFERENCES
 from synbench.stages.bench import BENCHES
 
@@ -801,11 +802,30 @@ class ReproduceVista(Group):
     noise_levels: NOISE_LEVELS
 
 
+class ReproduceRay(Group):
+    address: str_(null=True) = None
+    cpus: POS_INT
+    memory_gb: NONNEG
+
+
+class ReproduceSlurm(Group):
+    cluster: name(SLURM_CLUSTERS)
+    partition: str_(null=True) = None
+    timeout_min: POS_INT
+    cpus: POS_INT
+    mem_gb: POS
+    poll_s: POS
+
+
 class Reproduce(Group):
     stages: list_(Leaf("name", names=STAGE_ORDER, label="stage"), min_len=1, distinct=True)
     dry_run: BOOL
     progress: BOOL
     jobs: int_(ge=1, names=("auto",))
+    executor: name(EXECUTORS)
+    retries: NONNEG_INT
+    ray: ReproduceRay
+    slurm: ReproduceSlurm
     export: BOOL
     holdout: name(ROADSIM_SEASONS, null=True) = None
     vista: ReproduceVista

@@ -1,8 +1,6 @@
 """Scale-out: the launcher presets compose onto their plugins, and a joblib multirun really runs."""
 from __future__ import annotations
 
-import importlib.util
-
 import pytest
 
 from conftest import run_cli
@@ -11,22 +9,12 @@ from synbench.config import CONF_DIR
 PRESETS = {  # preset -> (plugin module, launcher class, a key the preset sets, its value)
     "synbench_local": ("hydra_plugins.hydra_joblib_launcher", "JoblibLauncher", "n_jobs", 2),
     "synbench_slurm": ("hydra_plugins.hydra_submitit_launcher", "SlurmLauncher", "timeout_min", 240),
-    "synbench_ray": ("hydra_plugins.hydra_ray_launcher", "RayLauncher", "ray", None),
 }
-
-
-def _has(module: str) -> bool:
-    try:
-        return importlib.util.find_spec(module) is not None
-    except ModuleNotFoundError:
-        return False
 
 
 @pytest.mark.parametrize("preset", sorted(PRESETS))
 def test_launcher_preset_composes(preset):
     module, cls, key, value = PRESETS[preset]
-    if preset == "synbench_ray" and not _has(module):   # joblib and submitit are in the test extra: they must be there
-        pytest.skip(f"{module} is not installed (optional extra: pip install 'synbench[ray]')")
     from hydra import compose, initialize_config_dir
     from hydra.core.global_hydra import GlobalHydra
 

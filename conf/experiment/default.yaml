@@ -20,6 +20,19 @@ reproduce:                  # `synbench reproduce`
   export: true              # write runs/<run>/policy.onnx beside every trained checkpoint (synbench export; needs the export extra, else skipped with the reason)
   progress: true            # one rich progress display on stderr for the whole run
   jobs: auto                # training (and stress) runs at once, each in a process with threads // jobs CPU threads (auto: one per thread of `threads`, the CPU budget) | N
+  executor: local           # where the per-run jobs (train, evaluate, simulate, stress, saliency, ssim) run: local (this machine, reproduce.jobs at a time) | ray (Ray tasks) | slurm (submitit); docs: README "Sweeps and clusters"
+  retries: 2                # times a job whose worker was lost (node lost, pre-empted, killed) is submitted again; a training resumes from its last.pt
+  ray:                      # reproduce.executor=ray
+    address: null           # the Ray cluster to join (null: RAY_ADDRESS if set, else a Ray started here with `threads` CPUs)
+    cpus: 2                 # CPUs (and torch threads) per job
+    memory_gb: 4.0          # memory per job, GB (Ray's scheduling reservation; 0: none)
+  slurm:                    # reproduce.executor=slurm (submitit)
+    cluster: slurm          # submitit's executor: slurm | local (a subprocess per job on this machine) | debug (in this process)
+    partition: null         # SLURM partition (null: the cluster's default)
+    timeout_min: 240        # wall-time limit per job, minutes
+    cpus: 2                 # CPUs (and torch threads) per job
+    mem_gb: 8.0             # memory per job, GB
+    poll_s: 2.0             # seconds between checks of the submitted jobs
   holdout: null           # season hold-out: also train every network and seed on this season only (summer | winter) and drive the other season's stress ladders -> runs/<run>-<season>only/ (null: none)
   vista:                    # the cross-simulator step (stages trace, vista): the same policies in VISTA on roadsim's held-out recording
     run: auto                # auto: when `import vista` works (else the report says why) | true: VISTA required | false: never
