@@ -422,6 +422,19 @@ reproduce:
   export: true
   progress: true
   jobs: auto
+  executor: local
+  retries: 2
+  ray:
+    address: null
+    cpus: 2
+    memory_gb: 4.0
+  slurm:
+    cluster: slurm
+    partition: null
+    timeout_min: 240
+    cpus: 2
+    mem_gb: 8.0
+    poll_s: 2.0
   holdout: null
   vista:
     run: auto
