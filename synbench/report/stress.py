@@ -368,18 +368,25 @@ def crash_curves_figure(data, path, n_boot: int, seed: int):
         for j, fam in enumerate(fams):
             ax = axes[i][j]
             lv = levels_of(data, fam)
+            drawn = False
             for c, (net, runs) in zip(colours, data.items()):
                 per = ladder_counts(runs, fam, lv, season)
                 if not per:
                     continue
+                drawn = True
                 reps = _boot_rates(per, rng, n_boot)
                 lo, hi = np.nanquantile(reps, [0.025, 0.975], axis=0)
                 x = np.arange(lv.size)      # severity index (0: clean), as ImageNet-C plots: ladders are not linear
                 ax.fill_between(x, lo, hi, color=c, alpha=0.15, lw=0)
                 ax.plot(x, _rates(per), "o-", color=c, ms=2.5, lw=1, label=label(net) if i == j == 0 else None)
+            ax.set_title(f"{fam}, {season}", fontsize=8)
+            if not drawn:       # a ladder of one season only (fog: summer's scene)
+                ax.set_axis_off()
+                ax.text(0.5, 0.5, f"not driven\nin {season}", ha="center", va="center", fontsize=8, color="0.4",
+                        transform=ax.transAxes)
+                continue
             ax.set_xticks(np.arange(lv.size), [f"{v:g}" for v in lv], fontsize=6, rotation=90 if lv.size > 7 else 0)
             ax.axhline(0.5, color="k", lw=0.5, ls=":")
-            ax.set_title(f"{fam}, {season}", fontsize=8)
             ax.tick_params(axis="y", labelsize=7)
             ax.set_ylim(-0.02, 1.02)
     for ax in axes[:, 0]:
