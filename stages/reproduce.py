@@ -38,7 +38,7 @@ from rich.progress import BarColumn, MofNCompleteColumn, Progress, SpinnerColumn
 from rich.console import Console
 from rich.table import Table
 
-from synbench import console
+from synbench import console, eta
 from synbench.config import compose, group_options
 from synbench.errors import UserError, environment_problem, one_line
 from synbench.executors import Engine, LocalEngine, Lost, make_engine
@@ -104,7 +104,7 @@ def _run(cfg: DictConfig) -> dict:
     if no_export:
         console.err.print(f"[yellow]reproduce[/]: the ONNX exports are skipped: {no_export}", soft_wrap=True)
     if bool(cfg.reproduce.dry_run):
-        return _dry_run(jobs, make, no_vista, no_export)
+        return _dry_run(jobs, make, no_vista, no_export, cfg)
     n_jobs = jobs_of(cfg)
     logs = Path(cfg.paths.runs) / "logs"
     rows: list[dict] = []
@@ -167,6 +167,7 @@ def _run(cfg: DictConfig) -> dict:
                 else:
                     error = (job, e, why)
             rows.append(_row(job, mode, why, time.perf_counter() - t0))
+            eta.record(logs, rows[-1:])
             bar.advance(task)
             i += 1
     wall = time.perf_counter() - t_all
@@ -355,6 +356,7 @@ def _run_parallel(batch: list[Job], make: Composer, n_jobs: int, threads: int, l
                         console.err.print("\n".join(tail), soft_wrap=True, markup=False, highlight=False)
                 bar.advance(task)
     finally:
+        eta.record(logs, list(done.values()), n)
         if engine is None:
             eng.close()
             if env["OMP_NUM_THREADS"] is None:
@@ -365,12 +367,16 @@ def _run_parallel(batch: list[Job], make: Composer, n_jobs: int, threads: int, l
     return error
 
 
-def _dry_run(jobs: list[Job], make: Composer, no_vista: str | None = None, no_export: str | None = None) -> dict:
+def _dry_run(jobs: list[Job], make: Composer, no_vista: str | None = None, no_export: str | None = None,
+             cfg: DictConfig | None = None) -> dict:
     """What would run: a job runs if its own outputs are not valid or if a job it reads from runs; the VISTA
-    step's jobs are skipped where VISTA cannot run (``no_vista``: why), the exports without their extra."""
+    step's jobs are skipped where VISTA cannot run (``no_vista``: why), the exports without their extra. Each job
+    that would run gets its expected seconds on this machine (synbench.eta: the records of earlier runs), and the
+    study its expected wall time."""
     producers = {p: j.name for j in jobs for p in j.outputs}
+    times = eta.load(Path(cfg.paths.runs) / "logs") if cfg is not None else {}
     will: set[str] = set()
-    rows = []
+    rows, per_stage, unknown = [], {}, []
     for job in jobs:
         if (no_vista and job.stage in VISTA_STAGES) or (no_export and job.stage == "export"):
             why = f"VISTA cannot run here: {no_vista}" if job.stage in VISTA_STAGES else no_export
@@ -380,11 +386,33 @@ def _dry_run(jobs: list[Job], make: Composer, no_vista: str | None = None, no_ex
         up = sorted({producers[p] for p in job.inputs if producers.get(p) in will})
         if mode == "skip" and up:
             mode, why = "rerun", f"after {up[0]}"
+        seconds = 0.0
         if mode != "skip":
             will.add(job.name)
-        rows.append({"job": job.name, "status": "would skip" if mode == "skip" else f"would {mode}", "seconds": 0.0, "why": why})
-    _print_summary(rows, 0.0, "dry run")
-    return {"dry_run": True, "jobs": rows, "would_run": len(will)}
+            s, source = eta.expected(job.name, job.stage, times)
+            if s is None:
+                unknown.append(job.name)
+            else:
+                seconds, why = s, f"{why}; expected from {source}"
+                per_stage.setdefault(job.stage, []).append(s)
+        rows.append({"job": job.name, "status": "would skip" if mode == "skip" else f"would {mode}", "seconds": seconds,
+                     "why": why})
+    local = cfg is None or str(cfg.reproduce.executor) == "local"
+    n = jobs_of(cfg) if cfg is not None else 1
+    total = eta.wall(per_stage, {st: n for st in PARALLEL} if local else {})
+    _print_summary(rows, total, "dry run: expected")
+    known = len(will) - len(unknown)
+    console.out.print(f"expected: {_hms(total)} for the {known} of {len(will)} jobs that would run with a record on "
+                      f"this CPU (runs/logs/{eta.TIMES})" + (f"; {len(unknown)} without one (a job kind never run "
+                                                              f"here: {unknown[0]}, ...)" if unknown else "")
+                      + ("" if local else "; on a cluster: the jobs' sum, before the engine runs them side by side"),
+                      soft_wrap=True)
+    return {"dry_run": True, "jobs": rows, "would_run": len(will), "expected_s": total, "unknown": unknown}
+
+
+def _hms(seconds: float) -> str:
+    h, m = divmod(int(round(seconds)) // 60, 60)
+    return f"{h} h {m:02d} min" if h else f"{m} min {int(round(seconds)) % 60:02d} s"
 
 
 def _print_summary(rows: list[dict], wall: float, exp: str) -> None:
