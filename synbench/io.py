@@ -7,10 +7,12 @@ never leaves a half-written output behind, and refuses to overwrite a finished o
 from __future__ import annotations
 
 import contextlib
+import errno
 import functools
 import hashlib
 import json
 import os
+import re
 import shutil
 import subprocess
 import tempfile
@@ -34,10 +36,16 @@ def atomic_path(path: str | os.PathLike) -> Iterator[Path]:
     """Yield a temporary path beside ``path``; rename it onto ``path`` only if the block succeeds.
 
     Works for files and for directories (the block creates what it likes at the yielded path).
+    A full disk or quota, a read-only filesystem, or (before the block) a folder that vanished or may not be
+    written is a UserError naming ``path``; nothing is left behind.
     """
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent))
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        tmp = Path(tempfile.mkdtemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent))
+    except OSError as e:
+        _raise_storage_error(e, path, _STORAGE | {errno.ENOENT, errno.EACCES, errno.EPERM, errno.ENOTDIR})
+        raise
     target = tmp / path.name
     try:
         yield target
@@ -46,8 +54,24 @@ def atomic_path(path: str | os.PathLike) -> Iterator[Path]:
         if path.is_dir() and not path.is_symlink():
             shutil.rmtree(path)
         os.replace(target, path)
+    except OSError as e:
+        _raise_storage_error(e, path, _STORAGE)
+        raise
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
+
+
+_STORAGE = {errno.ENOSPC, errno.EDQUOT, errno.EROFS}     # the filesystem's limits, wherever in a write they strike
+
+
+def _raise_storage_error(e: OSError, path: Path, codes: set[int]) -> None:
+    """Raise the UserError for ``e`` if its errno (pyarrow's: in its text) is one of ``codes``."""
+    code = e.errno
+    if code is None:
+        m = re.search(r"errno[ =]?(\d+)", str(e), re.IGNORECASE)
+        code = int(m.group(1)) if m else None
+    if code in codes:
+        raise UserError(f"{path}: cannot write it ({os.strerror(code)}); nothing was written") from None
 
 
 def refuse_overwrite(path: str | os.PathLike, overwrite: bool) -> None:
