@@ -113,15 +113,16 @@ def _run(cfg: DictConfig) -> dict:
     notes = ([f"the cross-simulator step (trace, vista): VISTA cannot run here: {no_vista}"] if no_vista else []) + \
         ([f"the ONNX exports (runs/<run>/policy.onnx): {no_export}"] if no_export else [])
     t_all = time.perf_counter()
+    tick = _clock(cfg, jobs, make, no_vista, no_export, logs)
     columns = (SpinnerColumn(), TextColumn("[bold]reproduce[/] {task.description}"), BarColumn(),
-               MofNCompleteColumn(), TimeElapsedColumn())
+               MofNCompleteColumn(), TimeElapsedColumn(), TextColumn("{task.fields[left]}"))
     error: tuple[Job, BaseException, str] | None = None     # the first failed job that the study needs
     remote = str(cfg.reproduce.executor) != "local"
     engine: list[Engine] = []      # the cluster engine, started for the first batch that needs it
     with Progress(*columns, console=console.err, disable=not bool(cfg.reproduce.progress)) as bar, \
             contextlib.ExitStack() as stack:
         stack.callback(lambda: [e.close() for e in engine])
-        task = bar.add_task("", total=len(jobs))
+        task = bar.add_task("", total=len(jobs), left=tick(None))
         i = 0
         while i < len(jobs):
             job = jobs[i]
@@ -133,7 +134,7 @@ def _run(cfg: DictConfig) -> dict:
             if skip is not None:
                 rows.append({"job": job.name, "status": skip[0], "seconds": 0.0, "why": skip[1]})
                 lost.update({p: lost[need[0]] if need else f"{job.name}, which did not run" for p in job.outputs})
-                bar.advance(task)
+                bar.update(task, advance=1, left=tick(job.name))
                 i += 1
                 continue
             if (job.stage in REMOTE and remote) or (job.stage in PARALLEL and n_jobs > 1):
@@ -141,7 +142,9 @@ def _run(cfg: DictConfig) -> dict:
                                                  jobs[i:]))
                 if remote and not engine:
                     engine.append(make_engine(cfg, cpu_budget(int(cfg.threads)), logs / "submitit"))
-                failed = _run_parallel(batch, make, n_jobs, int(cfg.threads), logs, rows, bar, task,
+                failed = _run_parallel(batch, make, n_jobs, int(cfg.threads), logs, rows,
+                                       lambda name: bar.update(task, advance=1, left=tick(name)),
+                                       lambda text: bar.update(task, description=text),
                                        engine[0] if remote else None, int(cfg.reproduce.retries))
                 error = failed or error
                 i += len(batch)
@@ -168,7 +171,7 @@ def _run(cfg: DictConfig) -> dict:
                     error = (job, e, why)
             rows.append(_row(job, mode, why, time.perf_counter() - t0))
             eta.record(logs, rows[-1:])
-            bar.advance(task)
+            bar.update(task, advance=1, left=tick(job.name))
             i += 1
     wall = time.perf_counter() - t_all
     _print_summary(rows, wall, exp)
@@ -281,10 +284,12 @@ def _child(job: Job, cfg: dict, threads: int, log: str) -> tuple[str, str, float
 
 
 def _run_parallel(batch: list[Job], make: Composer, n_jobs: int, threads: int, logs: Path, rows: list[dict],
-                  bar, task, engine: Engine | None = None, retries: int = 0) -> tuple[Job, BaseException, str] | None:
+                  advance, describe, engine: Engine | None = None,
+                  retries: int = 0) -> tuple[Job, BaseException, str] | None:
     """The jobs of one stage on ``engine`` (a cluster's: every ready job submitted at once, its scheduler runs
     them), or without one up to n_jobs at a time in spawned processes of max(1, threads // n_jobs) threads; rows
-    appended in the batch's order. A job whose worker was lost is submitted again, up to ``retries`` times.
+    appended in the batch's order; advance(job name) when a job is done, describe(text) for the progress line. A job
+    whose worker was lost is submitted again, up to ``retries`` times.
     Returns the first failure as (job, error, one line naming its log) (the jobs not yet started are not run;
     those running finish, their outputs are atomic or resumable)."""
     todo, done, error = [], {}, None
@@ -293,7 +298,7 @@ def _run_parallel(batch: list[Job], make: Composer, n_jobs: int, threads: int, l
         mode, why = status(job, c)
         if mode == "skip":
             done[job.name] = _row(job, mode, why, 0.0)
-            bar.advance(task)
+            advance(job.name)
         else:
             todo.append((job, OmegaConf.to_container(c, resolve=True)))
     if not todo:
@@ -309,7 +314,7 @@ def _run_parallel(batch: list[Job], make: Composer, n_jobs: int, threads: int, l
     else:
         n, each, eng = len(todo), engine.cpus, engine
     where = "" if engine is None else f" on {type(engine).__name__.removesuffix('Engine').lower()}"
-    bar.update(task, description=f"{batch[0].stage}: {len(todo)} jobs{where}, {n} at a time, {each} thread(s) each")
+    describe(f"{batch[0].stage}: {len(todo)} jobs{where}, {n} at a time, {each} thread(s) each")
     tries = {job.name: 0 for job, _ in todo}
     try:
         pending = {}
@@ -354,7 +359,7 @@ def _run_parallel(batch: list[Job], make: Composer, n_jobs: int, threads: int, l
                     if not (isinstance(e, UserError) or environment_problem(e)):   # a bug: its traceback
                         tail = log.read_text(errors="replace").splitlines()[-15:] if log.exists() else []
                         console.err.print("\n".join(tail), soft_wrap=True, markup=False, highlight=False)
-                bar.advance(task)
+                advance(job.name)
     finally:
         eta.record(logs, list(done.values()), n)
         if engine is None:
@@ -367,14 +372,13 @@ def _run_parallel(batch: list[Job], make: Composer, n_jobs: int, threads: int, l
     return error
 
 
-def _dry_run(jobs: list[Job], make: Composer, no_vista: str | None = None, no_export: str | None = None,
-             cfg: DictConfig | None = None) -> dict:
+def _forecast(jobs: list[Job], make: Composer, no_vista: str | None, no_export: str | None,
+              times: dict) -> tuple[list[dict], dict[str, list[float]], list[str], set[str]]:
     """What would run: a job runs if its own outputs are not valid or if a job it reads from runs; the VISTA
-    step's jobs are skipped where VISTA cannot run (``no_vista``: why), the exports without their extra. Each job
-    that would run gets its expected seconds on this machine (synbench.eta: the records of earlier runs), and the
-    study its expected wall time."""
+    step's jobs are skipped where VISTA cannot run (``no_vista``: why), the exports without their extra. Returns
+    the rows (a job that would run with its expected seconds from ``times``, synbench.eta), the expected seconds
+    per stage, the jobs that would run without a record, and the names of the jobs that would run."""
     producers = {p: j.name for j in jobs for p in j.outputs}
-    times = eta.load(Path(cfg.paths.runs) / "logs") if cfg is not None else {}
     will: set[str] = set()
     rows, per_stage, unknown = [], {}, []
     for job in jobs:
@@ -397,17 +401,47 @@ def _dry_run(jobs: list[Job], make: Composer, no_vista: str | None = None, no_ex
                 per_stage.setdefault(job.stage, []).append(s)
         rows.append({"job": job.name, "status": "would skip" if mode == "skip" else f"would {mode}", "seconds": seconds,
                      "why": why})
-    local = cfg is None or str(cfg.reproduce.executor) == "local"
-    n = jobs_of(cfg) if cfg is not None else 1
-    total = eta.wall(per_stage, {st: n for st in PARALLEL} if local else {})
+    return rows, per_stage, unknown, will
+
+
+def _at_once(cfg: DictConfig) -> dict[str, int]:
+    """Jobs run at once per stage, as far as this machine decides it (on a cluster its engine does: none)."""
+    return {st: jobs_of(cfg) for st in PARALLEL} if str(cfg.reproduce.executor) == "local" else {}
+
+
+def _dry_run(jobs: list[Job], make: Composer, no_vista: str | None, no_export: str | None, cfg: DictConfig) -> dict:
+    """The dry run: :func:`_forecast`'s table, and the study's expected wall time on this machine."""
+    rows, per_stage, unknown, will = _forecast(jobs, make, no_vista, no_export,
+                                               eta.load(Path(cfg.paths.runs) / "logs"))
+    total = eta.wall(per_stage, _at_once(cfg))
     _print_summary(rows, total, "dry run: expected")
     known = len(will) - len(unknown)
     console.out.print(f"expected: {_hms(total)} for the {known} of {len(will)} jobs that would run with a record on "
                       f"this CPU (runs/logs/{eta.TIMES})" + (f"; {len(unknown)} without one (a job kind never run "
                                                               f"here: {unknown[0]}, ...)" if unknown else "")
-                      + ("" if local else "; on a cluster: the jobs' sum, before the engine runs them side by side"),
+                      + ("" if _at_once(cfg) else "; on a cluster: the jobs' sum, before the engine runs them side by side"),
                       soft_wrap=True)
     return {"dry_run": True, "jobs": rows, "would_run": len(will), "expected_s": total, "unknown": unknown}
+
+
+def _clock(cfg: DictConfig, jobs: list[Job], make: Composer, no_vista: str | None, no_export: str | None,
+           logs: Path):
+    """tick(job name or None) -> the progress line's "time left" after that job is done: the forecast's expected
+    seconds (synbench.eta) of the jobs not yet done, a stage run n at a time counting 1/n of each; "" without
+    records, "at least" where some jobs that will run have none."""
+    times = eta.load(logs) if bool(cfg.reproduce.progress) else {}
+    if not times:
+        return lambda name: ""
+    rows, _, unknown, _ = _forecast(jobs, make, no_vista, no_export, times)
+    at_once, stage = _at_once(cfg), {j.name: j.stage for j in jobs}
+    share = {r["job"]: r["seconds"] / max(1, at_once.get(stage[r["job"]], 1)) for r in rows}
+    left = [sum(share.values())]
+
+    def tick(name: str | None) -> str:
+        if name is not None:
+            left[0] = max(0.0, left[0] - share.pop(name, 0.0))
+        return f"{'>= ' if unknown else '~'}{_hms(left[0])} left"
+    return tick
 
 
 def _hms(seconds: float) -> str:
