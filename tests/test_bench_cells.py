@@ -25,9 +25,9 @@ def test_bench_cells_ms_and_ratios_from_known_medians(root, monkeypatch):
     out = bench_cells.run(compose(["bench.what=cells", "bench.repeats=1", f"root={root}"]))
     ms, r = out["median_ms"], out["ratios"]
     assert len(calls) == 2
-    assert set(ms) == set(CELLS.names()) | {"ltc_torch", "torch_lstm64", "ncps_ltc"}
+    assert set(ms) == set(CELLS.names()) | {"ltc_torch", "lrc_torch", "torch_lstm64", "ncps_ltc"}
     sm, sr = out["step_ms"], out["step_ratios"]
-    assert set(sm) == set(CELLS.names()) | {"ltc_torch", "torch_lstm64"} and out["step_batch"] == 125
+    assert set(sm) == set(CELLS.names()) | {"ltc_torch", "lrc_torch", "torch_lstm64"} and out["step_batch"] == 125
     assert sm["ltc"] == pytest.approx(0.3) and sm["cfc"] == pytest.approx(0.4)
     assert sr["ltc_vs_lstm64"] == pytest.approx(1.5) and sr["eec_vs_lstm64"] == pytest.approx(0.5)
     assert set(out["first_call_s_by_cell"]) == set(CELLS.names()) and min(out["first_call_s_by_cell"].values()) > 0

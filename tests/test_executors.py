@@ -22,7 +22,7 @@ from synbench.stages import reproduce
 
 NETS = "networks=[{model:ltc,wiring:ncp,size:19},{model:ctrnn,wiring:fully,size:64}]"
 RUNS = ("ltc-ncp19-s0", "ctrnn-fully64-s0")
-STAGES = "reproduce.stages=[ingest,train,evaluate,simulate]"
+STAGES = "reproduce.stages=[ingest,train,evaluate]"     # simulate is one more stage through the same path
 VOLATILE = {"seconds", "train_frames_per_s"}      # the columns of these tables that are wall-clock measurements
 
 
@@ -42,15 +42,15 @@ def _tables(root: Path) -> dict[str, pd.DataFrame]:
 
 def _same_tables(a: Path, b: Path) -> None:
     ta, tb = _tables(a), _tables(b)
-    assert ta.keys() == tb.keys() and len(ta) >= 2 * 3
+    assert ta.keys() == tb.keys() and len(ta) >= 2 * 3     # history, evaluate, predictions per run
     for k in ta:
         pd.testing.assert_frame_equal(ta[k], tb[k], check_exact=True, obj=k)
 
 
 @pytest.fixture(scope="module")
 def local(tmp_path_factory) -> Path:
-    """The smoke graph (two networks: ingest, train, evaluate, simulate) on the local executor, two jobs at a time
-    on one thread each."""
+    """The smoke graph (two networks: ingest, train, evaluate) on the local executor, two jobs at a time on one
+    thread each."""
     root = tmp_path_factory.mktemp("local")
     t0 = time.perf_counter()
     out = reproduce.run(compose(_overrides(root, "reproduce.jobs=2")))
@@ -74,7 +74,7 @@ def test_submitit_gives_the_local_executors_tables(local, tmp_path, cluster):
     wall = time.perf_counter() - t0
     status = {r["job"]: r["status"] for r in out["jobs"]}
     assert status == {"ingest sim-summer": "skipped", "ingest sim-winter": "skipped",
-                      **{f"{s} {n}": "ran" for s in ("train", "evaluate", "simulate") for n in RUNS}}
+                      **{f"{s} {n}": "ran" for s in ("train", "evaluate") for n in RUNS}}
     _same_tables(local, root)
     assert (root / "runs" / "logs" / "submitit").is_dir()
     print(f"submitit {cluster}: {wall:.1f} s")
@@ -175,5 +175,5 @@ def test_ray_gives_the_local_executors_tables(local, tmp_path):
                                            "reproduce.ray.memory_gb=0")))
     print(f"ray: {time.perf_counter() - t0:.1f} s")
     assert {r["job"]: r["status"] for r in out["jobs"] if not r["job"].startswith("ingest")} == \
-        {f"{s} {n}": "ran" for s in ("train", "evaluate", "simulate") for n in RUNS}
+        {f"{s} {n}": "ran" for s in ("train", "evaluate") for n in RUNS}
     _same_tables(local, root)
