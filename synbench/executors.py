@@ -119,7 +119,10 @@ class SubmititEngine(Engine):
     """submitit jobs (SLURM, or its local and debug executors); polled every ``reproduce.slurm.poll_s`` seconds."""
 
     def __init__(self, cfg, folder: Path):
-        import submitit
+        try:
+            import submitit
+        except ImportError:
+            raise UserError("reproduce.executor=slurm needs submitit: pip install 'synbench[slurm]'") from None
 
         sc = cfg.reproduce.slurm
         self.cpus, self.poll = int(sc.cpus), float(sc.poll_s)
