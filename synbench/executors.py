@@ -141,7 +141,10 @@ class SubmititEngine(Engine):
         try:
             return self.ex.submit(fn, *args)
         finally:
-            os.environ.pop("OMP_NUM_THREADS") if env is None else os.environ.__setitem__("OMP_NUM_THREADS", env)
+            if env is None:
+                del os.environ["OMP_NUM_THREADS"]
+            else:
+                os.environ["OMP_NUM_THREADS"] = env
 
     def finished(self, handles):
         while True:

@@ -20,6 +20,7 @@ from __future__ import annotations
 import numpy as np
 import torch
 
+from synbench.neurons.fast import _batch_last, _synapses
 from synbench.neurons.fast_math import KERNELS, numba
 
 INTERP, ASYMMETRIC, SYMMETRIC = 0, 1, 2       # elastance modes (synbench.neurons.lrc.ELASTANCES, in order)
@@ -27,6 +28,7 @@ INTERP, ASYMMETRIC, SYMMETRIC = 0, 1, 2       # elastance modes (synbench.neuron
 if numba is not None:
     from numba import njit
 
+    from synbench.neurons.fast import _sensory
     from synbench.neurons.fast_dense import _wg, _wtx
     from synbench.neurons.fast_math import _JIT, _sigmoid, _tanh
 
@@ -228,11 +230,6 @@ def _np(t: torch.Tensor | None, dtype: torch.dtype, shape=(0,)) -> np.ndarray:
     return t.detach().to(dtype).contiguous().numpy()
 
 
-def _batch_last(t: torch.Tensor | None, dtype) -> np.ndarray:
-    """(B, T, m) -> (T, m, B) numpy (batch innermost); None -> an empty (0, 0, 0) array."""
-    return np.zeros((0, 0, 0), dtype) if t is None else t.detach().permute(1, 2, 0).numpy().copy()
-
-
 class _LRCSequence(torch.autograd.Function):
     """(u, zu, v0, sensory sigma, mu, h, w, recurrent sigma, mu, h, w (gathered at the synapses), We_v, gl, vl, rate,
     delta) -> V (B, T, m); analytic backward. zu, We_v None for interp, rate None with the forget gate, delta None
@@ -241,8 +238,6 @@ class _LRCSequence(torch.autograd.Function):
     @staticmethod
     def forward(ctx, u, zu, v0, ssig, smu, sh, sw, sig, mu, h, w, we, gl, vl, rate, delta, idx, dt, unfolds, elast,
                 forget, hybrid):
-        from synbench.neurons.fast import _sensory
-
         dty = np.float32 if u.dtype == torch.float32 else np.float64
         ss, sd, rs, rd = idx
         sp = [_np(x, u.dtype) for x in (ssig, smu, sh, sw)]
@@ -276,16 +271,6 @@ class _LRCSequence(torch.autograd.Function):
                 T(grate) if has_rate else None, T(gdelta) if has_delta else None) + (None,) * 6
 
 
-def _synapses(cell) -> tuple:
-    """Synapse lists (ss, sd, rs, rd) of the wiring as numpy int64, and the same as torch indices, cached on the cell."""
-    cache = getattr(cell, "_fast_cache", None)
-    if cache is None:
-        ss, sd = torch.nonzero(cell.sensory_mask.cpu(), as_tuple=True)
-        rs, rd = torch.nonzero(cell.mask.cpu(), as_tuple=True)
-        cache = cell._fast_cache = (tuple(i.numpy().astype(np.int64) for i in (ss, sd, rs, rd)), (ss, sd, rs, rd))
-    return cache
-
-
 def lrc_sequence(cell, u: torch.Tensor, v0: torch.Tensor, dt: float, unfolds: int, eps: float) -> torch.Tensor:
     """States after each frame (B, T, m) of the LRC cell on mapped input u (B, T, n). The cell's own sub-steps and
     dt' (model.ode_unfolds, elapsed_time) hold; Network's dt, unfolds and eps are not used."""
@@ -294,7 +279,7 @@ def lrc_sequence(cell, u: torch.Tensor, v0: torch.Tensor, dt: float, unfolds: in
     dtype = u.dtype
     if dtype not in (torch.float32, torch.float64):
         u = u.float()
-    idx, (ss, sd, rs, rd) = _synapses(cell)
+    idx, (rs, rd), (ss, sd) = _synapses(cell)      # the LTC kernel's lists, cached on the cell
     c, f = cell, u.dtype
     elast = ELASTANCES.index(c.elastance)
     zu = we = delta = rate = None
