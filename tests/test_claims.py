@@ -98,10 +98,13 @@ def test_crashes_spread_over_every_seed_decide():
     assert (three["lo"], three["hi"]) == pytest.approx(_welch([(0, 20)] * 5, [(20, 20)] * 3 + [(0, 20)] * 2, "less")[0])
 
 
-def test_no_crashes_on_either_side_has_no_power():
-    r = _test([(0, 50)] * 3, [(0, 50)] * 3)
+def test_no_crashes_on_either_side_states_the_upper_bound():
+    import scipy.stats as sps
+    r = _test([(0, 50)] * 3, [(0, 60)] * 3)
     assert r["verdict"] == "cannot tell" and (r["lo"], r["hi"], r["estimate"]) == (0, 0, 0)
-    assert r["p"] == 1.0 and "no crashes on either side: no power" in r["note"]
+    assert r["p"] == 1.0 and "no crashes on either side" in r["note"]
+    upper = sps.beta.ppf(0.975, 1, 150)           # Clopper-Pearson's upper end for 0 of 150 (the smaller side)
+    assert f"below {upper:.2g} " in r["note"] and "0 of 150" in r["note"]
 
 
 def test_one_seed_per_side_falls_back_to_the_pooled_exact_test_and_says_so():
@@ -132,7 +135,7 @@ def test_conditions_counts_give_the_same_test_as_episode_flags():
 
 
 def test_invalid_crash_test_names_every_valid_value():
-    from stages.report import _settings
+    from synbench.stages.report import _settings
     rc = {"alpha": 0.05, "crash_test": "chi2", "n_boot": 200, "boot_seed": 0, "noisy_level": 0.1,
           "multiplicity": "holm", "interval": "welch"}
     with pytest.raises(UserError) as e:

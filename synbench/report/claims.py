@@ -355,7 +355,10 @@ def _crash_row(row: dict, t: Test, ra: list[RunData], rb: list[RunData], alpha: 
             notes.append(f"a seed-level test needs >= {MIN_SEEDS} seeds per side, here {len(ca)} vs {len(cb)}: "
                          "the verdict is about these trained instances, not the network types")
     if ka == 0 and kb == 0:
-        notes.append("no crashes on either side: no power")
+        bound = 1.0 - (alpha / 2) ** (1.0 / min(na, nb))     # Clopper-Pearson upper end for 0 of n (the smaller side)
+        notes.append(f"no crashes on either side, so the order cannot show here: each side's crash likelihood "
+                     f"is below {bound:.2g} (upper end of the {1 - alpha:.0%} Clopper-Pearson interval of 0 of "
+                     f"{min(na, nb)}; the stress rows test the order where the networks crash)")
     row["note"] = "; ".join(notes)
     return row
 
