@@ -13,7 +13,10 @@ $(STAMP): pyproject.toml Makefile
 	$(BIN)/python -m pip install -q torch==2.13.0
 	# the dvc extra too: tests/test_dvc.py runs `dvc repro` for real (about 15 s more with pip's cache warm);
 	# the vista extra too: tests/test_vista_real.py drives VISTA for real (also needs ffmpeg and Mesa EGL, see .ci/run)
-	$(BIN)/python -m pip install -q -e '.[test,dvc,vista,export,ray]'
+	# setuptools' one "Editable installation" notice (cli/, stages/ and conf/ are mapped into synbench.* by package-dir,
+	# so it installs a meta-path finder and says a folder named like the package could shadow it: here that folder is
+	# the package) is information, not a fault; the filter hides that message only
+	PYTHONWARNINGS='ignore:Editable installation' $(BIN)/python -m pip install -q -e '.[test,dvc,vista,export,ray]'
 	touch $(STAMP)
 
 install: $(STAMP)
