@@ -46,7 +46,8 @@ class Policy(nn.Module):
         self._state: torch.Tensor | None = None
         #: the compiled head (synbench.perception.compiled.CompiledHead) when compile_head() made one
         self.compiled = None
-        #: optional per-part timer of step() (dict part -> seconds, added to), None = no timing
+        #: optional per-part timer of step() and forward_sequence() (dict part -> seconds, added to: input, head,
+        #: cell), None = no timing
         self.timer: dict | None = None
 
     # ------------------------------------------------------------------ description
@@ -108,9 +109,16 @@ class Policy(nn.Module):
         """frames float (B, T, 3, H, W) in [0, 1] -> y (B, T) scaled curvature, xs (B, T, neurons)
         [, final state (B, state_size)]. ``state=None`` starts from zeros."""
         b, t = frames.shape[:2]
+        timer = self.timer
+        t0 = time.perf_counter() if timer is not None else 0.0
         u = self.features(frames.reshape(b * t, *frames.shape[2:])).reshape(b, t, -1)
+        if timer is not None:
+            t1 = time.perf_counter()
+            timer["head"] = timer.get("head", 0.0) + (t1 - t0)
         y, xs, state = self.net(u, state)
         y = y[..., 0] * self.label_spread + self.label_center
+        if timer is not None:
+            timer["cell"] = timer.get("cell", 0.0) + (time.perf_counter() - t1)
         return (y, xs, state) if return_state else (y, xs)
 
     forward = forward_sequence

@@ -358,6 +358,7 @@ class Model(Group):
     elastance: name(ELASTANCES) = None      # lrc only
     forget_gate: BOOL = None                # lrc only
     update: name(LRC_UPDATES) = None        # lrc only
+    vleak_init: POS = None                  # lrc only
 
 
 class NcpPreset(Group):
@@ -753,6 +754,7 @@ class Bench(Group):
     train_sizes: list_(HW)
     train_cells: list_(Leaf("name", names=CELLS, label="model", registry="synbench.neurons.cells:CELLS"),
                        distinct=True, names=("all",))
+    train_parts: BOOL = None
 
 
 class Perf(Group):

@@ -348,21 +348,45 @@ def _train_epoch(cfg, out, base, policy, opt, sched, params, run: _Run, data, wi
 
 
 def _train_step(policy, opt, sched, params, x: torch.Tensor, labels: torch.Tensor, spread2: float, grad_clip: float,
-                epoch: int, batch: int, out: Path) -> float:
+                epoch: int, batch: int, out: Path, timer: dict | None = None) -> float:
     """One optimiser step on frames x float (B, T, 3, H, W) and scaled labels (B, T): MSE on the
     normalised labels, gradient-norm clip, AdamW, lr schedule, cell constraints. Returns the loss
-    in scaled units (curvature x label_scale)^2."""
+    in scaled units (curvature x label_scale)^2. ``timer`` (dict part -> seconds, added to; bench train):
+    the forward's parts (policy.timer: head, cell), ``loss``, ``backward`` and ``optimiser``."""
+    policy.timer = timer
+    stamp = _Stamp(timer)
     pred, _ = policy.forward_sequence(x)
+    policy.timer = None
+    stamp.reset()
     loss = mse(pred.float(), labels) / spread2
     _check_finite(loss, "training loss", epoch, batch, out)
+    stamp("loss")
     opt.zero_grad(set_to_none=True)
     loss.backward()
+    stamp("backward")
     gnorm = torch.nn.utils.clip_grad_norm_(params, grad_clip)
     _check_finite(gnorm, "gradient norm", epoch, batch, out)
     opt.step()
     sched.step()
     policy.net.apply_constraints()
+    stamp("optimiser")
     return float(loss.detach()) * spread2
+
+
+class _Stamp:
+    """stamp(part) adds the seconds since the last stamp (or reset) to timer[part]; a no-op without a timer."""
+
+    def __init__(self, timer: dict | None):
+        self.timer, self.t = timer, time.perf_counter()
+
+    def reset(self) -> None:
+        self.t = time.perf_counter()
+
+    def __call__(self, part: str) -> None:
+        if self.timer is not None:
+            now = time.perf_counter()
+            self.timer[part] = self.timer.get(part, 0.0) + (now - self.t)
+            self.t = now
 
 
 def _end_epoch(cfg, out, base, policy, opt, sched, run: _Run, data, val_eps, n_steps: int, lr0: float,

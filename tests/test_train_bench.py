@@ -22,7 +22,7 @@ def test_bench_train_figures_from_known_step_times(root, monkeypatch):
     monkeypatch.setattr(bench_train, "interleaved_medians", fake_medians)
     cfg = compose(tiny_overrides(root, "bench.what=train", "bench.repeats=1", "train.batch_size=2", "train.seq_len=3",
                                  "bench.train_sizes=[[16,24],[20,32]]",   # the data's size is not timed twice
-                                 "bench.train_cells=[]",
+                                 "bench.train_cells=[]", "bench.train_parts=false",
                                  "networks=[{model:ctrnn,wiring:ncp,size:19},{model:eec,wiring:fully,size:8}]"))
     r = bench_train.run(cfg)
     assert calls == [set(STEP_S), set(STEP_S)] and list(r["by_size"]) == ["16x24", "20x32"]
@@ -49,12 +49,33 @@ def test_target_boundary_is_exact_safe():
 
 def test_bench_train_times_real_steps(root):
     make_dataset(root, size=(16, 24))
-    cfg = compose(tiny_overrides(root, "bench.what=train", "bench.repeats=1", "train.batch_size=2",
+    cfg = compose(tiny_overrides(root, "bench.what=train", "bench.repeats=1", "train.batch_size=2", "perf.compile=false",
                                  "train.seq_len=3", "bench.train_sizes=[[24,40]]", "networks=[{model:ctrnn,wiring:ncp,size:19}]",
                                  "bench.train_cells=[sltc]"))
     r = bench_train.run(cfg)
     assert r["head_step_s"] > 0 and set(r["networks"]) == {"ctrnn-ncp19", "sltc-ncp19"}
     assert all(v["step_s"] > 0 for v in r["by_size"]["24x40"]["networks"].values())
+    parts = r["by_size"]["24x40"]["step_by_part"]
+    assert parts["network"] == "ctrnn-ncp19" and parts["compiled"] is False        # tiny_overrides: perf.compile=false
+    rows = parts["parts"]
+    assert all(rows[k]["ms"] > 0 for k in bench_train.PARTS)
+    assert sum(rows[k]["share"] for k in bench_train.PARTS) == pytest.approx(1.0)
+    assert rows["head"]["gflop"] > 0 and "gflop" not in rows["gather"]
+
+
+def test_step_parts_figures_from_known_times():
+    med = {"gather": 0.001, "augment": 0.009, "head": 0.100, "cell": 0.010, "loss": 0.0,
+           "backward": 0.270, "optimiser": 0.010, "cell fwd+bwd": 0.030}                  # crafted medians, s
+    rows = bench_train.part_rows(med, macs=1_000_000, first=100_000, frames=256, peak_gflops=10.0)
+    assert sum(rows[k]["share"] for k in bench_train.PARTS) == pytest.approx(1.0)
+    assert rows["head"]["share"] == pytest.approx(0.1 / 0.4)
+    # the head's backward: all of backward but the cell's own (0.030 - 0.010 s)
+    assert rows["head backward"]["ms"] == pytest.approx(250.0) and rows["head fwd+bwd"]["ms"] == pytest.approx(350.0)
+    assert rows["head"]["gflop"] == pytest.approx(2 * 1e6 * 256 / 1e9)                       # 2 FLOP a multiply-add
+    assert rows["head backward"]["gflop"] == pytest.approx(2 * (2e6 - 1e5) * 256 / 1e9)       # no first-layer input grad
+    assert rows["head"]["gflops"] == pytest.approx(0.512 / 0.1)
+    assert rows["head fwd+bwd"]["fraction_of_peak"] == pytest.approx((0.512 + 0.9728) / 0.35 / 10.0)
+    assert "gflop" not in rows["optimiser"] and "gflop" not in rows["cell"]
 
 
 def test_every_cell_gets_a_network_unless_the_experiment_has_one():

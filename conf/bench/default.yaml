@@ -13,3 +13,4 @@ vista_steps: 60          # bench simulate: steps of that VISTA grid (the trace i
 simulate_external: true  # bench simulate: also drive the first network through the reference roadsim worker (sim=external) and time the protocol per batched step
 train_sizes: [[48, 128], [78, 200]]  # bench train: frame sizes (H, W) timed besides the data's own ([] = the data's only)
 train_cells: all     # bench train: also one NCP-19 network of each of these cells beside the experiment's (all = every registered cell, [] = none)
+train_parts: true    # bench train: also time one train step of the first network by part (gather, augment, head, cell, loss, backward, optimiser), the head's with FLOPs and % of the FMA peak

@@ -8,12 +8,25 @@ frame, the cell removed). Timed round-robin (medians over bench.repeats), so mac
 alike. cell_overhead = (t_policy - t_head) / t_head, the target <= 0.25; cell_share = (t_policy - t_head) / t_policy.
 Input size: the ingested data/sim-summer frames if present, else roadsim.camera, else 78 x 200; then
 each of bench.train_sizes (default 48 x 128 and 78 x 200), every figure per size under ``by_size``.
+
+With bench.train_parts, one train step of the first network as synbench.training runs it (the head compiled
+for training unless perf.compile=false: auto compiles every real training) is also timed by part, medians over
+bench.repeats: ``gather`` (the window's uint8 frames, SequenceData.gather on an in-memory synthetic
+dataset), ``augment`` (photometric factors and the float copy), ``head`` and ``cell`` (their forwards),
+``loss``, ``backward`` (head and cell), ``optimiser`` (clip, AdamW, constraints), and ``cell fwd+bwd``
+(the cell alone on detached features, timed apart). The head's backward is backward minus the cell's own
+backward (cell fwd+bwd - cell). The head's parts carry their FLOPs (2 x multiply-adds forward, 2 x (2 x
+multiply-adds - the first conv's) backward: no input gradient) and their fraction of this CPU's fp32 FMA peak
+(synbench.bench.head.cpu_peak, which the output states).
 """
 from __future__ import annotations
 
 import math
+import statistics
+import time
 from pathlib import Path
 
+import numpy as np
 import torch
 from omegaconf import DictConfig, OmegaConf
 
@@ -100,6 +113,107 @@ def _time_size(cfg: DictConfig, h: int, w: int, device) -> dict:
             "head_path": head_policy.perf.describe()}
 
 
+PARTS = ("gather", "augment", "head", "cell", "loss", "backward", "optimiser")
+EPISODES, EPISODE_FRAMES = 8, 250     # the synthetic dataset the parts' windows are gathered from
+
+
+def _synthetic_data(h: int, w: int, seed: int):
+    """A SequenceData of EPISODES train episodes of random uint8 frames (h, w) and labels."""
+    from synbench.training_data import Episodes, Part, SequenceData
+    rng = np.random.default_rng(seed)
+    n = EPISODES * EPISODE_FRAMES
+    part = Part(Path("synthetic"), rng.integers(0, 256, (n, h, w, 3), dtype=np.uint8),
+                rng.standard_normal(n).astype(np.float32), np.full(n, "summer", object))
+    e = np.arange(EPISODES)
+    eps = Episodes(np.zeros(EPISODES, int), e * EPISODE_FRAMES, np.full(EPISODES, EPISODE_FRAMES),
+                   np.full(EPISODES, "train", object), np.full(EPISODES, "summer", object))
+    return SequenceData([part], [np.arange(n)], eps)
+
+
+def part_rows(med: dict[str, float], macs: int, first: int, frames: int, peak_gflops: float | None) -> dict:
+    """Median seconds per part (PARTS and "cell fwd+bwd") -> rows {part: {ms, share of the step[, gflop, gflops,
+    fraction_of_peak]}}, adding "head backward" (backward - the cell's own backward) and "head fwd+bwd", whose
+    FLOPs come from the head's ``macs`` multiply-adds a frame (``first`` of them in its first conv) x ``frames``."""
+    med = dict(med)
+    step = sum(med[k] for k in PARTS)
+    med["head backward"] = max(med["backward"] - (med["cell fwd+bwd"] - med["cell"]), 0.0)
+    med["head fwd+bwd"] = med["head"] + med["head backward"]
+    flop = {"head": 2.0 * macs * frames, "head backward": 2.0 * (2 * macs - first) * frames}
+    flop["head fwd+bwd"] = flop["head"] + flop["head backward"]
+    rows = {}
+    for k in (*PARTS, "cell fwd+bwd", "head backward", "head fwd+bwd"):
+        r = {"ms": 1e3 * med[k], "share": med[k] / step}
+        if k in flop and med[k] > 0:
+            gflops = flop[k] / 1e9 / med[k]
+            r.update(gflop=flop[k] / 1e9, gflops=gflops, fraction_of_peak=gflops / peak_gflops if peak_gflops else None)
+        rows[k] = r
+    return rows
+
+
+def _parts(cfg: DictConfig, h: int, w: int, device) -> dict:
+    """One train step of cfg.networks[0] at h x w by part (module docstring) -> {"parts": {part: {ms, share,
+    gflop, gflops, fraction_of_peak}}, ...}."""
+    from synbench.bench.head import cpu_peak, head_macs
+    from synbench.perception.compiled import compile_mode
+    from synbench.training import _frames, _train_step
+
+    b, t = int(cfg.train.batch_size), int(cfg.train.seq_len)
+    n = bench_networks(cfg)[0]
+    base = OmegaConf.to_container(cfg, resolve=True)
+    c = OmegaConf.create({**base, "model": {**_group("model", n["model"]), **(base["model"] if n["model"] == cfg.model.name else {})},
+                          "wiring": _group("wiring", n["wiring"]), "size": int(n["size"])})
+    torch.manual_seed(int(cfg.seed))
+    policy = build_policy(c, (h, w), device).train()
+    data = _synthetic_data(h, w, int(cfg.seed))
+    mode = compile_mode(cfg)                     # auto compiles every real training (> perf.auto_min_frames frames)
+    compiled, why = mode != "false", f"perf.compile={mode}"
+    if compiled:
+        policy.compile_head("training", strict=False, cfg=cfg)
+    params = [p for p in policy.parameters() if p.requires_grad]
+    opt = torch.optim.AdamW(params, lr=1e-4, weight_decay=float(cfg.train.weight_decay))
+    sched = torch.optim.lr_scheduler.LambdaLR(opt, lambda s: 1.0)
+    pcfg = cfg.train.photometric if bool(cfg.train.photometric.enabled) else None
+    reps = int(cfg.bench.repeats)
+    times: dict[str, list[float]] = {k: [] for k in (*PARTS, "cell fwd+bwd")}
+    eps = np.arange(EPISODES)
+    for i in range(reps + 2):                    # two warm-up steps (the compile happens in the first)
+        timer: dict[str, float] = {}
+        w_ = data.train_windows(eps, t, int(cfg.seed), i)[:b]
+        t0 = time.perf_counter()
+        frames, labels = data.gather(w_[:, 0], w_[:, 1], t)
+        t1 = time.perf_counter()
+        x = _frames(frames, pcfg, int(cfg.seed), 0, i, device)
+        timer["gather"], timer["augment"] = t1 - t0, time.perf_counter() - t1
+        _train_step(policy, opt, sched, params, x, torch.from_numpy(labels).to(device), 1.0,
+                    float(cfg.train.grad_clip), 0, i, Path("bench"), timer)
+        with torch.no_grad():
+            u = policy.features(x.reshape(b * t, *x.shape[2:])).reshape(b, t, -1)
+        u.requires_grad_(True)
+        t0 = time.perf_counter()
+        policy.net(u)[0].sum().backward()
+        timer["cell fwd+bwd"] = time.perf_counter() - t0
+        opt.zero_grad(set_to_none=True)
+        if i >= 2:
+            for k, v in timer.items():
+                times[k].append(v)
+    med = {k: statistics.median(v) for k, v in times.items()}
+    peak = cpu_peak(torch.get_num_threads()) if device.type == "cpu" else {"fp32_gflops": None, "how": str(device)}
+    pk = peak["fp32_gflops"]
+    frames_n = b * t
+    rows = part_rows(med, *head_macs(policy.head), frames_n, pk)
+    step = sum(med[k] for k in PARTS)
+    name = network_id(n["model"], n["wiring"], n["size"])
+    console.out.print(f"{h}x{w} one train step of {name} by part ({b}x{t} frames, {reps} repeats, "
+                      f"head {'compiled' if compiled else 'eager'}: {why}); fp32 peak {pk or float('nan'):.0f} GFLOP/s: {peak['how']}")
+    for k, r in rows.items():
+        extra = (f"  {r['gflop']:6.2f} GFLOP  {r['gflops']:6.1f} GFLOP/s" +
+                 (f"  {100 * r['fraction_of_peak']:5.1f} % of peak" if r.get("fraction_of_peak") else "")) if "gflop" in r else ""
+        console.out.print(f"  {k:14s} {r['ms']:8.1f} ms  {100 * r['share']:5.1f} % of the step{extra}")
+    console.out.print(f"  {'step':14s} {1e3 * step:8.1f} ms  {frames_n / step:.0f} frames/s")
+    return {"network": name, "compiled": compiled, "compile_why": why, "step_ms": 1e3 * step,
+            "frames_per_s": frames_n / step, "parts": rows, "peak": peak}
+
+
 def run(cfg: DictConfig) -> dict:
     """The data's frame size first (its figures at the top level), then each of bench.train_sizes besides it
     (under ``by_size``, keyed "HxW", the data's size included)."""
@@ -109,6 +223,8 @@ def run(cfg: DictConfig) -> dict:
     by_size = {}
     for sh, sw in dict.fromkeys(sizes):          # in order, without repeats
         by_size[f"{sh}x{sw}"] = _time_size(cfg, sh, sw, device)
+        if bool(cfg.bench.get("train_parts", True)):
+            by_size[f"{sh}x{sw}"]["step_by_part"] = _parts(cfg, sh, sw, device)
     first = by_size[f"{h}x{w}"]
     return {"input_size": [h, w], "input_source": source, "batch": int(cfg.train.batch_size),
             "seq_len": int(cfg.train.seq_len), "repeats": int(cfg.bench.repeats), "threads": torch.get_num_threads(),
