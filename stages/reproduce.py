@@ -105,7 +105,7 @@ def _run(cfg: DictConfig) -> dict:
         console.err.print(f"[yellow]reproduce[/]: the ONNX exports are skipped: {no_export}", soft_wrap=True)
     if bool(cfg.reproduce.dry_run):
         return _dry_run(jobs, make, no_vista, no_export, cfg)
-    n_jobs = jobs_of(cfg)
+    n_jobs = jobs_of(cfg, jobs, make, measure=True)
     logs = Path(cfg.paths.runs) / "logs"
     rows: list[dict] = []
     lost: dict[Path, str] = {}      # an output of a job that failed or did not run -> which job, and why
@@ -113,7 +113,7 @@ def _run(cfg: DictConfig) -> dict:
     notes = ([f"the cross-simulator step (trace, vista): VISTA cannot run here: {no_vista}"] if no_vista else []) + \
         ([f"the ONNX exports (runs/<run>/policy.onnx): {no_export}"] if no_export else [])
     t_all = time.perf_counter()
-    tick = _clock(cfg, jobs, make, no_vista, no_export, logs)
+    tick = _clock(cfg, jobs, make, no_vista, no_export, logs, n_jobs)
     columns = (SpinnerColumn(), TextColumn("[bold]reproduce[/] {task.description}"), BarColumn(),
                MofNCompleteColumn(), TimeElapsedColumn(), TextColumn("{task.fields[left]}"))
     error: tuple[Job, BaseException, str] | None = None     # the first failed job that the study needs
@@ -231,14 +231,29 @@ def cpu_budget(threads: int) -> int:
     return len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
 
 
-def jobs_of(cfg: DictConfig) -> int:
-    """reproduce.jobs as a count: auto = one job per thread of ``threads`` (the CPU budget; 0: every core)."""
+def jobs_of(cfg: DictConfig, jobs: list[Job] | None = None, make: Composer | None = None,
+            measure: bool = False) -> int:
+    """reproduce.jobs as a count. auto, on this machine: the count synbench.schedule measured (or, with ``measure``,
+    measures now) for the plan's first training and the CPU budget (``threads``; 0: every core); without a
+    measurement (a dry run on a new machine, or no training in ``jobs``), one job per thread of the budget."""
     value = str(cfg.reproduce.get("jobs", 1))
-    if value == "auto":
-        return cpu_budget(int(cfg.threads))
-    if not value.isdigit() or int(value) < 1:
-        raise UserError(f"config key reproduce.jobs={value!r}: auto or a whole number >= 1")
-    return int(value)
+    if value != "auto":
+        if not value.isdigit() or int(value) < 1:
+            raise UserError(f"config key reproduce.jobs={value!r}: auto or a whole number >= 1")
+        return int(value)
+    budget = cpu_budget(int(cfg.threads))
+    train = next((j for j in jobs or [] if j.stage == "train"), None)
+    if budget <= 1 or train is None or make is None or str(cfg.reproduce.executor) != "local":
+        return budget
+    from synbench.bench.train import input_size
+    from synbench.schedule import jobs_auto
+    c = make(train)
+    will_train = any(status(j, make(j))[0] != "skip" for j in jobs if j.stage == "train")
+    k, why = jobs_auto(OmegaConf.to_container(c, resolve=True), input_size(c)[0], budget,
+                       Path(cfg.paths.runs) / "logs", may_measure=measure and will_train,
+                       log=lambda text: console.err.print(f"[bold]reproduce[/]: {text}", soft_wrap=True))
+    console.err.print(f"[bold]reproduce[/]: {why}", soft_wrap=True)
+    return budget if k is None else k
 
 
 def _execute(job: Job, c: DictConfig, mode: str, why: str) -> tuple[str, str]:
@@ -404,28 +419,29 @@ def _forecast(jobs: list[Job], make: Composer, no_vista: str | None, no_export: 
     return rows, per_stage, unknown, will
 
 
-def _at_once(cfg: DictConfig) -> dict[str, int]:
+def _at_once(cfg: DictConfig, n_jobs: int) -> dict[str, int]:
     """Jobs run at once per stage, as far as this machine decides it (on a cluster its engine does: none)."""
-    return {st: jobs_of(cfg) for st in PARALLEL} if str(cfg.reproduce.executor) == "local" else {}
+    return {st: n_jobs for st in PARALLEL} if str(cfg.reproduce.executor) == "local" else {}
 
 
 def _dry_run(jobs: list[Job], make: Composer, no_vista: str | None, no_export: str | None, cfg: DictConfig) -> dict:
     """The dry run: :func:`_forecast`'s table, and the study's expected wall time on this machine."""
     rows, per_stage, unknown, will = _forecast(jobs, make, no_vista, no_export,
                                                eta.load(Path(cfg.paths.runs) / "logs"))
-    total = eta.wall(per_stage, _at_once(cfg))
+    at_once = _at_once(cfg, jobs_of(cfg, jobs, make))
+    total = eta.wall(per_stage, at_once)
     _print_summary(rows, total, "dry run: expected")
     known = len(will) - len(unknown)
     console.out.print(f"expected: {_hms(total)} for the {known} of {len(will)} jobs that would run with a record on "
                       f"this CPU (runs/logs/{eta.TIMES})" + (f"; {len(unknown)} without one (a job kind never run "
                                                               f"here: {unknown[0]}, ...)" if unknown else "")
-                      + ("" if _at_once(cfg) else "; on a cluster: the jobs' sum, before the engine runs them side by side"),
+                      + ("" if at_once else "; on a cluster: the jobs' sum, before the engine runs them side by side"),
                       soft_wrap=True)
     return {"dry_run": True, "jobs": rows, "would_run": len(will), "expected_s": total, "unknown": unknown}
 
 
 def _clock(cfg: DictConfig, jobs: list[Job], make: Composer, no_vista: str | None, no_export: str | None,
-           logs: Path):
+           logs: Path, n_jobs: int):
     """tick(job name or None) -> the progress line's "time left" after that job is done: the forecast's expected
     seconds (synbench.eta) of the jobs not yet done, a stage run n at a time counting 1/n of each; "" without
     records, "at least" where some jobs that will run have none."""
@@ -433,7 +449,7 @@ def _clock(cfg: DictConfig, jobs: list[Job], make: Composer, no_vista: str | Non
     if not times:
         return lambda name: ""
     rows, _, unknown, _ = _forecast(jobs, make, no_vista, no_export, times)
-    at_once, stage = _at_once(cfg), {j.name: j.stage for j in jobs}
+    at_once, stage = _at_once(cfg, n_jobs), {j.name: j.stage for j in jobs}
     share = {r["job"]: r["seconds"] / max(1, at_once.get(stage[r["job"]], 1)) for r in rows}
     left = [sum(share.values())]
 

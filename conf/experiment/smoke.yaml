@@ -21,7 +21,7 @@ reproduce:                  # `synbench reproduce`
   dry_run: false            # list each job and whether it would run or be skipped; run nothing
   export: true              # write runs/<run>/policy.onnx beside every trained checkpoint (synbench export; needs the export extra, else skipped with the reason)
   progress: true            # one rich progress display on stderr for the whole run
-  jobs: 1                   # training (and stress) runs at once (1: in this process; tiny runs do not repay a process start); auto: one per thread of `threads`
+  jobs: 1                   # training (and stress) runs at once (1: in this process; tiny runs do not repay a process start); auto: the fastest count measured on this CPU (synbench.schedule)
   executor: local           # where the per-run jobs (train, evaluate, simulate, stress, saliency, ssim) run: local (this machine, reproduce.jobs at a time) | ray (Ray tasks) | slurm (submitit); docs: README "Sweeps and clusters"
   retries: 2                # times a job whose worker was lost (node lost, pre-empted, killed) is submitted again; a training resumes from its last.pt
   ray:                      # reproduce.executor=ray

@@ -1,0 +1,118 @@
+"""``reproduce.jobs=auto``: how many jobs run at once, from train steps measured on this machine.
+
+With a CPU budget of n threads, the per-run stages can run k jobs at once on n / k threads each, for every k
+that divides n. Which k is fastest depends on the machine: on a 2-core AVX2 EPYC two trainings on one thread
+each made 15 % fewer frames a second together than one training on both threads, where more cores or a
+memory-bound head could favour the opposite. So for each k, k spawned processes time ``STEPS`` train steps
+of the study's batch (train.batch_size x train.seq_len frames of the data's size, random pixels, the first
+network, the head eager) at the same moment, after one warm-up step each; the aggregate frames/s decides,
+and a k within ``TIE`` of the best loses to a smaller one (fewer processes, less memory).
+
+The choice is kept in runs/logs/schedule.json under this CPU model, the budget and the step's shape, so a
+machine measures it once (about 10 s per candidate at the default size on 2 cores).
+"""
+from __future__ import annotations
+
+import json
+import multiprocessing as mp
+import time
+from pathlib import Path
+
+from synbench.io import machine, write_json
+
+SCHEDULE = "schedule.json"
+STEPS = 3          # timed train steps per process
+TIE = 0.03         # a k this close (relative) to the best throughput loses to a smaller k
+
+
+def candidates(budget: int) -> list[int]:
+    """Jobs at once that split ``budget`` threads evenly: every divisor of it, smallest first."""
+    return [k for k in range(1, budget + 1) if budget % k == 0]
+
+
+def choose(throughput: dict[int, float], tie: float = TIE) -> int:
+    """The k of the highest aggregate frames/s, a smaller k where it is within ``tie`` of the best."""
+    best = max(throughput.values())
+    return min(k for k, v in throughput.items() if v >= best * (1.0 - tie))
+
+
+def key(budget: int, shape: tuple[int, ...]) -> str:
+    return f"{budget} threads, steps of " + "x".join(str(int(s)) for s in shape)
+
+
+def _worker(cfg: dict, size: tuple[int, int], threads: int, steps: int, barrier, results) -> None:
+    """One process of a candidate: a train step's frames/s on ``threads`` threads, timed after the barrier."""
+    import numpy as np
+    import torch
+    from omegaconf import OmegaConf
+
+    from synbench.policy import build_policy
+    torch.set_num_threads(threads)
+    c = OmegaConf.create(cfg)
+    b, t = int(c.train.batch_size), int(c.train.seq_len)
+    torch.manual_seed(0)
+    policy = build_policy(c, size, "cpu").train()
+    x = torch.from_numpy(np.random.default_rng(0).random((b, t, 3, *size), dtype=np.float32))
+    y = torch.zeros(b, t)
+    opt = torch.optim.AdamW(policy.parameters(), lr=1e-4)
+
+    def step():
+        opt.zero_grad(set_to_none=True)
+        ((policy.forward_sequence(x)[0] - y) ** 2).mean().backward()
+        opt.step()
+    step()
+    barrier.wait()
+    t0 = time.perf_counter()
+    for _ in range(steps):
+        step()
+    results.put(b * t * steps / (time.perf_counter() - t0))
+
+
+def measure(cfg: dict, size: tuple[int, int], budget: int, steps: int = STEPS) -> dict[int, float]:
+    """Aggregate train frames/s of every candidate k (k processes of budget // k threads, at once)."""
+    ctx = mp.get_context("spawn")
+    out = {}
+    for k in candidates(budget):
+        barrier, results = ctx.Barrier(k), ctx.Queue()
+        procs = [ctx.Process(target=_worker, args=(cfg, size, budget // k, steps, barrier, results)) for _ in range(k)]
+        for p in procs:
+            p.start()
+        rates = [results.get(timeout=600) for _ in procs]
+        for p in procs:
+            p.join()
+        out[k] = float(sum(rates))
+    return out
+
+
+def jobs_auto(cfg: dict, size: tuple[int, int], budget: int, logs: Path, may_measure: bool = True,
+              log=None) -> tuple[int | None, str]:
+    """(jobs at once, why) for reproduce.jobs=auto: the recorded choice for this CPU and step, else measured now
+    and recorded (``may_measure``; else (None, why)). ``log(text)`` is told when a measurement starts."""
+    if budget <= 1:
+        return 1, "reproduce.jobs=auto: a CPU budget of one thread"
+    shape = (int(cfg["train"]["batch_size"]), int(cfg["train"]["seq_len"]), *size)
+    cpu, k_ = str(machine()["cpu"]), key(budget, shape)
+    path = Path(logs) / SCHEDULE
+    try:
+        data = json.loads(path.read_text())
+        data = data if isinstance(data, dict) else {}
+    except (OSError, ValueError):
+        data = {}
+    rec = data.get(cpu, {}).get(k_)
+    if not (isinstance(rec, dict) and isinstance(rec.get("throughput"), dict)):
+        if not may_measure:
+            return None, f"reproduce.jobs=auto: not measured on this CPU yet (the run measures it first); {budget} at a time assumed"
+        if log is not None:
+            log(f"reproduce.jobs=auto: timing train steps {', '.join(f'{k} x {budget // k} threads' for k in candidates(budget))}")
+        rec = {"throughput": {str(k): v for k, v in measure({**cfg, "perf": {**cfg.get("perf", {}), "compile": False}},
+                                                             size, budget).items()}}
+        data.setdefault(cpu, {})[k_] = rec
+        path.parent.mkdir(parents=True, exist_ok=True)
+        write_json(data, path)
+        where = "measured now"
+    else:
+        where = f"measured before ({path})"
+    tp = {int(k): float(v) for k, v in rec["throughput"].items()}
+    k = choose(tp)
+    rates = ", ".join(f"{j} x {budget // j} threads {v:.0f}" for j, v in sorted(tp.items()))
+    return k, f"reproduce.jobs=auto: {k} at a time on {budget // k} threads each (train frames/s {rates}; {where})"
