@@ -358,7 +358,6 @@ class Model(Group):
     elastance: name(ELASTANCES) = None      # lrc only
     forget_gate: BOOL = None                # lrc only
     update: name(LRC_UPDATES) = None        # lrc only
-    vleak_init: POS = None                  # lrc only
 
 
 class NcpPreset(Group):
