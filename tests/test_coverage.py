@@ -61,3 +61,46 @@ def test_seed_interval_is_welch_on_the_seeds_means_and_falls_back_with_one_seed(
     assert boot["test"].startswith("bootstrap") and boot["note"] == ""
     with pytest.raises(ValueError, match="welch"):
         seed_interval(ga, gb, "less", 0.05, "t", 300, 5)
+
+
+# ------------------------------------------------------------------------------ the mCE's interval
+def _one_family(a_rates, b_rates, n=10):
+    """(K, N) of one family with one severity besides the clean level, from per-seed crash counts out of n."""
+    k = lambda r: (np.column_stack([np.zeros(len(r), int), np.array(r)]), np.full((len(r), 2), n))
+    return [k(a_rates)], [k(b_rates)]
+
+
+def test_the_mce_welch_interval_is_the_ratio_of_means_delta_method():
+    from scipy.stats import t
+    from synbench.metrics.breaking import mce_interval
+    a, b = [2, 4, 3, 5, 1], [6, 7, 5, 9, 8]                        # crashes of 10 episodes, 5 seeds a side
+    fa, fb = _one_family(a, b)
+    r = mce_interval(fa, fb, 0.95, "welch")
+    xa, xb = np.array(a) / 10, np.array(b) / 10
+    m = xa.mean() / xb.mean()
+    va, vb = xa.var(ddof=1) / 5 / xb.mean() ** 2, m ** 2 * xb.var(ddof=1) / 5 / xb.mean() ** 2
+    df = (va + vb) ** 2 / (va ** 2 / 4 + vb ** 2 / 4)
+    s_log = np.sqrt(va + vb) / m
+    assert r["mce"] == pytest.approx(m) and r["df"] == pytest.approx(df)
+    assert (r["lo"], r["hi"]) == pytest.approx((m * np.exp(-t.ppf(0.975, df) * s_log), m * np.exp(t.ppf(0.975, df) * s_log)))
+    assert r["p_less"] == pytest.approx(t.cdf(np.log(m) / s_log, df)) and r["p_less"] < 0.05
+    same = mce_interval(*_one_family([3] * 5, [6] * 5), 0.95, "welch")       # no spread: the point
+    assert same["lo"] == same["hi"] == pytest.approx(0.5) and same["p_less"] == 0.0
+
+
+def test_the_mce_bootstrap_draws_what_the_counts_allow():
+    from synbench.metrics.breaking import mce_interval
+    r = mce_interval(*_one_family([2, 4, 3, 5, 1], [6, 7, 5, 9, 8]), 0.95, "bootstrap", n_boot=2000, seed=0)
+    assert r["mce"] == pytest.approx(15 / 35) and r["lo"] < 15 / 35 < r["hi"] and r["p_less"] < 0.05
+    assert np.isnan(mce_interval(*_one_family([2] * 5, [0] * 5), 0.95, "bootstrap")["mce"])   # B never crashes
+
+
+def test_the_mce_welch_interval_keeps_its_coverage_where_the_bootstrap_runs_narrow():
+    """Stress runs like the study's: 6 corruption families of 5 severities, 8 episodes per seed and level, each
+    seed's breaking point spread 0.7 ladder steps around its network's (the study's darkening: 0.3-1.5 steps;
+    docs/science.md's coverage table)."""
+    from synbench.metrics.coverage import mce_coverage
+    welch = mce_coverage("welch", 3.0, 2.5, 0.7, studies=STUDIES, seed=3)
+    boot = mce_coverage("bootstrap", 3.0, 2.5, 0.7, studies=STUDIES, seed=3, n_boot=500)
+    assert welch["coverage"] >= 0.93 - 2 * welch["se"], welch          # measured 0.953
+    assert boot["coverage"] < 0.93, boot                                # measured 0.912

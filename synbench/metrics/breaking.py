@@ -516,6 +516,86 @@ def mean_ce(ce_by_family: Mapping[str, float] | Sequence[float]) -> tuple[float,
     return (float(vals.mean()) if vals.size else math.nan), int(vals.size)
 
 
+
+MCE_METHODS = {
+    "welch": "Welch t interval over seeds of log mCE, delta-method linearised, back-transformed (seeds as the unit)",
+    "bootstrap": "two-level percentile bootstrap (seeds, then episodes) of the mCE",
+}
+
+
+def mce_interval(fam_a: Sequence[tuple[np.ndarray, np.ndarray]], fam_b: Sequence[tuple[np.ndarray, np.ndarray]],
+                 conf: float = 0.95, method: str = "welch", n_boot: int = 2000, seed: int = 0) -> dict:
+    """mCE of A against B (the reference) with its ``conf`` interval: {"mce", "lo", "hi", "p_less", "p_greater"
+    (one-sided p of mCE < 1 and > 1), "df", "families"}.
+
+    ``fam_a``, ``fam_b``: per corruption family, one side's (K, N) int arrays (seeds, levels): crashes and
+    episodes per seed at each level, column 0 the clean level (left out of the sums, as ImageNet-C's).
+    ``welch`` (MCE_METHODS): a seed's X_f = sum over severities of its crash rates; CE_f = mean_A X_f / mean_B X_f,
+    mCE their mean over the families whose reference crashes at all. Its influence per seed of A is
+    sum_f (X_f - mean_A X_f) / (F mean_B X_f), per seed of B -sum_f CE_f (X_f - mean_B X_f) / (F mean_B X_f); the
+    standard error se combines the two sides' variances of those over their seeds, with the Welch-Satterthwaite
+    degrees of freedom df; the interval is mCE exp(+-t_df se / mCE) (log mCE's, back-transformed). ``bootstrap``: each
+    replicate resamples seeds, then episodes per level (boot_counts), the rates pooled over the drawn seeds.
+    """
+    from scipy.stats import t as student_t
+
+    if method not in MCE_METHODS:
+        raise ValueError(f"mCE interval method {method!r}; valid: {', '.join(MCE_METHODS)}")
+    out = {"mce": math.nan, "lo": math.nan, "hi": math.nan, "p_less": math.nan, "p_greater": math.nan,
+           "df": math.nan, "families": 0}
+    if method == "bootstrap":
+        rng = np.random.default_rng(seed)
+        reps, point = [], []
+        def rates(k, n):
+            return np.where(n > 0, k / np.maximum(n, 1), np.nan)
+        for (ka, na), (kb, nb) in zip(fam_a, fam_b):
+            sa = rates(*boot_counts(ka, na, rng, n_boot))[:, 1:].sum(1)
+            sb = rates(*boot_counts(kb, nb, rng, n_boot))[:, 1:].sum(1)
+            with np.errstate(divide="ignore", invalid="ignore"):
+                reps.append(np.where(sb > 0, sa / sb, np.nan))
+            point.append(corruption_error(rates(ka.sum(0), na.sum(0))[1:], rates(kb.sum(0), nb.sum(0))[1:]))
+        point = [v for v in point if np.isfinite(v)]
+        if not point:
+            return out
+        with np.errstate(all="ignore"):
+            m_reps = np.nanmean(np.column_stack(reps), axis=1)
+        m_reps = m_reps[np.isfinite(m_reps)]
+        if not m_reps.size:
+            return {**out, "mce": float(np.mean(point)), "families": len(point)}
+        lo, hi = np.quantile(m_reps, [(1 - conf) / 2, (1 + conf) / 2])
+        out.update(mce=float(np.mean(point)), lo=float(lo), hi=float(hi), families=len(point),
+                   p_less=float((np.sum(m_reps >= 1) + 1) / (m_reps.size + 1)),
+                   p_greater=float((np.sum(m_reps <= 1) + 1) / (m_reps.size + 1)))
+        return out
+    xa, xb = [], []
+    for (ka, na), (kb, nb) in zip(fam_a, fam_b):
+        a = (ka / np.maximum(na, 1))[:, 1:].sum(1)          # (seeds,) sum of a seed's crash rates over severities
+        b = (kb / np.maximum(nb, 1))[:, 1:].sum(1)
+        if b.mean() > 0:
+            xa.append(a)
+            xb.append(b)
+    if not xa or min(len(xa[0]), len(xb[0])) < 2:
+        return {**out, "families": len(xa)}
+    xa, xb = np.array(xa), np.array(xb)                   # (F, seeds)
+    F = len(xa)
+    ma, mb = xa.mean(1), xb.mean(1)
+    ce = ma / mb
+    m = float(ce.mean())
+    psi_a = ((xa - ma[:, None]) / (F * mb[:, None])).sum(0)
+    psi_b = (-(ce / (F * mb))[:, None] * (xb - mb[:, None])).sum(0)
+    va, vb = psi_a.var(ddof=1) / psi_a.size, psi_b.var(ddof=1) / psi_b.size
+    se = math.sqrt(va + vb)
+    out.update(mce=m, families=F)
+    if se == 0 or m <= 0:              # no spread (or A never crashes): the interval is the point
+        out.update(lo=m, hi=m, p_less=float(m >= 1), p_greater=float(m <= 1))
+        return out
+    df = (va + vb) ** 2 / (va ** 2 / (psi_a.size - 1) + vb ** 2 / (psi_b.size - 1))
+    q, s_log = student_t.ppf(0.5 + conf / 2, df), se / m
+    tstat = math.log(m) / s_log
+    out.update(lo=m * math.exp(-q * s_log), hi=m * math.exp(q * s_log), df=float(df),
+               p_less=float(student_t.cdf(tstat, df)), p_greater=float(student_t.sf(tstat, df)))
+    return out
+
 # ------------------------------------------------------------------------------ power
 def _q(p: float, df: float | None) -> float:
     """Upper quantile of the t distribution with df degrees of freedom (normal when df is None/inf)."""

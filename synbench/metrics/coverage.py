@@ -73,3 +73,53 @@ def coverage(method: str, kind: str, mean_a: float, delta: float, sd_between: fl
     c = hit / studies
     return {"coverage": c, "se": math.sqrt(c * (1 - c) / studies), "width": float(np.median(widths)),
             "studies": studies}
+
+
+# ------------------------------------------------------------------------------ the mCE's interval
+def _logistic(x):
+    return 1.0 / (1.0 + np.exp(-x))
+
+
+def mce_truth(bp_a: float, bp_b: float, sd_seed: float, scale: float, levels: int, families: int) -> float:
+    """The network-level mCE of A against B when a seed's crash likelihood at severity s = 1..levels is
+    logistic((s - bp - sd_seed z) / scale), z ~ N(0, 1) per seed and family: the mean over the (identical) families
+    of sum_s E[p_A(s)] / sum_s E[p_B(s)], the expectations by 64-point Gauss-Hermite quadrature."""
+    z, w = np.polynomial.hermite_e.hermegauss(64)
+    w = w / w.sum()
+    s = np.arange(1, levels + 1)[:, None]
+    ea = (_logistic((s - bp_a - sd_seed * z[None, :]) / scale) * w).sum()
+    eb = (_logistic((s - bp_b - sd_seed * z[None, :]) / scale) * w).sum()
+    return float(ea / eb)
+
+
+def draw_ladders(rng: np.random.Generator, bp: float, sd_seed: float, scale: float, levels: int, families: int,
+                 seeds: int, episodes: int) -> list[tuple[np.ndarray, np.ndarray]]:
+    """One network's stress runs: per family, (K, N) (seeds, levels + 1) crash and episode counts, column 0 the
+    clean level (no crashes), each seed's breaking point bp + sd_seed z drawn per family."""
+    s = np.arange(1, levels + 1)[None, :]
+    out = []
+    for _ in range(families):
+        p = _logistic((s - bp - sd_seed * rng.standard_normal((seeds, 1))) / scale)
+        k = rng.binomial(episodes, p)
+        out.append((np.column_stack([np.zeros(seeds, int), k]), np.full((seeds, levels + 1), episodes)))
+    return out
+
+
+def mce_coverage(method: str, bp_a: float, bp_b: float, sd_seed: float, scale: float = 0.5, levels: int = 5,
+                 families: int = 6, seeds: int = 5, episodes: int = 8, studies: int = 400, conf: float = 0.95,
+                 n_boot: int = 1000, seed: int = 0) -> dict:
+    """Share of ``studies`` simulated stress studies whose ``method`` interval of A's mCE against B
+    (breaking.mce_interval) holds the network-level mCE (:func:`mce_truth`): {"coverage", "se", "width", "truth"}."""
+    from synbench.metrics.breaking import mce_interval
+    truth = mce_truth(bp_a, bp_b, sd_seed, scale, levels, families)
+    rng = np.random.default_rng(seed)
+    hit, widths = 0, []
+    for i in range(studies):
+        a = draw_ladders(rng, bp_a, sd_seed, scale, levels, families, seeds, episodes)
+        b = draw_ladders(rng, bp_b, sd_seed, scale, levels, families, seeds, episodes)
+        r = mce_interval(a, b, conf, method, n_boot, seed + i)
+        hit += bool(r["lo"] <= truth <= r["hi"])
+        widths.append(r["hi"] - r["lo"])
+    c = hit / studies
+    return {"coverage": c, "se": math.sqrt(c * (1 - c) / studies), "width": float(np.median(widths)),
+            "truth": truth, "studies": studies}

@@ -231,7 +231,7 @@ def _stress_row(row: dict, t: Test, ra, rb, data, alpha: float, n_boot: int, see
     elif t.metric == "survival":
         r = S.survival_test(ra, rb, data, t.family, t.direction, alpha, n_boot, seed)
     elif t.metric == "mce":
-        r = S.mce_test(ra, rb, data, alpha, n_boot, seed)
+        r = S.mce_test(ra, rb, data, alpha, n_boot, seed, interval)
     else:
         r = S.similarity_test(ra, rb, data, t.family, alpha, n_boot, seed, interval)
     row.update({k: v for k, v in r.items() if k in row or k == "df"})

@@ -304,36 +304,30 @@ def similarity_test(ra, rb, data, family: str, alpha: float, n_boot: int, seed: 
     return {**r, "note": "; ".join(x for x in (where, r["note"]) if x)}
 
 
-def mce_test(ra, rb, data, alpha: float, n_boot: int, seed: int) -> dict:
-    """mCE of A against B as the reference (the mean over corruption families of Σ_s crash_A / Σ_s crash_B),
-    with the two-level bootstrap (seeds, then episodes per level, each side independently): below 1, A crashes
-    less than B across the corruptions. The estimate and interval are mCE − 1."""
+def mce_test(ra, rb, data, alpha: float, n_boot: int, seed: int, interval: str = "welch") -> dict:
+    """mCE of A against B as the reference (the mean over corruption families of Σ_s crash_A / Σ_s crash_B) with
+    breaking.mce_interval's interval: ``interval`` welch (report.interval's default: over seeds, on log mCE) or
+    bootstrap (seeds, then episodes). Below 1, A crashes less than B across the corruptions. The estimate and
+    interval are mCE − 1."""
     fams = [f for f in families_of(data) if f != NOISE]
-    rng = np.random.default_rng(seed)
-    reps = np.zeros((n_boot, 0))
-    point = []
+    fa, fb, used = [], [], []
     for fam in fams:
         lv = levels_of(data, fam)
         pa, pb = ladder_counts(ra, fam, lv), ladder_counts(rb, fam, lv)
-        if not pa or not pb:
-            continue
-        sa, sb = _boot_rates(pa, rng, n_boot)[:, 1:].sum(1), _boot_rates(pb, rng, n_boot)[:, 1:].sum(1)
-        with np.errstate(divide="ignore", invalid="ignore"):
-            reps = np.column_stack([reps, np.where(sb > 0, sa / sb, np.nan)])
-        point.append(B.corruption_error(_rates(pa)[1:], _rates(pb)[1:]))
-    if not point:
+        if pa and pb:
+            fa.append((np.array([k for k, _ in pa]), np.array([n for _, n in pa])))
+            fb.append((np.array([k for k, _ in pb]), np.array([n for _, n in pb])))
+            used.append(fam)
+    if not used:
         return {"note": "no corruption ladders"}
-    m = np.nanmean(np.where(np.isfinite(point), point, np.nan)) if np.isfinite(point).any() else math.nan
-    with np.errstate(all="ignore"):
-        mreps = np.nanmean(reps, axis=1)
-    mreps = mreps[np.isfinite(mreps)]
-    lo, hi = (np.quantile(mreps, [alpha / 2, 1 - alpha / 2]) if mreps.size else (math.nan, math.nan))
-    return {"estimate": m - 1, "lo": float(lo) - 1, "hi": float(hi) - 1, "n_a": 0, "n_b": 0,
-            "p": float((np.sum(mreps >= 1) + 1) / (mreps.size + 1)) if mreps.size else math.nan,
-            "p_test": two_sided((np.sum(mreps >= 1) + 1) / (mreps.size + 1), (np.sum(mreps <= 1) + 1) / (mreps.size + 1))
-            if mreps.size else math.nan,
-            "test": f"bootstrap (seeds, then episodes) {1 - alpha:.0%} interval of mCE − 1",
-            "note": f"mCE {m:.2f} over {len(point)} corruption families ({', '.join(fams)}), B the reference"}
+    r = B.mce_interval(fa, fb, 1 - alpha, interval, n_boot, seed)
+    m = r["mce"]
+    how = ("Welch t interval over seeds of log mCE" if interval == "welch"
+           else "bootstrap (seeds, then episodes) interval of mCE")
+    return {"estimate": m - 1, "lo": r["lo"] - 1, "hi": r["hi"] - 1, "n_a": 0, "n_b": 0, "df": r["df"],
+            "p": r["p_less"], "p_test": two_sided(r["p_less"], r["p_greater"]),
+            "test": f"{how} ({len(ra)} vs {len(rb)} seeds), {1 - alpha:.0%}, as mCE − 1",
+            "note": f"mCE {m:.2f} over {r['families']} corruption families ({', '.join(used)}), B the reference"}
 
 
 def _boot_rates(per: list[tuple], rng: np.random.Generator, n_boot: int) -> np.ndarray:
