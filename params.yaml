@@ -353,6 +353,7 @@ bench:
   - - 78
     - 200
   train_cells: all
+  train_parts: true
 perf:
   compile: auto
   auto_min_frames: 20000

@@ -358,6 +358,7 @@ class Model(Group):
     elastance: name(ELASTANCES) = None      # lrc only
     forget_gate: BOOL = None                # lrc only
     update: name(LRC_UPDATES) = None        # lrc only
+    lr: POS = None                          # a cell's own peak learning rate, in place of train.lr (lrc)
 
 
 class NcpPreset(Group):

@@ -231,6 +231,12 @@ def _frames(frames: np.ndarray, pcfg, seed: int, epoch: int, batch: int, device)
     return x.to(device, non_blocking=True).permute(0, 1, 4, 2, 3)
 
 
+def peak_lr(cfg) -> float:
+    """The run's peak learning rate: the cell's own ``model.lr`` where its config sets one, else ``train.lr``."""
+    own = cfg.model.get("lr") if cfg.get("model") is not None else None
+    return float(own if own is not None else cfg.train.lr)
+
+
 def train(cfg: DictConfig, out: Path) -> dict:
     """Train the policy of ``cfg`` into ``out``; returns the figures of metrics.json."""
     out = Path(out)
@@ -259,7 +265,8 @@ def train(cfg: DictConfig, out: Path) -> dict:
     scaling = init_output_map(policy, data.labels_of(train_eps), str(tc.output_scaling), float(tc.output_fill),
                               tuple(tc.label_quantiles), _motor_start(policy, data, train_eps, T, B, int(cfg.seed), device))
     params = [p for p in policy.parameters() if p.requires_grad]
-    opt = torch.optim.AdamW(params, lr=float(tc.lr), weight_decay=float(tc.weight_decay))
+    lr = peak_lr(cfg)
+    opt = torch.optim.AdamW(params, lr=lr, weight_decay=float(tc.weight_decay))
     # closed-form cosine (not the recursive CosineAnnealingLR) so lr(step) is exact after a resume
     sched = torch.optim.lr_scheduler.LambdaLR(opt, lambda s: 0.5 * (1.0 + math.cos(math.pi * min(s, total) / total)))
     run = _Run()
@@ -284,7 +291,7 @@ def train(cfg: DictConfig, out: Path) -> dict:
         for epoch in range(run.epoch, int(tc.epochs)):
             run.epoch = epoch
             t0 = time.perf_counter() - run.epoch_seconds
-            lr0 = float(tc.lr) * sched.lr_lambdas[0](sum(steps[:epoch]))
+            lr0 = lr * sched.lr_lambdas[0](sum(steps[:epoch]))
             windows = data.train_windows(train_eps, T, int(cfg.seed), epoch)[: steps[epoch] * B]
             _train_epoch(cfg, out, base, policy, opt, sched, params, run, data, windows, steps[epoch], t0, device,
                          bar, task)
@@ -428,4 +435,4 @@ def _check_finite(value: torch.Tensor, what: str, epoch: int, batch: int, out: P
         return
     kept = f"{out / 'last.pt'} (epoch {epoch}) kept" if epoch > 0 else "no checkpoint written yet"
     raise UserError(f"non-finite {what} ({float(value.detach())}) at epoch {epoch + 1} batch {batch + 1}; stopped, {kept}; "
-                    "lower train.lr or check the labels")
+                    "lower train.lr (or the cell's model.lr) or check the labels")

@@ -123,6 +123,20 @@ def test_recipe_schedule_best_epoch_and_checkpoint(root):
     assert v["mse"] == pytest.approx(ck["val_loss"], rel=1e-6)
 
 
+def test_a_cell_with_its_own_learning_rate_trains_at_it(root):
+    """model.lr (conf/model/lrc.yaml) replaces train.lr as the peak of the cosine schedule; the other cells keep
+    train.lr."""
+    from synbench.training import peak_lr
+    make_dataset(root)
+    cfg = compose(tiny_overrides(root, "model=lrc", "train.epochs=2", "train.lr=3e-3"))
+    assert float(cfg.model.lr) == 1e-3 and peak_lr(cfg) == 1e-3
+    assert peak_lr(compose(tiny_overrides(root, "train.lr=3e-3"))) == 3e-3            # ctrnn: no lr of its own
+    out = root / "runs" / "lrc"
+    train(cfg, out)
+    h = pd.read_parquet(out / "history.parquet")
+    np.testing.assert_allclose(h.lr, [1e-3, 1e-3 * 0.5 * (1 + math.cos(math.pi * 3 / 6))], rtol=1e-12)
+
+
 def test_refuses_finished_and_interrupted_runs(root):
     make_dataset(root)
     cfg = compose(tiny_overrides(root, "train.epochs=1"))

@@ -9,3 +9,4 @@ fast: true             # use the fused kernel on the CPU (synbench.neurons.fast_
 elastance: interp      # the step's elastance: interp (dt', the authors' default) | asymmetric (S(z) dt') | symmetric ((S(z + delta) - S(z - delta)) dt'), z = [x~, v] W_e + b_e
 forget_gate: true      # decay S(f) from the w synapses (true) or a per-neuron rate tau (false)
 update: explicit       # v <- v + eps v' (explicit) | (v + eps v_l tanh g) / (1 + eps S(f)) (hybrid; needs forget_gate)
+lr: 1.0e-3             # this cell's peak learning rate, in place of train.lr (decision D38: at 3e-3 NCP-19 LRC reached val MSE 1.2-7.9 and crashed 10/40 noise-free; at 1e-3 0.63-0.83, 0/40)
