@@ -9,6 +9,7 @@ rebuilt with overwrite=true; an interrupted training run is resumed.
 from __future__ import annotations
 
 import json
+import os
 import re
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -299,7 +300,22 @@ def _shaping(stage: str, c: dict) -> dict:
     for group, keys in VOLATILE.get(stage, {}).items():
         if isinstance(out.get(group), dict):
             out[group] = {k: v for k, v in out[group].items() if k not in keys}
+    sim = out.get("sim")
+    if isinstance(sim, dict) and isinstance(sim.get("traces"), list):
+        out["sim"] = {**sim, "traces": [_in_data(t, c) for t in sim["traces"]]}
     return out
+
+
+def _in_data(path: Any, c: dict) -> Any:
+    """A trace folder inside the study's data folder, named relative to it (``data:<rel>``), so that the same study
+    run from another working directory (root=/abs/path rather than cd there) does not read as a changed config."""
+    data = (c.get("paths") or {}).get("data")
+    if not (isinstance(path, str) and data):
+        return path
+    try:
+        return f"data:{Path(os.path.normpath(path)).relative_to(os.path.normpath(str(data))).as_posix()}"
+    except ValueError:
+        return path
 
 
 def status(job: Job, cfg: DictConfig) -> tuple[str, str]:

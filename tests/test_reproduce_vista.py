@@ -200,3 +200,17 @@ def test_without_vista_auto_skips_with_the_reason_and_true_refuses(root, monkeyp
     else:
         assert references.run(rc)["skipped"] is True and not (root / "runs" / "references-vista").exists()
     assert "no module named 'vista' (test)" in __import__("synbench.stages.report", fromlist=["x"])._no_vista_why(cfg)
+
+
+def test_the_same_traces_named_from_another_working_directory_are_the_same_config():
+    """`synbench reproduce root=/abs/study` after `cd /abs/study && synbench reproduce`: the stored sim.traces
+    (./data/...) and the job's (/abs/study/data/...) are the same folder, so VISTA is not driven again; a trace
+    folder outside the data folder, or another one inside it, still differs."""
+    from synbench.jobs import _shaping
+    here = {"paths": {"data": "./data"}, "sim": {"name": "vista", "traces": ["./data/sim-summer-vista"]}}
+    there = {"paths": {"data": "/abs/study/data"}, "sim": {"name": "vista", "traces": ["/abs/study/data/sim-summer-vista"]}}
+    assert _shaping("vista", here)["sim"] == _shaping("vista", there)["sim"]
+    other = {"paths": {"data": "/abs/study/data"}, "sim": {"name": "vista", "traces": ["/abs/study/data/sim-winter-vista"]}}
+    outside = {"paths": {"data": "/abs/study/data"}, "sim": {"name": "vista", "traces": ["/elsewhere/sim-summer-vista"]}}
+    assert _shaping("vista", other)["sim"] != _shaping("vista", here)["sim"]
+    assert _shaping("vista", outside)["sim"]["traces"] == ["/elsewhere/sim-summer-vista"]
