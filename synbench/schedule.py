@@ -1,15 +1,16 @@
 """``reproduce.jobs=auto``: how many jobs run at once, from train steps measured on this machine.
 
 With a CPU budget of n threads, the per-run stages can run k jobs at once on n / k threads each, for every k
-that divides n. Which k is fastest depends on the machine: on a 2-core AVX2 EPYC two trainings on one thread
-each made 15 % fewer frames a second together than one training on both threads, where more cores or a
-memory-bound head could favour the opposite. So for each k, k spawned processes time ``STEPS`` train steps
-of the study's batch (train.batch_size x train.seq_len frames of the data's size, random pixels, the first
-network, the head eager) at the same moment, after one warm-up step each; the aggregate frames/s decides,
-and a k within ``TIE`` of the best loses to a smaller one (fewer processes, less memory).
+that divides n. Which k is fastest depends on the machine (cores, caches, memory bandwidth, the head's path),
+so for each k, k spawned processes time ``STEPS`` train steps of the study's batch (train.batch_size x
+train.seq_len frames of the data's size, random pixels, the first network, the head compiled for training
+unless perf.compile=false, as the trainings run) at the same moment, after one warm-up step each (which
+compiles); the aggregate frames/s decides, and a k within ``TIE`` of the best loses to a smaller one (fewer
+processes, less memory). On a quiet 2-core AVX2 EPYC (Zen 2) with the compiled head: one training on two
+threads 964 frames/s, two on one thread each 1 146 together, so it runs two at a time.
 
 The choice is kept in runs/logs/schedule.json under this CPU model, the budget and the step's shape, so a
-machine measures it once (about 10 s per candidate at the default size on 2 cores).
+machine measures it once (37 s for both candidates at the default size on those 2 cores, inductor's cache warm).
 """
 from __future__ import annotations
 
@@ -19,6 +20,7 @@ import time
 from pathlib import Path
 
 from synbench.io import machine, write_json
+from synbench.perception.compiled import compile_mode
 
 SCHEDULE = "schedule.json"
 STEPS = 3          # timed train steps per process
@@ -52,6 +54,8 @@ def _worker(cfg: dict, size: tuple[int, int], threads: int, steps: int, barrier,
     b, t = int(c.train.batch_size), int(c.train.seq_len)
     torch.manual_seed(0)
     policy = build_policy(c, size, "cpu").train()
+    if compile_mode(c) == "true":
+        policy.compile_head("training", cfg=c)
     x = torch.from_numpy(np.random.default_rng(0).random((b, t, 3, *size), dtype=np.float32))
     y = torch.zeros(b, t)
     opt = torch.optim.AdamW(policy.parameters(), lr=1e-4)
@@ -104,7 +108,8 @@ def jobs_auto(cfg: dict, size: tuple[int, int], budget: int, logs: Path, may_mea
             return None, f"reproduce.jobs=auto: not measured on this CPU yet (the run measures it first); {budget} at a time assumed"
         if log is not None:
             log(f"reproduce.jobs=auto: timing train steps {', '.join(f'{k} x {budget // k} threads' for k in candidates(budget))}")
-        rec = {"throughput": {str(k): v for k, v in measure({**cfg, "perf": {**cfg.get("perf", {}), "compile": False}},
+        compiled = compile_mode(cfg) != "false"          # as the trainings will run (auto compiles every real one)
+        rec = {"throughput": {str(k): v for k, v in measure({**cfg, "perf": {**cfg.get("perf", {}), "compile": compiled}},
                                                              size, budget).items()}}
         data.setdefault(cpu, {})[k_] = rec
         path.parent.mkdir(parents=True, exist_ok=True)

@@ -18,8 +18,8 @@ def test_candidates_split_the_budget_evenly():
 
 
 def test_the_fastest_count_wins_and_a_near_tie_goes_to_fewer_jobs():
-    # the 2-core AVX2 EPYC of docs/design.md: one training on two threads beats two on one each by 15 %
-    assert schedule.choose({1: 580.0, 2: 500.0}) == 1
+    assert schedule.choose({1: 580.0, 2: 500.0}) == 1            # one on two threads 16 % faster
+    assert schedule.choose({1: 964.0, 2: 1146.0}) == 2           # a quiet 2-core EPYC, compiled head
     assert schedule.choose({1: 400.0, 2: 500.0}) == 2
     assert schedule.choose({1: 490.0, 2: 500.0}) == 1            # within 3 %: fewer processes, less memory
     assert schedule.choose({1: 480.0, 2: 500.0}) == 2            # 4 % slower: the faster one
@@ -43,7 +43,7 @@ def test_a_machine_measures_once_and_reads_its_record_after(root, monkeypatch):
     assert schedule.jobs_auto(cfg, (16, 24), 2, logs, may_measure=False)[0] is None     # a dry run: no record, no timing
     assert calls == []
     k, why = schedule.jobs_auto(cfg, (16, 24), 2, logs)
-    assert k == 1 and calls == [((16, 24), 2, False)] and "measured now" in why and "2 x 1 threads 500" in why
+    assert k == 1 and calls == [((16, 24), 2, True)] and "measured now" in why and "2 x 1 threads 500" in why
     rec = json.loads((logs / schedule.SCHEDULE).read_text())
     assert rec[str(machine()["cpu"])]["2 threads, steps of 2x3x16x24"]["throughput"] == {"1": 580.0, "2": 500.0}
     k, why = schedule.jobs_auto(cfg, (16, 24), 2, logs)
