@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import json
 import multiprocessing as mp
+import queue
 import time
 from pathlib import Path
 
@@ -25,6 +26,7 @@ from synbench.perception.compiled import compile_mode
 SCHEDULE = "schedule.json"
 STEPS = 3          # timed train steps per process
 TIE = 0.03         # a k this close (relative) to the best throughput loses to a smaller k
+WAIT_S = 600.0     # the longest a timing process waits for the others (its compile included)
 
 
 def candidates(budget: int) -> list[int]:
@@ -43,7 +45,16 @@ def key(budget: int, shape: tuple[int, ...]) -> str:
 
 
 def _worker(cfg: dict, size: tuple[int, int], threads: int, steps: int, barrier, results) -> None:
-    """One process of a candidate: a train step's frames/s on ``threads`` threads, timed after the barrier."""
+    """One process of a candidate: a train step's frames/s on ``threads`` threads, timed after the barrier (or
+    the error, as one line)."""
+    try:
+        results.put(_time_steps(cfg, size, threads, steps, barrier))
+    except Exception as e:  # noqa: BLE001 - measure() reports it as one line
+        barrier.abort()
+        results.put(f"{type(e).__name__}: {e}")
+
+
+def _time_steps(cfg: dict, size: tuple[int, int], threads: int, steps: int, barrier) -> float:
     import numpy as np
     import torch
     from omegaconf import OmegaConf
@@ -69,7 +80,7 @@ def _worker(cfg: dict, size: tuple[int, int], threads: int, steps: int, barrier,
     t0 = time.perf_counter()
     for _ in range(steps):
         step()
-    results.put(b * t * steps / (time.perf_counter() - t0))
+    return b * t * steps / (time.perf_counter() - t0)
 
 
 def measure(cfg: dict, size: tuple[int, int], budget: int, steps: int = STEPS) -> dict[int, float]:
@@ -77,11 +88,24 @@ def measure(cfg: dict, size: tuple[int, int], budget: int, steps: int = STEPS) -
     ctx = mp.get_context("spawn")
     out = {}
     for k in candidates(budget):
-        barrier, results = ctx.Barrier(k), ctx.Queue()
+        barrier, results = ctx.Barrier(k, timeout=WAIT_S), ctx.Queue()
         procs = [ctx.Process(target=_worker, args=(cfg, size, budget // k, steps, barrier, results)) for _ in range(k)]
         for p in procs:
             p.start()
-        rates = [results.get(timeout=600) for _ in procs]
+        rates = []
+        while len(rates) < k:
+            try:
+                r = results.get(timeout=5)
+            except queue.Empty:
+                if any(p.is_alive() for p in procs):
+                    continue
+                r = f"a timing process ended without a result (exit codes {[p.exitcode for p in procs]})"
+            if isinstance(r, str):
+                for p in procs:
+                    p.kill()
+                raise OSError(f"reproduce.jobs=auto: timing {k} train steps at once failed: {r}; "
+                              "set reproduce.jobs to a number instead")
+            rates.append(r)
         for p in procs:
             p.join()
         out[k] = float(sum(rates))

@@ -77,3 +77,10 @@ def test_reproduce_runs_the_recorded_count(root, monkeypatch):
     (root / "runs" / "logs" / schedule.SCHEDULE).write_text(json.dumps(rec))
     assert reproduce.jobs_of(cfg, jobs, make, measure=True) == 1
     assert reproduce.jobs_of(compose(["experiment=smoke", f"root={root}", "threads=2", "reproduce.jobs=3"]), jobs, make) == 3
+
+
+def test_a_timing_process_that_fails_is_one_line_not_a_hang(root):
+    cfg = _cfg(root)
+    cfg["model"]["name"] = "gru"                    # the worker's build_policy raises: no such cell
+    with pytest.raises(OSError, match=r"reproduce.jobs=auto: timing 1 train steps at once failed: .*gru"):
+        schedule.measure({**cfg, "perf": {**cfg["perf"], "compile": False}}, (16, 24), 2, steps=1)
