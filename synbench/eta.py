@@ -7,12 +7,11 @@ time of a stage run ``n`` jobs at a time is its jobs' sum over ``n``.
 """
 from __future__ import annotations
 
-import json
 import re
 from pathlib import Path
 from statistics import median
 
-from synbench.io import machine, write_json
+from synbench.io import machine, read_json_dict, write_json
 
 TIMES = "times.json"
 
@@ -24,11 +23,7 @@ def family(job: str) -> str:
 
 def load(logs: Path) -> dict[str, dict]:
     """{job: {"seconds", "jobs_at_once"}} recorded on this CPU model ({} when none, or the file is unreadable)."""
-    try:
-        data = json.loads((Path(logs) / TIMES).read_text())
-    except (OSError, ValueError):
-        return {}
-    mine = data.get(str(machine()["cpu"])) if isinstance(data, dict) else None
+    mine = read_json_dict(Path(logs) / TIMES).get(str(machine()["cpu"]))
     return mine if isinstance(mine, dict) else {}
 
 
@@ -39,11 +34,7 @@ def record(logs: Path, rows: list[dict], jobs_at_once: int = 1) -> None:
     if not ran:
         return
     path = Path(logs) / TIMES
-    try:
-        data = json.loads(path.read_text())
-        data = data if isinstance(data, dict) else {}
-    except (OSError, ValueError):
-        data = {}
+    data = read_json_dict(path)
     data.setdefault(str(machine()["cpu"]), {}).update(ran)
     path.parent.mkdir(parents=True, exist_ok=True)
     write_json(data, path)

@@ -86,6 +86,16 @@ def write_json(obj: Any, path: str | os.PathLike) -> Path:
     return Path(path)
 
 
+def read_json_dict(path: str | os.PathLike) -> dict:
+    """The JSON object in ``path``; {} when the file is missing, unreadable or not an object (a record file the
+    next write replaces, e.g. runs/logs/times.json)."""
+    try:
+        data = json.loads(Path(path).read_text())
+    except (OSError, ValueError):
+        return {}
+    return data if isinstance(data, dict) else {}
+
+
 def _json_default(o: Any) -> Any:
     if isinstance(o, (np.integer,)):
         return int(o)

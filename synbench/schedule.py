@@ -14,13 +14,12 @@ machine measures it once (37 s for both candidates at the default size on those 
 """
 from __future__ import annotations
 
-import json
 import multiprocessing as mp
 import queue
 import time
 from pathlib import Path
 
-from synbench.io import machine, write_json
+from synbench.io import machine, read_json_dict, write_json
 from synbench.perception.compiled import compile_mode
 
 SCHEDULE = "schedule.json"
@@ -121,12 +120,9 @@ def jobs_auto(cfg: dict, size: tuple[int, int], budget: int, logs: Path, may_mea
     shape = (int(cfg["train"]["batch_size"]), int(cfg["train"]["seq_len"]), *size)
     cpu, k_ = str(machine()["cpu"]), key(budget, shape)
     path = Path(logs) / SCHEDULE
-    try:
-        data = json.loads(path.read_text())
-        data = data if isinstance(data, dict) else {}
-    except (OSError, ValueError):
-        data = {}
-    rec = data.get(cpu, {}).get(k_)
+    data = read_json_dict(path)
+    mine = data.get(cpu) if isinstance(data.get(cpu), dict) else {}
+    rec = mine.get(k_)
     if not (isinstance(rec, dict) and isinstance(rec.get("throughput"), dict)):
         if not may_measure:
             return None, f"reproduce.jobs=auto: not measured on this CPU yet (the run measures it first); {budget} at a time assumed"
@@ -135,7 +131,7 @@ def jobs_auto(cfg: dict, size: tuple[int, int], budget: int, logs: Path, may_mea
         compiled = compile_mode(cfg) != "false"          # as the trainings will run (auto compiles every real one)
         rec = {"throughput": {str(k): v for k, v in measure({**cfg, "perf": {**cfg.get("perf", {}), "compile": compiled}},
                                                              size, budget).items()}}
-        data.setdefault(cpu, {})[k_] = rec
+        data[cpu] = {**mine, k_: rec}
         path.parent.mkdir(parents=True, exist_ok=True)
         write_json(data, path)
         where = "measured now"
