@@ -83,9 +83,7 @@ def _time_size(cfg: DictConfig, h: int, w: int, device) -> dict:
     base = OmegaConf.to_container(cfg, resolve=True)
     head_policy = None
     for n in networks:
-        c = OmegaConf.create({**base, "model": {**_group("model", n["model"]), **(base["model"] if n["model"] == cfg.model.name else {})},
-                              "wiring": _group("wiring", n["wiring"]), "size": int(n["size"])})
-        pol = build_policy(c, (h, w), device)
+        pol = build_policy(_network_cfg(cfg, base, n), (h, w), device)
         name = network_id(n["model"], n["wiring"], n["size"])
         fns[name] = _step_fn(pol, list(pol.parameters()), lambda p=pol: p.forward_sequence(frames)[0], labels)
         info[name] = pol.net.counts()
@@ -160,10 +158,8 @@ def _parts(cfg: DictConfig, h: int, w: int, device) -> dict:
     b, t = int(cfg.train.batch_size), int(cfg.train.seq_len)
     n = bench_networks(cfg)[0]
     base = OmegaConf.to_container(cfg, resolve=True)
-    c = OmegaConf.create({**base, "model": {**_group("model", n["model"]), **(base["model"] if n["model"] == cfg.model.name else {})},
-                          "wiring": _group("wiring", n["wiring"]), "size": int(n["size"])})
     torch.manual_seed(int(cfg.seed))
-    policy = build_policy(c, (h, w), device).train()
+    policy = build_policy(_network_cfg(cfg, base, n), (h, w), device).train()
     data = _synthetic_data(h, w, int(cfg.seed))
     mode = compile_mode(cfg)                     # auto compiles every real training (> perf.auto_min_frames frames)
     compiled, why = mode != "false", f"perf.compile={mode}"
@@ -248,6 +244,13 @@ def bench_networks(cfg: DictConfig) -> list[dict]:
             nets.append({"model": c, "wiring": "ncp", "size": 19})
             have.add(c)
     return nets
+
+
+def _network_cfg(cfg: DictConfig, base: dict, n: dict) -> DictConfig:
+    """The config ``base`` (cfg resolved) with network ``n``'s model, wiring and size (the model's own yaml, with
+    cfg's model keys where it is cfg's model)."""
+    model = {**_group("model", n["model"]), **(base["model"] if n["model"] == cfg.model.name else {})}
+    return OmegaConf.create({**base, "model": model, "wiring": _group("wiring", n["wiring"]), "size": int(n["size"])})
 
 
 def _group(group: str, name: str) -> dict:
