@@ -92,8 +92,8 @@ def test_every_variant_equals_the_numpy_reference(variant, fast):
 def test_a_hand_computed_step_with_one_neuron():
     """One neuron, one input, fully connected (a self-synapse), interp elastance, one unfold of dt' = 1, from
     v0 = 0: v1 = v_l tanh(g), g from r = S(sigma (0 - mu)) and s = S(sigma^s (u - mu^s)), by hand."""
-    net = _net({"elastance": "interp", "forget_gate": True, "update": "explicit", "ode_unfolds": 1},
-               wiring="fully", size=1, sensory=1)
+    net = _net({"elastance": "interp", "forget_gate": True, "update": "explicit", "ode_unfolds": 1,
+                "elapsed_time": 1.0}, wiring="fully", size=1, sensory=1)
     c = net.cell
     with torch.no_grad():
         for name, val in (("gleak", 0.5), ("vleak", 0.2), ("sigma", 4.0), ("mu", 0.5), ("h", 0.8), ("w", 0.6),
@@ -174,3 +174,21 @@ def test_counts_and_refusals():
         == 3 * k["synapses"] + 3 * k["neurons"]                     # sigma mu h; g_l v_l tau
     with pytest.raises(UserError, match="model.update=hybrid needs model.forget_gate=true"):
         _net({"elastance": "interp", "forget_gate": False, "update": "hybrid", "ode_unfolds": 1})
+
+
+@pytest.mark.parametrize("fast", [True, False], ids=["kernel", "torch"])
+def test_a_frame_reaches_the_ncp_motor_within_the_frame_at_the_default_unfolds(fast):
+    """Decision D39: the NCP's motor neuron is three synapses from the sensors (sensory -> inter -> command ->
+    motor) and one LRC step moves a signal one synapse, so at the default 3 unfolds a frame's input moves the
+    motor's state in that frame; at the authors' 1 unfold a frame a frame's input first reaches it 2 frames later."""
+    default = compose(["model=lrc"]).model
+    assert default.ode_unfolds == 3 and default.elapsed_time / default.ode_unfolds == 1.0
+    for unfolds, first in ((3, 0), (1, 2)):
+        c = compose(["model=lrc", "wiring=ncp", f"model.fast={str(fast).lower()}", f"model.ode_unfolds={unfolds}",
+                     f"model.elapsed_time={unfolds}.0"])
+        net = build_network(c.model, c.wiring, size=19, sensory_size=6, output_size=1, seed=0).double()
+        u = torch.randn(2, 4, 6, dtype=torch.float64, requires_grad=True)
+        _, x, _ = net(u)
+        lag = [bool(torch.autograd.grad(x[:, t, 0].sum(), u, retain_graph=True)[0][:, 0].abs().max() > 0)
+               for t in range(4)]
+        assert lag.index(True) == first, (unfolds, lag)

@@ -1,7 +1,7 @@
 name: lrc              # registry name of the cell (synbench.neurons): liquid resistance-capacitance (Farsang et al. 2024)
 solver: null           # none: the cell advances itself (its elastance scales each sub-step; synbench.neurons.lrc)
-ode_unfolds: 1         # sub-steps per frame (dt' = elapsed_time / ode_unfolds; the authors run 1)
-elapsed_time: 1.0      # time one frame advances the ODE (the authors' dt: 1)
+ode_unfolds: 3         # sub-steps per frame (dt' = elapsed_time / ode_unfolds): 3 of the authors' steps, one per synaptic layer of an NCP (decision D39)
+elapsed_time: 3.0      # time one frame advances the ODE: dt' = 1, the authors' step (they run 1 unfold of dt 1 a frame; D39)
 constraint: clamp      # positivity of g_l, w, tau, delta: clamp after each step (the authors' NonNeg) | softplus (at run time)
 state_clip: 0.0        # unused by lrc (its state is bounded: synbench.neurons.bounds)
 epsilon: 1.0e-8        # unused by lrc

@@ -56,8 +56,8 @@ class LRC(Cell):
         self.elastance = str(_cfg(cfg, "elastance", "interp"))
         self.forget_gate = bool(_cfg(cfg, "forget_gate", True))
         self.update_rule = str(_cfg(cfg, "update", "explicit"))
-        self.unfolds = int(_cfg(cfg, "ode_unfolds", 1))
-        self.dt = float(_cfg(cfg, "elapsed_time", 1.0)) / self.unfolds
+        self.unfolds = int(_cfg(cfg, "ode_unfolds", 3))
+        self.dt = float(_cfg(cfg, "elapsed_time", 3.0)) / self.unfolds   # D39: 3 of the authors' dt 1 a frame
         if self.elastance not in ELASTANCES:
             raise UserError(f"model.elastance={self.elastance!r} is not valid; valid: {', '.join(ELASTANCES)}")
         if self.update_rule not in UPDATES:
