@@ -365,7 +365,7 @@ season: summer
 seed: 0
 device: auto
 threads: 2
-precision: auto
+precision: fp32
 memory_format: auto
 root: .
 overwrite: false

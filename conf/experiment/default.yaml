@@ -8,6 +8,7 @@ defaults:
   - override /saliency: default
 experiment_name: default    # name of this preset (shown in the report)
 seeds: [0, 1, 2, 3, 4]      # training seeds per network (claims about a network type need several trained instances)
+precision: fp32             # the study trains and drives in float32 on every CPU, so a verdict does not depend on whether the CPU has bf16 (decision D40; precision=auto: bf16 autocast where native, ~2x faster there)
 networks:                   # the paper's five networks (Table I)
   - {model: ltc, wiring: ncp, size: 19}
   - {model: ltc, wiring: fully, size: 19}

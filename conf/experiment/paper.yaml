@@ -8,6 +8,7 @@ defaults:
   - override /saliency: paper
 experiment_name: paper      # name of this preset (shown in the report)
 seeds: [0, 1, 2, 3, 4]      # training seeds per network
+precision: fp32             # float32 on every CPU and GPU, as the default study (decision D40; precision=auto: bf16 autocast where native)
 networks:                   # the paper's five networks (Table I)
   - {model: ltc, wiring: ncp, size: 19}
   - {model: ltc, wiring: fully, size: 19}
