@@ -193,6 +193,7 @@ train:
   seq_len: 16
   batch_size: 16
   lr: 0.003
+  warmup_steps: 50
   weight_decay: 1.0e-06
   grad_clip: 10.0
   output_scaling: range

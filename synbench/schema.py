@@ -615,6 +615,7 @@ class Train(Group):
     seq_len: POS_INT
     batch_size: POS_INT
     lr: POS
+    warmup_steps: NONNEG_INT
     weight_decay: NONNEG
     grad_clip: POS
     output_scaling: name(OUTPUT_SCALINGS)

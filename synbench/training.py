@@ -1,7 +1,9 @@
 """The training loop (docs/science.md §4): open-loop imitation on sequences, resumable to the bit.
 
 Recipe: sequences of T = 32 frames from a zero state, batch 32, AdamW (lr 1e-3, weight decay 1e-6)
-with the learning rate cosine-decayed to 0 over every optimiser step of the run, gradient-norm clip
+with the learning rate cosine-decayed to 0 over every optimiser step of the run (after a linear rise over the
+first ``train.warmup_steps``, so that Adam's first sign-sized steps at the peak cannot switch off the conv head's
+ReLUs), gradient-norm clip
 10, MSE on curvature x 1000 (taken on the normalised labels of ``init_output_map``, reported in
 curvature x 1000). Each training sequence gets fresh photometric factors every epoch
 (``train.photometric``). After each epoch the whole validation split is scored with the state
@@ -237,6 +239,14 @@ def peak_lr(cfg) -> float:
     return float(own if own is not None else cfg.train.lr)
 
 
+def lr_factor(step: int, total: int, warmup: int = 0) -> float:
+    """The learning rate of optimiser step ``step`` (0-based) of ``total``, as a share of the peak: a linear rise
+    over the first ``warmup`` steps ((step + 1) / warmup) times the cosine from 1 to 0 over all ``total`` steps.
+    Closed-form (not the recursive CosineAnnealingLR), so lr(step) is exact after a resume."""
+    rise = min(1.0, (step + 1) / warmup) if warmup > 0 else 1.0
+    return rise * 0.5 * (1.0 + math.cos(math.pi * min(step, total) / total))
+
+
 def train(cfg: DictConfig, out: Path) -> dict:
     """Train the policy of ``cfg`` into ``out``; returns the figures of metrics.json."""
     out = Path(out)
@@ -267,8 +277,8 @@ def train(cfg: DictConfig, out: Path) -> dict:
     params = [p for p in policy.parameters() if p.requires_grad]
     lr = peak_lr(cfg)
     opt = torch.optim.AdamW(params, lr=lr, weight_decay=float(tc.weight_decay))
-    # closed-form cosine (not the recursive CosineAnnealingLR) so lr(step) is exact after a resume
-    sched = torch.optim.lr_scheduler.LambdaLR(opt, lambda s: 0.5 * (1.0 + math.cos(math.pi * min(s, total) / total)))
+    warmup = int(tc.get("warmup_steps") or 0)
+    sched = torch.optim.lr_scheduler.LambdaLR(opt, lambda s: lr_factor(s, total, warmup))
     run = _Run()
     if mode == "resume":
         _restore(out, cfg, policy, opt, sched, run, device)

@@ -17,7 +17,7 @@ COLS = ["epoch", "train_loss", "val_loss", "val_wmse", "lr", "steps"]
 
 def _args(root):
     return ["train", *tiny_overrides(root, "train.epochs=6", "train.max_steps_per_epoch=3", "train.checkpoint_every=1",
-                                     "run_name=r")]
+                                     "train.warmup_steps=8", "run_name=r")]     # 18 steps: a kill often lands in the rise
 
 
 def test_killed_run_resumes_to_identical_metrics(tmp_path):

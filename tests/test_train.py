@@ -100,15 +100,17 @@ def test_validation_carries_state_across_chunks(root):
 
 def test_recipe_schedule_best_epoch_and_checkpoint(root):
     make_dataset(root)
-    cfg = compose(tiny_overrides(root, "train.epochs=4"))
+    cfg = compose(tiny_overrides(root, "train.epochs=4", "train.warmup_steps=5"))
     out = root / "runs" / "x"
     s = train(cfg, out)
     h = pd.read_parquet(out / "history.parquet")
     assert list(h.epoch) == [1, 2, 3, 4] and (h.steps == 3).all()
     total = 12
     lr = float(cfg.train.lr)
-    expect = [lr * 0.5 * (1 + math.cos(math.pi * 3 * e / total)) for e in range(4)]   # cosine to 0 per step
+    # an epoch's first step is step 3e: a linear rise (s + 1) / 5 over the first 5 steps, times the cosine to 0
+    expect = [lr * min(1, (3 * e + 1) / 5) * 0.5 * (1 + math.cos(math.pi * 3 * e / total)) for e in range(4)]
     np.testing.assert_allclose(h.lr, expect, rtol=1e-12)
+    assert expect[0] == pytest.approx(lr / 5) and expect[2] < expect[1]     # the rise, then the decay
     best = int(h.val_loss.idxmin()) + 1
     assert s["best_epoch"] == best and s["best_val_loss"] == pytest.approx(h.val_loss.min(), rel=1e-12)
     ck = torch.load(out / "checkpoint.pt", weights_only=True)

@@ -50,5 +50,5 @@ def tiny_overrides(root: Path, *extra: str) -> list[str]:
     """Overrides for a fast CPU run on make_dataset data (a small head, few steps, no progress bar)."""
     return [f"root={root}", "model=ctrnn", "wiring=ncp", "size=19", "precision=fp32", "memory_format=contiguous",
             "device=cpu", "threads=1", "train.epochs=3", "train.max_steps_per_epoch=3", "train.batch_size=4",
-            "train.seq_len=8", "train.val_batch=8", "train.progress=false",
+            "train.seq_len=8", "train.val_batch=8", "train.progress=false", "train.warmup_steps=0",
             "train.head.layers=[[8,5,2],[8,3,2],[8,3,1]]", *extra]

@@ -2,12 +2,14 @@
 # seed on one core without bf16 (two trainings at a time on 2 cores). It departs from the paper's recipe (conf/train/paper.yaml) only where
 # that budget forces it: 10 epochs (at 7, 14 of 25 instances still lowered the validation MSE by > 2 % in the
 # last epoch; at 4, LTC fully-19 crashed in 25 % of noise-free episodes), 16x16
-# windows (more optimiser steps for the same frames) and a 3e-3 peak learning rate.
+# windows (more optimiser steps for the same frames) and a 3e-3 peak learning rate, reached after a 50-step
+# warm-up (D41: without it Adam's first steps at 3e-3 switched off the conv head's ReLUs in 1 training of 50).
 epochs: 10                 # passes over the training windows (paper: 100); the -aug data doubles each pass
 max_steps_per_epoch: null  # cap on optimiser steps per epoch (null = every training window once)
 seq_len: 16                # frames per training sequence, each from a zero state (paper: 32)
 batch_size: 16             # sequences per optimiser step (paper: 32)
 lr: 3.0e-3                 # AdamW peak learning rate, cosine-decayed to 0 over all steps of the run (paper: 1e-3)
+warmup_steps: 50           # optimiser steps over which the learning rate rises linearly to its peak (0: none, the paper)
 weight_decay: 1.0e-6       # AdamW decoupled weight decay
 grad_clip: 10.0            # global gradient-norm clip
 output_scaling: range      # range: labels normalised by their quantile range, output map from the motor's state bound | std | none (ncps w=1, b=0)
