@@ -10,6 +10,7 @@ from __future__ import annotations
 import functools
 import json
 import os
+import re
 from pathlib import Path
 from types import SimpleNamespace
 
@@ -132,6 +133,67 @@ def test_lateral_sign_matches_roadsim_and_the_exact_view(rec):
         g = slice(12, None)          # the ground, below the horizon (row 7)
         # measured 6.4 against the exact view and 11.4 against the mirrored one (grey levels)
         assert _mae(frames[i][g], right[g]) < 0.7 * _mae(frames[i][g], wrong[g])
+
+
+def _drive(cfg, steps=6):
+    """(the world, its frames (steps, N, H, W, 3) and states) over ``steps`` steps of a fixed weave."""
+    (spec,) = list(va.vista_worlds(cfg, (32, 80), [0.0, 0.1], {"crop": None, "resize": None}))
+    w, frames, states = spec.world, [], []
+    for k in range(steps):
+        frames.append(w.observe())
+        states.append(w.state())
+        w.step(np.full(len(w.cars), 0.02 * (-1) ** (k // 3)))
+    return w, np.stack(frames), states
+
+
+def test_the_next_seed_respawns_the_world_and_drives_as_a_fresh_one(rec, monkeypatch):
+    """reproduce drives every network and seed in one process: the second run on the same traces keeps the loaded
+    world and respawns its cars, and gives the frames and states of a world built afresh for it."""
+    _, traces, _, _ = rec
+    monkeypatch.setattr(va, "_WORLDS", {})
+    cfg = lambda seed, *extra: compose(SMOKE + ["sim=vista", f"sim.traces=[{traces[0]}]", f"seed={seed}",   # noqa: E731
+                                                "simulate.episodes=2", "simulate.seconds=3", *extra])
+    first, frames0, _ = _drive(cfg(0))
+    again, frames, states = _drive(cfg(1))
+    assert again is first                                             # respawned, not built
+    assert not np.array_equal(frames0, frames)                        # the seeds start elsewhere
+    va._WORLDS.clear()
+    fresh, frames1, states1 = _drive(cfg(1))
+    assert fresh is not first
+    np.testing.assert_array_equal(frames, frames1)
+    for a, b in zip(states, states1):
+        for k in b:
+            np.testing.assert_array_equal(a[k], b[k], err_msg=k)
+    other, _, _ = _drive(cfg(1, "simulate.episodes=3"))                 # other cars: another world
+    assert other is not fresh and len(va._WORLDS) == 2
+
+
+def test_a_videos_stream_info_is_asked_of_ffmpeg_once(rec):
+    _, traces, _, _ = rec
+    video = str(next(Path(traces[0]).glob("*.avi")))
+    calls = []
+
+    class Reader:                # ffio.FFReader's protocol: __init__ sets self.info = self.get_info()
+        def __init__(self, path):
+            self.path = path
+            self.info = self.get_info()
+
+        def get_info(self):
+            calls.append(self.path)
+            return f"info of {self.path}"
+
+    assert va.patch_video_info(Reader) and va.patch_video_info(Reader)          # idempotent
+    assert [Reader(video).info for _ in range(3)] == [f"info of {video}"] * 3 and calls == [video]
+    st = os.stat(video)
+    os.utime(video, ns=(st.st_atime_ns, st.st_mtime_ns + 10**9))              # another version of the file
+    assert Reader(video).info == f"info of {video}" and calls == [video, video]
+    from ffio import FFReader     # the real reader, patched: what ffmpeg itself says of the video
+    va.patch_video_info()
+    r = FFReader(video)
+    fresh = FFReader._synbench_original_get_info(SimpleNamespace(path=video))
+    addresses = functools.partial(re.sub, r"0x[0-9a-f]+", "0x")      # ffmpeg prints its pointers too
+    assert addresses(r.info) == addresses(fresh) and "Video" in r.info
+    r.close()
 
 
 def test_the_exported_margin_keeps_offset_views_whole(rec, tmp_path, capsys):

@@ -45,11 +45,13 @@ cars directly; what it changes against VISTA's defaults, and why (docs/reference
 from __future__ import annotations
 
 import functools
+import json
 import os
 import sys
 from pathlib import Path
 
 import numpy as np
+from omegaconf import OmegaConf
 
 from synbench.data.vista_trace import VIEW_FILE, read_lane, read_params, read_view
 from synbench.errors import UserError
@@ -64,6 +66,10 @@ END_MARGIN_S = 1.0
 #: terminates the display that all of them share, so a world freed before the next one is made (bench
 #: simulate, one world per network) would break every later render (eglMakeCurrent error 12296)
 _RENDERERS: list = []
+#: the worlds :func:`vista_worlds` built last, by what they were built from (traces, sim config, cars, frame
+#: geometry): the next run on the same traces (reproduce drives every network and seed in one process) respawns
+#: their cars instead of loading the traces and spawning the cameras again (docs/design.md §7)
+_WORLDS: dict[str, "VistaWorld"] = {}
 
 
 def numpy_shims() -> None:
@@ -148,6 +154,32 @@ def patch_view_synthesis(vs_class=None) -> bool:
     vs_class._synbench_original_grid = vs_class._get_homogeneous_image_coords
     vs_class._get_homogeneous_image_coords = grid
     vs_class._synbench_patched = True
+    return True
+
+
+def patch_video_info(reader_class=None) -> bool:
+    """Make VISTA's video reader (``ffio.FFReader``) ask ffmpeg for a video's stream info once per file and
+    version (path, size, mtime) rather than at every open: VISTA opens a stream per camera at every car reset,
+    and each ``ffmpeg -i`` costs ~0.17 s (3.5 s of a 20-car world's 8.5 s respawn). The same info (ffmpeg's text differs between runs only in the pointers it prints). Idempotent;
+    returns True once patched. ``reader_class``: the class (default: import it)."""
+    if reader_class is None:
+        from ffio import FFReader as reader_class
+    if vars(reader_class).get("_synbench_patched", False):
+        return True
+    original, infos = reader_class.get_info, {}
+
+    def get_info(self):
+        if hasattr(self, "info"):
+            return self.info
+        st = os.stat(self.path)
+        key = (str(self.path), st.st_size, st.st_mtime_ns)
+        if key not in infos:
+            infos[key] = original(self)
+        return infos[key]
+
+    reader_class._synbench_original_get_info = original
+    reader_class.get_info = get_info
+    reader_class._synbench_patched = True
     return True
 
 
@@ -340,6 +372,7 @@ class VistaWorld:
             if self.view is not None and bool(sc.get("render_view_only", True)):
                 self.window, self.box = view_window(raw_hw, self.render, self.view, self.box)
         patch_view_synthesis()
+        patch_video_info()
         self.world = vista.World([str(p) for p in traces], trace_config={"road_width": float(sc.road_width)})
         self.lanes = [read_lane(Path(p)) for p in traces]
         car_cfg = {"length": float(sc.car_length), "width": float(sc.car_width), "wheel_base": float(sc.wheel_base),
@@ -355,10 +388,18 @@ class VistaWorld:
                         _RENDERERS.append(narrow_camera(cam, self.window))
                     cam.view_synthesis._renderer = SkipEmptyScene(cam.view_synthesis._renderer)
             self.cars.append(car)
-        self.dt = float(sc.dt)
+        self.dt, self.episodes, self.groups = float(sc.dt), int(episodes), int(groups)
+        self.respawn(seed, lateral, yaw, self.steps, self.gains)
+
+    def respawn(self, seed: int, lateral, yaw, steps: int, expert: dict | None) -> None:
+        """Start every car's episode afresh as a world built with these arguments would (the same start frames,
+        offsets, sensor streams and first render), keeping the loaded traces, cars and cameras: lateral, yaw (E,)
+        m and rad, + left; steps: the episode length; expert: the reference drivers' gains (as in __init__)."""
+        self.steps, self.gains = int(steps), None if expert is None else dict(expert)
+        episodes, groups = self.episodes, self.groups
         need_s = self.steps * self.dt + END_MARGIN_S
-        need_m = None if sc.get("speed") is None else float(sc.speed) * need_s
-        locs = start_locations(self.world, episodes, seed, need_s, need_m)
+        need_m = None if self.sc.get("speed") is None else float(self.sc.speed) * need_s
+        locs = start_locations(self.world, episodes, int(seed), need_s, need_m)
         for e, loc in enumerate(locs):
             fn = _offset_fn(float(lateral[e]), float(yaw[e]))
             for g in range(groups):
@@ -560,8 +601,17 @@ def vista_worlds(cfg, input_size, noise_levels, contract: dict | None = None, fr
         pv = cfg.sim.get("reference_preview_s")
         expert = {"omega": float(ex.omega), "zeta": float(ex.zeta),
                   "preview_s": float(ex.preview_s if pv is None else pv)}
-    world = VistaWorld(vista, traces, cfg.sim, e, g, int(cfg.seed), input_size, lat, yaw, steps, contract,
-                       frames=frames, expert=expert)
+    key = json.dumps([[str(p) for p in traces], OmegaConf.to_container(cfg.sim, resolve=True), e, g,
+                      [int(v) for v in input_size], contract, bool(frames)], sort_keys=True, default=str)
+    world = _WORLDS.pop(key, None)
+    if world is None:
+        world = VistaWorld(vista, traces, cfg.sim, e, g, int(cfg.seed), input_size, lat, yaw, steps, contract,
+                           frames=frames, expert=expert)
+    else:
+        world.respawn(int(cfg.seed), lat, yaw, steps, expert)
+    _WORLDS[key] = world
+    while len(_WORLDS) > 2:              # one with cameras, one without (the reference drivers)
+        _WORLDS.pop(next(iter(_WORLDS)))
     yield WorldSpec(str(cfg.sim.season), world, e, steps, float(cfg.sim.dt),
                     {"traces": [str(p) for p in traces], "render": None if world.render is None else list(world.render)})
 
