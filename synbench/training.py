@@ -1,11 +1,10 @@
 """The training loop (docs/science.md §4): open-loop imitation on sequences, resumable to the bit.
 
 Recipe: sequences of T = 32 frames from a zero state, batch 32, AdamW (lr 1e-3, weight decay 1e-6)
-with the learning rate cosine-decayed to 0 over every optimiser step of the run (after a linear rise over the
-first ``train.warmup_steps``, so that Adam's first sign-sized steps at the peak cannot switch off the conv head's
-ReLUs), gradient-norm clip
-10, MSE on curvature x 1000 (taken on the normalised labels of ``init_output_map``, reported in
-curvature x 1000). Each training sequence gets fresh photometric factors every epoch
+with the learning rate cosine-decayed to 0 over every optimiser step of the run, after a linear rise over the
+first ``train.warmup_steps`` (so that Adam's first steps at the peak cannot switch off the conv head's ReLUs,
+decision D41), gradient-norm clip 10, MSE on curvature x 1000 (taken on the normalised labels of
+``init_output_map``, reported in curvature x 1000). Each training sequence gets fresh photometric factors every epoch
 (``train.photometric``). After each epoch the whole validation split is scored with the state
 carried across consecutive chunks of each episode; the epoch with the lowest validation MSE is kept.
 
@@ -277,7 +276,7 @@ def train(cfg: DictConfig, out: Path) -> dict:
     params = [p for p in policy.parameters() if p.requires_grad]
     lr = peak_lr(cfg)
     opt = torch.optim.AdamW(params, lr=lr, weight_decay=float(tc.weight_decay))
-    warmup = int(tc.get("warmup_steps") or 0)
+    warmup = int(tc.warmup_steps)
     sched = torch.optim.lr_scheduler.LambdaLR(opt, lambda s: lr_factor(s, total, warmup))
     run = _Run()
     if mode == "resume":

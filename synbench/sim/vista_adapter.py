@@ -160,8 +160,9 @@ def patch_view_synthesis(vs_class=None) -> bool:
 def patch_video_info(reader_class=None) -> bool:
     """Make VISTA's video reader (``ffio.FFReader``) ask ffmpeg for a video's stream info once per file and
     version (path, size, mtime) rather than at every open: VISTA opens a stream per camera at every car reset,
-    and each ``ffmpeg -i`` costs ~0.17 s (3.5 s of a 20-car world's 8.5 s respawn). The same info (ffmpeg's text differs between runs only in the pointers it prints). Idempotent;
-    returns True once patched. ``reader_class``: the class (default: import it)."""
+    and each ``ffmpeg -i`` costs ~0.17 s (3.5 s of a 20-car world's 8.5 s respawn). The same info (ffmpeg's text
+    differs between runs only in the pointers it prints). Idempotent; returns True once patched. ``reader_class``:
+    the class (default: import it)."""
     if reader_class is None:
         from ffio import FFReader as reader_class
     if vars(reader_class).get("_synbench_patched", False):
