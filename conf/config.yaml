@@ -49,5 +49,5 @@ hydra:
     dir: ${root}/outputs/${now:%Y-%m-%d_%H-%M-%S}
   sweep:
     dir: ${root}/multirun
-    subdir: ${hydra.job.override_dirname}
+    subdir: ${hydra.job.num}    # job number (its overrides: <job>/.hydra/overrides.yaml); all overrides in a name can pass the 255-byte limit
   output_subdir: .hydra

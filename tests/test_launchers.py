@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import pytest
+from omegaconf import OmegaConf
 
 from conftest import run_cli
 from synbench.config import CONF_DIR
@@ -35,5 +36,7 @@ def test_joblib_multirun_runs_every_job(root):
     assert r.returncode == 0, r.stderr[-2000:]
     for s in ("summer", "winter"):
         assert (root / "data" / f"sim-{s}" / "frames.parquet").is_file()
-    jobs = sorted(p.name for p in (root / "multirun").iterdir() if p.is_dir())
-    assert jobs == ["experiment=smoke,season=summer", "experiment=smoke,season=winter"]   # named from overrides
+    jobs = sorted(p for p in (root / "multirun").iterdir() if p.is_dir())
+    assert [j.name for j in jobs] == ["0", "1"]        # numbered: a name of all overrides can pass 255 bytes
+    seasons = [[o for o in OmegaConf.load(j / ".hydra" / "overrides.yaml") if o.startswith("season=")] for j in jobs]
+    assert seasons == [["season=summer"], ["season=winter"]]
