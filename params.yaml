@@ -359,6 +359,7 @@ perf:
   compile: auto
   auto_min_frames: 20000
   cache_dir: null
+  keep_heap: true
 source: sim
 path: null
 size: 19

@@ -762,6 +762,7 @@ class Perf(Group):
     compile: name(AUTO_TRUE_FALSE, bools=True, lower=True, note="env SYNBENCH_COMPILE sets the default")
     auto_min_frames: NONNEG_INT
     cache_dir: str_(null=True)
+    keep_heap: BOOL
 
 
 class Paths(Group):

@@ -1,8 +1,12 @@
-"""The one place that seeds every random generator and sets CPU threads, and the per-episode spawn offsets."""
+"""The one place that seeds every random generator and sets the process's CPU threads and heap, and the per-episode
+spawn offsets."""
 from __future__ import annotations
 
+import contextlib
+import functools
 import os
 import random
+import sys
 
 import numpy as np
 import torch
@@ -49,6 +53,59 @@ def set_threads(threads: int) -> None:
             numba.set_num_threads(min(int(threads), numba.config.NUMBA_NUM_THREADS))
         except ImportError:
             pass
+
+
+#: glibc's mallopt parameters (malloc.h) and their defaults
+M_TRIM_THRESHOLD, M_MMAP_MAX = -1, -4
+GLIBC_TRIM_THRESHOLD, GLIBC_MMAP_MAX = 128 * 1024, 65536
+
+
+@functools.lru_cache(maxsize=None)
+def _glibc():
+    """This process's C library through ctypes where it is glibc (it has gnu_get_libc_version), else None."""
+    if not sys.platform.startswith("linux"):
+        return None
+    import ctypes
+    try:
+        libc = ctypes.CDLL(None)
+    except OSError:  # pragma: no cover
+        return None
+    return libc if hasattr(libc, "gnu_get_libc_version") and hasattr(libc, "mallopt") else None
+
+
+def keep_heap(keep: bool = True) -> bool:
+    """Keep freed memory in this process's heap (glibc's mallopt: no mmap for big blocks, no trimming of the heap).
+
+    A block over glibc's mmap threshold (at most 32 MiB) is otherwise mapped afresh at every allocation and unmapped
+    at its free, and the kernel zeroes each of its pages on first touch: a train step's activations (conv1's output
+    alone is 96 MiB for 16 x 16 frames of 78 x 200) then cost ~100 000 page faults a step, 10 % of a one-thread step
+    and 18 % of a two-thread one (docs/design.md §7). Kept, the next step reuses the same pages; the process's
+    resident size stays at its peak, which is higher (memalign'd blocks fragment the heap: 1.0 GiB against 0.74 GiB
+    for a 78 x 200 training, steady over its steps). ``keep=False`` puts glibc's default limits back where this process had set them.
+    The numbers computed are the same either way (PyTorch aligns every block to 64 bytes). Returns whether the heap
+    is kept now (False off glibc: macOS, musl)."""
+    global _KEPT
+    libc = _glibc()
+    if libc is None or keep == _KEPT:
+        return bool(libc is not None and _KEPT)
+    mmap_max, trim = (0, -1) if keep else (GLIBC_MMAP_MAX, GLIBC_TRIM_THRESHOLD)   # -1: never trim
+    if libc.mallopt(M_MMAP_MAX, mmap_max) and libc.mallopt(M_TRIM_THRESHOLD, trim):
+        _KEPT = bool(keep)
+    return _KEPT
+
+
+_KEPT = False   # whether keep_heap(True) holds in this process
+
+
+@contextlib.contextmanager
+def kept_heap(keep: bool = True):
+    """:func:`keep_heap` (``keep``) for the with-block, then this process's setting before it."""
+    before = _KEPT
+    keep_heap(keep)
+    try:
+        yield
+    finally:
+        keep_heap(before)
 
 
 def resolve_device(device: str) -> torch.device:

@@ -38,7 +38,7 @@ from synbench.io import atomic_path, load_checkpoint, provenance, write_json, wr
 from synbench.metrics.openloop import Accumulator, mse
 from synbench.perception.compiled import compile_mode, decide
 from synbench.policy import Policy, build_policy, wiring_lists
-from synbench.seeding import resolve_device, seed_everything
+from synbench.seeding import kept_heap, resolve_device, seed_everything
 from synbench.data.augment import photometric_batch
 from synbench.training_data import SequenceData, load_datasets, to_float_frames
 
@@ -247,7 +247,14 @@ def lr_factor(step: int, total: int, warmup: int = 0) -> float:
 
 
 def train(cfg: DictConfig, out: Path) -> dict:
-    """Train the policy of ``cfg`` into ``out``; returns the figures of metrics.json."""
+    """Train the policy of ``cfg`` into ``out``; returns the figures of metrics.json. The process's heap is kept
+    meanwhile where cfg.perf.keep_heap says so (synbench.seeding.keep_heap: no page faults for each step's
+    activations; the same numbers)."""
+    with kept_heap(bool(cfg.perf.keep_heap)):
+        return _train(cfg, Path(out))
+
+
+def _train(cfg: DictConfig, out: Path) -> dict:
     out = Path(out)
     mode = prepare_run_dir(cfg, out)
     if mode == "finished":

@@ -17,11 +17,14 @@ dataset), ``augment`` (photometric factors and the float copy), ``head`` and ``c
 (the cell alone on detached features, timed apart). The head's backward is backward minus the cell's own
 backward (cell fwd+bwd - cell). The head's parts carry their FLOPs (2 x multiply-adds forward, 2 x (2 x
 multiply-adds - the first conv's) backward: no input gradient) and their fraction of this CPU's fp32 FMA peak
-(synbench.bench.head.cpu_peak, which the output states).
+(synbench.bench.head.cpu_peak, which the output states). The step's page faults are counted; with
+perf.keep_heap (synbench.seeding.keep_heap) the same steps are first timed with glibc's default heap, the reference
+of the ratio printed under the parts.
 """
 from __future__ import annotations
 
 import math
+import resource
 import statistics
 import time
 from pathlib import Path
@@ -35,7 +38,7 @@ from synbench.bench.timing import interleaved_medians
 from synbench.io import read_meta
 from synbench.networks import network_id
 from synbench.policy import build_policy
-from synbench.seeding import resolve_device
+from synbench.seeding import keep_heap, kept_heap, resolve_device
 
 FALLBACK_SIZE = (78, 200)
 TARGET = 0.25          # cell overhead over the head-alone step
@@ -170,28 +173,46 @@ def _parts(cfg: DictConfig, h: int, w: int, device) -> dict:
     sched = torch.optim.lr_scheduler.LambdaLR(opt, lambda s: 1.0)
     pcfg = cfg.train.photometric if bool(cfg.train.photometric.enabled) else None
     reps = int(cfg.bench.repeats)
-    times: dict[str, list[float]] = {k: [] for k in (*PARTS, "cell fwd+bwd")}
     eps = np.arange(EPISODES)
-    for i in range(reps + 2):                    # two warm-up steps (the compile happens in the first)
-        timer: dict[str, float] = {}
-        w_ = data.train_windows(eps, t, int(cfg.seed), i)[:b]
-        t0 = time.perf_counter()
-        frames, labels = data.gather(w_[:, 0], w_[:, 1], t)
-        t1 = time.perf_counter()
-        x = _frames(frames, pcfg, int(cfg.seed), 0, i, device)
-        timer["gather"], timer["augment"] = t1 - t0, time.perf_counter() - t1
-        _train_step(policy, opt, sched, params, x, torch.from_numpy(labels).to(device), 1.0,
-                    float(cfg.train.grad_clip), 0, i, Path("bench"), timer)
-        with torch.no_grad():
-            u = policy.features(x.reshape(b * t, *x.shape[2:])).reshape(b, t, -1)
-        u.requires_grad_(True)
-        t0 = time.perf_counter()
-        policy.net(u)[0].sum().backward()
-        timer["cell fwd+bwd"] = time.perf_counter() - t0
-        opt.zero_grad(set_to_none=True)
-        if i >= 2:
-            for k, v in timer.items():
-                times[k].append(v)
+
+    def steps(first: int) -> tuple[dict[str, list[float]], float]:
+        """Two warm-up steps (the compile happens in the very first) and ``reps`` timed ones from step ``first``:
+        the seconds of each part per timed step, and the page faults a timed step."""
+        times: dict[str, list[float]] = {k: [] for k in (*PARTS, "cell fwd+bwd")}
+        faults = 0
+        for i in range(first, first + reps + 2):
+            timer: dict[str, float] = {}
+            f0 = resource.getrusage(resource.RUSAGE_SELF).ru_minflt
+            w_ = data.train_windows(eps, t, int(cfg.seed), i)[:b]
+            t0 = time.perf_counter()
+            frames, labels = data.gather(w_[:, 0], w_[:, 1], t)
+            t1 = time.perf_counter()
+            x = _frames(frames, pcfg, int(cfg.seed), 0, i, device)
+            timer["gather"], timer["augment"] = t1 - t0, time.perf_counter() - t1
+            _train_step(policy, opt, sched, params, x, torch.from_numpy(labels).to(device), 1.0,
+                        float(cfg.train.grad_clip), 0, i, Path("bench"), timer)
+            with torch.no_grad():
+                u = policy.features(x.reshape(b * t, *x.shape[2:])).reshape(b, t, -1)
+            u.requires_grad_(True)
+            t0 = time.perf_counter()
+            policy.net(u)[0].sum().backward()
+            timer["cell fwd+bwd"] = time.perf_counter() - t0
+            opt.zero_grad(set_to_none=True)
+            if i >= first + 2:
+                for k, v in timer.items():
+                    times[k].append(v)
+                faults += resource.getrusage(resource.RUSAGE_SELF).ru_minflt - f0
+        return times, faults / reps
+
+    kept = bool(cfg.perf.keep_heap) and keep_heap(True)     # True where run() kept it (glibc)
+    heap = None
+    if kept:                                     # the reference: the same steps with glibc's default heap
+        keep_heap(False)
+        ref, ref_faults = steps(0)
+        keep_heap(True)
+        heap = {"default_step_ms": 1e3 * sum(statistics.median(ref[k]) for k in PARTS),
+                "default_faults_per_step": ref_faults}
+    times, faults = steps(reps + 2 if kept else 0)
     med = {k: statistics.median(v) for k, v in times.items()}
     peak = cpu_peak(torch.get_num_threads()) if device.type == "cpu" else {"fp32_gflops": None, "how": str(device)}
     pk = peak["fp32_gflops"]
@@ -205,9 +226,15 @@ def _parts(cfg: DictConfig, h: int, w: int, device) -> dict:
         extra = (f"  {r['gflop']:6.2f} GFLOP  {r['gflops']:6.1f} GFLOP/s" +
                  (f"  {100 * r['fraction_of_peak']:5.1f} % of peak" if r.get("fraction_of_peak") else "")) if "gflop" in r else ""
         console.out.print(f"  {k:14s} {r['ms']:8.1f} ms  {100 * r['share']:5.1f} % of the step{extra}")
-    console.out.print(f"  {'step':14s} {1e3 * step:8.1f} ms  {frames_n / step:.0f} frames/s")
+    console.out.print(f"  {'step':14s} {1e3 * step:8.1f} ms  {frames_n / step:.0f} frames/s  {faults:.0f} page faults a step "
+                      f"(perf.keep_heap={'true' if kept else 'false'})")
+    if heap:
+        heap.update(kept_step_ms=1e3 * step, kept_faults_per_step=faults, speedup=heap["default_step_ms"] / (1e3 * step))
+        console.out.print(f"  heap kept: {heap['default_step_ms']:.1f} ms a step with glibc's default heap "
+                          f"({heap['default_faults_per_step']:.0f} page faults), {1e3 * step:.1f} ms kept: "
+                          f"{heap['speedup']:.2f}x")
     return {"network": name, "compiled": compiled, "compile_why": why, "step_ms": 1e3 * step,
-            "frames_per_s": frames_n / step, "parts": rows, "peak": peak}
+            "frames_per_s": frames_n / step, "page_faults_per_step": faults, "heap": heap, "parts": rows, "peak": peak}
 
 
 def run(cfg: DictConfig) -> dict:
@@ -217,10 +244,11 @@ def run(cfg: DictConfig) -> dict:
     (h, w), source = input_size(cfg)
     sizes = [(h, w)] + [tuple(int(v) for v in s) for s in (cfg.bench.get("train_sizes") or [])]
     by_size = {}
-    for sh, sw in dict.fromkeys(sizes):          # in order, without repeats
-        by_size[f"{sh}x{sw}"] = _time_size(cfg, sh, sw, device)
-        if bool(cfg.bench.get("train_parts", True)):
-            by_size[f"{sh}x{sw}"]["step_by_part"] = _parts(cfg, sh, sw, device)
+    with kept_heap(bool(cfg.perf.keep_heap)):      # as a training has it
+        for sh, sw in dict.fromkeys(sizes):          # in order, without repeats
+            by_size[f"{sh}x{sw}"] = _time_size(cfg, sh, sw, device)
+            if bool(cfg.bench.get("train_parts", True)):
+                by_size[f"{sh}x{sw}"]["step_by_part"] = _parts(cfg, sh, sw, device)
     first = by_size[f"{h}x{w}"]
     return {"input_size": [h, w], "input_source": source, "batch": int(cfg.train.batch_size),
             "seq_len": int(cfg.train.seq_len), "repeats": int(cfg.bench.repeats), "threads": torch.get_num_threads(),
