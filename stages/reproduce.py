@@ -45,11 +45,14 @@ from synbench.executors import Engine, LocalEngine, Lost, make_engine
 from synbench.jobs import Job, passthrough_overrides, plan, status, vista_step
 from synbench.locks import exclusive, lock_path
 
-#: stages whose jobs reproduce.jobs runs side by side (each writes only its own run folder; two stress jobs on one
-#: thread each drove 1.5x the episodes per second of one on two, measured on 2 cores)
-PARALLEL = ("train", "stress")
+#: stages whose jobs reproduce.jobs runs side by side (each writes only its own run folder; measured on 2 cores: two
+#: stress jobs on one thread each drove 1.5x the episodes per second of one on two, two VISTA jobs 1.67x the car-steps
+#: of one whose renderer had both cores)
+PARALLEL = ("train", "stress", "vista")
 #: stages whose jobs a cluster engine runs (reproduce.executor=ray | slurm): every per-run stage the study needs
-REMOTE = PARALLEL + ("evaluate", "simulate", "saliency", "ssim")
+REMOTE = ("train", "stress", "evaluate", "simulate", "saliency", "ssim")
+#: the thread counts a local worker's pools take from its environment: OpenMP's (torch), Mesa llvmpipe's (VISTA)
+POOL_THREADS = ("OMP_NUM_THREADS", "LP_NUM_THREADS")
 #: stages whose failure does not sink the study (figures, the cross-simulator step): the jobs that need their
 #: outputs are not run, every other job runs, and the report says what is missing and why
 OPTIONAL = ("render", "wiring", "export", "trace", "vista", "vista-references")
@@ -137,16 +140,21 @@ def _run(cfg: DictConfig) -> dict:
                 bar.update(task, advance=1, left=tick(job.name))
                 i += 1
                 continue
-            if (job.stage in REMOTE and remote) or (job.stage in PARALLEL and n_jobs > 1):
+            cluster = remote and job.stage in REMOTE     # VISTA's jobs stay on this machine, which has VISTA
+            if cluster or (job.stage in PARALLEL and n_jobs > 1):
                 batch = list(itertools.takewhile(lambda j: j.stage == job.stage and not set(j.inputs) & set(lost),
                                                  jobs[i:]))
-                if remote and not engine:
+                if cluster and not engine:
                     engine.append(make_engine(cfg, cpu_budget(int(cfg.threads)), logs / "submitit"))
+                optional = job.stage in OPTIONAL
                 failed = _run_parallel(batch, make, n_jobs, int(cfg.threads), logs, rows,
                                        lambda name: bar.update(task, advance=1, left=tick(name)),
                                        lambda text: bar.update(task, description=text),
-                                       engine[0] if remote else None, int(cfg.reproduce.retries))
-                error = failed or error
+                                       engine[0] if cluster else None, int(cfg.reproduce.retries), keep_going=optional)
+                for fjob, _, why in failed if optional else ():   # as the serial path: noted, the study goes on
+                    lost.update({p: f"{fjob.name}, which failed" for p in fjob.outputs})
+                    notes.append(f"{fjob.name} failed: {why}")
+                error = (failed[0] if failed and not optional else None) or error
                 i += len(batch)
                 continue
             bar.update(task, description=job.name)
@@ -299,15 +307,15 @@ def _child(job: Job, cfg: dict, threads: int, log: str) -> tuple[str, str, float
 
 
 def _run_parallel(batch: list[Job], make: Composer, n_jobs: int, threads: int, logs: Path, rows: list[dict],
-                  advance, describe, engine: Engine | None = None,
-                  retries: int = 0) -> tuple[Job, BaseException, str] | None:
+                  advance, describe, engine: Engine | None = None, retries: int = 0,
+                  keep_going: bool = False) -> list[tuple[Job, BaseException, str]]:
     """The jobs of one stage on ``engine`` (a cluster's: every ready job submitted at once, its scheduler runs
-    them), or without one up to n_jobs at a time in spawned processes of max(1, threads // n_jobs) threads; rows
-    appended in the batch's order; advance(job name) when a job is done, describe(text) for the progress line. A job
-    whose worker was lost is submitted again, up to ``retries`` times.
-    Returns the first failure as (job, error, one line naming its log) (the jobs not yet started are not run;
-    those running finish, their outputs are atomic or resumable)."""
-    todo, done, error = [], {}, None
+    them), or without one up to n_jobs at a time in spawned processes of max(1, threads // n_jobs) threads (OpenMP's
+    and Mesa's llvmpipe renderer's); rows appended in the batch's order; advance(job name) when a job is done,
+    describe(text) for the progress line. A job whose worker was lost is submitted again, up to ``retries`` times.
+    Returns the failures as (job, error, one line naming its log): after the first, the jobs not yet started are not
+    run (those running finish, their outputs are atomic or resumable), unless ``keep_going`` (an optional stage)."""
+    todo, done, failures = [], {}, []
     for job in batch:
         c = make(job)
         mode, why = status(job, c)
@@ -318,13 +326,13 @@ def _run_parallel(batch: list[Job], make: Composer, n_jobs: int, threads: int, l
             todo.append((job, OmegaConf.to_container(c, resolve=True)))
     if not todo:
         rows.extend(done[j.name] for j in batch)
-        return None
+        return failures
     logs.mkdir(parents=True, exist_ok=True)
-    env = {"OMP_NUM_THREADS": os.environ.get("OMP_NUM_THREADS")}
+    env = {k: os.environ.get(k) for k in POOL_THREADS}
     if engine is None:
         n = min(n_jobs, len(todo))
         each = max(1, cpu_budget(threads) // n)
-        os.environ["OMP_NUM_THREADS"] = str(each)    # the workers' OpenMP pools are sized when they start
+        os.environ.update({k: str(each) for k in POOL_THREADS})   # the workers' pools are sized when they start
         eng = LocalEngine(n, each)
     else:
         n, each, eng = len(todo), engine.cpus, engine
@@ -335,13 +343,14 @@ def _run_parallel(batch: list[Job], make: Composer, n_jobs: int, threads: int, l
         pending = {}
         queue = list(todo)
         while queue or pending:
-            while queue and len(pending) < n and error is None:
+            stop = bool(failures) and not keep_going
+            while queue and len(pending) < n and not stop:
                 job, c = queue.pop(0)
                 log = logs / f"{job.name.replace(' ', '-')}.log"
                 if tries[job.name] == 0:
                     log.write_text("", encoding="utf-8")
                 pending[eng.submit(_child, job, c, each, str(log))] = (job, c, log)
-            if error is not None:
+            if stop:
                 for job, _ in queue:
                     done[job.name] = {"job": job.name, "status": "not run", "seconds": 0.0,
                                       "why": "an earlier job failed"}
@@ -364,11 +373,11 @@ def _run_parallel(batch: list[Job], make: Composer, n_jobs: int, threads: int, l
                                           f"({tries[job.name]} of {retries})", soft_wrap=True, highlight=False)
                         queue.insert(0, (job, c))
                         continue
-                    error = error or (job, e, f"worker lost {retries + 1} times: {e} (log {log})")
-                    done[job.name] = _row(job, "failed", error[2], 0.0)
+                    failures.append((job, e, f"worker lost {retries + 1} times: {e} (log {log})"))
+                    done[job.name] = _row(job, "failed", failures[-1][2], 0.0)
                 except BaseException as e:  # noqa: BLE001 - summarised, then re-raised by run()
                     why = f"{one_line(e)} (log {log})"
-                    error = error or (job, e, why)
+                    failures.append((job, e, why))
                     done[job.name] = _row(job, "failed", why, 0.0)
                     console.err.print(f"[red]{job.name} failed[/]: {why}", soft_wrap=True, highlight=False)
                     if not (isinstance(e, UserError) or environment_problem(e)):   # a bug: its traceback
@@ -379,12 +388,13 @@ def _run_parallel(batch: list[Job], make: Composer, n_jobs: int, threads: int, l
         eta.record(logs, list(done.values()), n)
         if engine is None:
             eng.close()
-            if env["OMP_NUM_THREADS"] is None:
-                os.environ.pop("OMP_NUM_THREADS", None)
-            else:
-                os.environ["OMP_NUM_THREADS"] = env["OMP_NUM_THREADS"]
+            for k, v in env.items():
+                if v is None:
+                    os.environ.pop(k, None)
+                else:
+                    os.environ[k] = v
     rows.extend(done[j.name] for j in batch)
-    return error
+    return failures
 
 
 def _forecast(jobs: list[Job], make: Composer, no_vista: str | None, no_export: str | None,
@@ -421,7 +431,8 @@ def _forecast(jobs: list[Job], make: Composer, no_vista: str | None, no_export: 
 
 def _at_once(cfg: DictConfig, n_jobs: int) -> dict[str, int]:
     """Jobs run at once per stage, as far as this machine decides it (on a cluster its engine does: none)."""
-    return {st: n_jobs for st in PARALLEL} if str(cfg.reproduce.executor) == "local" else {}
+    local = str(cfg.reproduce.executor) == "local"
+    return {st: n_jobs for st in PARALLEL if local or st not in REMOTE}
 
 
 def _dry_run(jobs: list[Job], make: Composer, no_vista: str | None, no_export: str | None, cfg: DictConfig) -> dict:

@@ -69,3 +69,18 @@ def test_a_failing_parallel_job_stops_the_rest_with_its_error(tmp_path, capsys):
     assert "failed: " in text.err and "frames.parquet" in text.err and "(log " in text.err   # one line, its log
     assert "Traceback" not in text.err
     assert not (tmp_path / "runs" / "ltc-ncp19-s0" / "metrics.json").exists()
+
+
+def test_failing_parallel_jobs_of_an_optional_stage_are_noted_and_the_others_still_run(tmp_path, monkeypatch):
+    # VISTA "works here" (the workers never get that far): no checkpoints, so each of the four VISTA jobs fails in
+    # its worker; an optional stage's failure stops nothing (as one after another), each is a note for the report
+    from synbench.sim import vista_adapter
+    monkeypatch.setattr(vista_adapter, "vista_missing", lambda: None)
+    cfg = compose(_overrides(tmp_path, "seeds=[0,1]", "reproduce.stages=[vista]", "reproduce.vista.run=auto",
+                             "reproduce.vista.seasons=[summer]", "reproduce.vista.seeds=[0,1]", "reproduce.jobs=2",
+                             "threads=2"))
+    out = reproduce.run(cfg)
+    rows = {r["job"]: r for r in out["jobs"]}
+    vista = [n for n in rows if n.startswith("vista ") and n != "vista references"]
+    assert len(vista) == 4 and all(rows[n]["status"] == "failed" and "(log " in rows[n]["why"] for n in vista)
+    assert set(out["failed_optional"]) >= {f"{n} failed: {rows[n]['why']}" for n in vista}    # and the references

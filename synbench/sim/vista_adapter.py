@@ -67,7 +67,7 @@ END_MARGIN_S = 1.0
 #: simulate, one world per network) would break every later render (eglMakeCurrent error 12296)
 _RENDERERS: list = []
 #: the worlds :func:`vista_worlds` built last, by what they were built from (traces, sim config, cars, frame
-#: geometry): the next run on the same traces (reproduce drives every network and seed in one process) respawns
+#: geometry): the next run on the same traces (each of reproduce's VISTA workers drives several networks and seeds) respawns
 #: their cars instead of loading the traces and spawning the cameras again (docs/design.md §7)
 _WORLDS: dict[str, "VistaWorld"] = {}
 
