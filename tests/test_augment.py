@@ -3,6 +3,7 @@ import colorsys
 
 import numpy as np
 import pytest
+from numba import njit
 from omegaconf import OmegaConf
 
 from synbench.data.augment import (Factors, adjust_brightness, adjust_contrast, adjust_saturation,
@@ -89,3 +90,49 @@ def test_training_batch_augmentation_equals_the_reference_ops():
         f = draw_factors(rng, p)
         np.testing.assert_allclose(got[b], f.apply(x[b].astype(np.float32) / 255.0), atol=2e-6)
     assert got.dtype == np.float32 and got.min() >= 0 and got.max() <= 1
+
+
+@njit(cache=False)
+def _scalar_photometric(src, fac, out):
+    """The per-pixel scalar loop the training kernel replaced (its float32 / float64 steps are the reference)."""
+    n, h, w, _ = src.shape
+    for i in range(n):
+        b, c, f = fac[i, 0], fac[i, 1], fac[i, 2]
+        sums = np.zeros(3, np.float64)
+        for y in range(h):
+            for x in range(w):
+                for k in range(3):
+                    v = min(max(np.float32(src[i, y, x, k]) / np.float32(255.0) + b, 0.0), 1.0)
+                    out[i, y, x, k] = v
+                    sums[k] += v
+        mean = (sums / (h * w)).astype(np.float32)
+        for y in range(h):
+            for x in range(w):
+                hi, lo = np.float32(0.0), np.float32(1.0)
+                for k in range(3):
+                    v = min(max((out[i, y, x, k] - mean[k]) * c + mean[k], 0.0), 1.0)
+                    out[i, y, x, k] = v
+                    hi, lo = max(hi, v), min(lo, v)
+                sat = (hi - lo) / hi if hi > 0 else np.float32(0.0)
+                ratio = min(max(sat * f, 0.0), 1.0) / sat if sat > 0 else np.float32(1.0)
+                for k in range(3):
+                    out[i, y, x, k] = min(max(hi - (hi - out[i, y, x, k]) * ratio, 0.0), 1.0)
+
+
+def test_the_training_kernel_gives_the_scalar_loops_bits():
+    """Same float32 bits as the scalar loop on random, black, grey and clipped images, at both frame sizes."""
+    from synbench.data.augment import _photometric_kernel
+
+    rng = np.random.default_rng(0)
+    for h, w in ((48, 128), (78, 200)):
+        src = rng.integers(0, 256, (40, h, w, 3), dtype=np.uint8)
+        src[:4] = 128
+        src[4:8] = 0
+        src[8:12, ..., 1] = src[8:12, ..., 0]
+        fac = np.stack([rng.uniform(-0.4, 0.4, 40), rng.uniform(0.6, 1.4, 40), rng.uniform(0.6, 1.4, 40)], 1)
+        fac = fac.astype(np.float32)
+        fac[12:16, 0], fac[16:20, 0] = 0.4, -0.4        # brightness at both ends: clipped values
+        want, got = np.empty(src.shape, np.float32), np.empty(src.shape, np.float32)
+        _scalar_photometric(src, fac, want)
+        _photometric_kernel(src, fac, got)
+        assert np.array_equal(want.view(np.uint32), got.view(np.uint32))

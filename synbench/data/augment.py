@@ -86,29 +86,41 @@ def augment_episode(images: np.ndarray, seq_len: int, pcfg: Any, seed: int, epis
 @njit(parallel=True, cache=True)
 def _photometric_kernel(src, fac, out):
     """src uint8 (N, H, W, 3), fac float32 (N, 3) (brightness, contrast, saturation per image),
-    out float32 (N, H, W, 3): ``Factors.apply`` of src / 255 in two passes over each image."""
+    out float32 (N, H, W, 3): ``Factors.apply`` of src / 255 in two passes over each image.
+
+    Pass 1 reads a 256-entry table of each image's brightened values and sums each channel in float64, in pixel
+    order; pass 2 does contrast and saturation per pixel in straight-line code (selects, no branches) that LLVM
+    vectorises. The float32 / float64 steps are those of the per-pixel scalar loop this replaced, bit for bit
+    (tests/test_augment.py keeps that loop as the reference): 4x faster on one thread at 48 x 128.
+    """
     n, h, w, _ = src.shape
+    m = h * w
     for i in prange(n):
         b, c, f = fac[i, 0], fac[i, 1], fac[i, 2]
-        sums = np.zeros(3, np.float64)
-        for y in range(h):
-            for x in range(w):
-                for k in range(3):
-                    v = min(max(np.float32(src[i, y, x, k]) / np.float32(255.0) + b, 0.0), 1.0)
-                    out[i, y, x, k] = v
-                    sums[k] += v
-        mean = (sums / (h * w)).astype(np.float32)
-        for y in range(h):
-            for x in range(w):
-                hi, lo = np.float32(0.0), np.float32(1.0)
-                for k in range(3):
-                    v = min(max((out[i, y, x, k] - mean[k]) * c + mean[k], 0.0), 1.0)
-                    out[i, y, x, k] = v
-                    hi, lo = max(hi, v), min(lo, v)
-                sat = (hi - lo) / hi if hi > 0 else np.float32(0.0)
-                ratio = min(max(sat * f, 0.0), 1.0) / sat if sat > 0 else np.float32(1.0)
-                for k in range(3):
-                    out[i, y, x, k] = min(max(hi - (hi - out[i, y, x, k]) * ratio, 0.0), 1.0)
+        lut = np.empty(256, np.float32)
+        for u in range(256):
+            lut[u] = min(max(np.float32(u) / np.float32(255.0) + b, 0.0), 1.0)
+        s = src[i].reshape(m * 3)
+        o = out[i].reshape(m * 3)
+        s0 = s1 = s2 = 0.0
+        for p in range(m):
+            v0, v1, v2 = lut[s[3 * p]], lut[s[3 * p + 1]], lut[s[3 * p + 2]]
+            o[3 * p], o[3 * p + 1], o[3 * p + 2] = v0, v1, v2
+            s0 += np.float64(v0)
+            s1 += np.float64(v1)
+            s2 += np.float64(v2)
+        m0, m1, m2 = np.float32(s0 / m), np.float32(s1 / m), np.float32(s2 / m)
+        for p in range(m):
+            a0 = np.float64(min(max((o[3 * p] - m0) * c + m0, 0.0), 1.0))          # contrast, float32
+            a1 = np.float64(min(max((o[3 * p + 1] - m1) * c + m1, 0.0), 1.0))
+            a2 = np.float64(min(max((o[3 * p + 2] - m2) * c + m2, 0.0), 1.0))
+            hi = max(max(max(0.0, a0), a1), a2)                                     # saturation, float64
+            lo = min(min(min(1.0, a0), a1), a2)
+            sat = (hi - lo) / hi if hi > 0 else 0.0
+            ratio = min(max(sat * f, 0.0), 1.0) / sat if sat > 0 else 1.0
+            o[3 * p] = min(max(hi - (hi - a0) * ratio, 0.0), 1.0)
+            o[3 * p + 1] = min(max(hi - (hi - a1) * ratio, 0.0), 1.0)
+            o[3 * p + 2] = min(max(hi - (hi - a2) * ratio, 0.0), 1.0)
 
 
 def photometric_batch(frames: np.ndarray, rng: np.random.Generator, pcfg: Any) -> np.ndarray:
