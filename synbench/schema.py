@@ -697,6 +697,7 @@ class Sim(Group):
     render_scale: POS_INT = None
     camera_size: list_(I_POS, min_len=2, max_len=2, null=True, note="[H, W] px") = None
     render_view_only: BOOL = None
+    msaa: BOOL = None
     fast_logging: BOOL = None
     speed: float_(gt=0, null=True) = None
     bgr: BOOL = None

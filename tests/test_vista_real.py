@@ -441,3 +441,17 @@ def test_fast_view_synthesis_renders_vistas_frames_bit_for_bit(rec, monkeypatch)
     _, slow = drive()
     assert fast.std() > 10          # real frames, not blank ones
     np.testing.assert_array_equal(fast, slow)
+
+
+def test_without_multisampling_the_frames_are_nearly_vistas_own(rec):
+    """sim.msaa=false (the default) renders one sample a pixel: offset views within a grey level of VISTA's 4x
+    multisampled ones, the recorded view as close to its recording, and not the same frames (the switch works)."""
+    _, traces, images, df = rec
+    got, err = {}, {}
+    for msaa in (True, False):
+        w = _world(traces, 3, lateral=np.array([0.0, 0.4, -0.3]), yaw=np.array([0.0, 0.05, -0.08]),
+                   starts=[(0, 0, 40)] * 3, msaa=msaa)
+        got[msaa] = w.observe()
+        err[msaa] = _mae(got[msaa][0], _recorded(df, images, 0, int(w.cars[0].frame_number)))
+    assert 0 < _mae(got[True], got[False]) < 0.6      # measured 0.29 grey levels
+    assert err[False] < err[True] + 0.1                # measured 5.288 against 5.284

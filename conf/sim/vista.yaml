@@ -9,6 +9,7 @@ car_width: 2.0       # m
 camera: camera_front # camera name in the trace's params.xml
 render_scale: 2      # VISTA renders at this multiple of the trace's camera size, then shrinks (INTER_AREA): halves the error of its black column/row
 camera_size: null    # [H, W] VISTA renders at, overriding render_scale (null: render_scale x the trace's size)
+msaa: false          # pyrender's 4x multisampling of VISTA's renders (true: as VISTA renders; false: one sample, the render_scale supersampling antialiases: 1.4x the car-steps a second, frames nearly the same, synbench.sim.vista_adapter.set_msaa)
 render_view_only: true  # traces with a margin (export-trace): render only the recorded view's window, meshing the whole trace frame at the ground's depth (VISTA's own mesh sits at depth/1.1); false: render all, then crop
 fast_logging: true   # level-check VISTA's logger before it calls inspect.stack() (6-7x faster steps, same frames)
 speed: null          # m/s driven (null: the recorded human speed)

@@ -157,6 +157,33 @@ def patch_view_synthesis(vs_class=None) -> bool:
     return True
 
 
+#: multisample count of every pyrender framebuffer made from now on in this process (:func:`set_msaa`)
+_MSAA = {"samples": 4}
+
+
+def set_msaa(on: bool, renderer_module=None) -> None:
+    """pyrender's 4x multisampling on or off for the framebuffers its renderers make from now on (sim.msaa).
+
+    pyrender renders VISTA's cameras into a 4-sample framebuffer and resolves it at every read; off, the
+    framebuffer has one sample. VISTA's frames are rendered at sim.render_scale (2) x the trace's size and shrunk
+    with INTER_AREA, which antialiases them already; dropping the multisampling took 34 % of a VISTA job's CPU (20
+    cars x 100 steps at noise 0: 75 -> 50 s, 20.4 -> 28.6 car-steps a second) and moved its outputs little (lateral
+    offset by 1.8 mm on average, 9.7 mm at most; the predicted curvature by 0.4 % of its mean size; the same
+    crashes). ``renderer_module``: pyrender.renderer (default: import it)."""
+    if renderer_module is None:
+        import pyrender.renderer as renderer_module
+    _MSAA["samples"] = 4 if on else 0
+    if getattr(renderer_module, "_synbench_msaa", False):
+        return
+    original = renderer_module.glRenderbufferStorageMultisample
+
+    def storage(target, samples, fmt, width, height):
+        return original(target, min(int(samples), _MSAA["samples"]), fmt, width, height)
+
+    renderer_module.glRenderbufferStorageMultisample = storage
+    renderer_module._synbench_msaa = True
+
+
 def patch_video_info(reader_class=None) -> bool:
     """Make VISTA's video reader (``ffio.FFReader``) ask ffmpeg for a video's stream info once per file and
     version (path, size, mtime) rather than at every open: VISTA opens a stream per camera at every car reset,
@@ -374,6 +401,8 @@ class VistaWorld:
                 self.window, self.box = view_window(raw_hw, self.render, self.view, self.box)
         patch_view_synthesis()
         patch_video_info()
+        if self.frames:
+            set_msaa(bool(sc.get("msaa", False)))
         self.world = vista.World([str(p) for p in traces], trace_config={"road_width": float(sc.road_width)})
         self.lanes = [read_lane(Path(p)) for p in traces]
         car_cfg = {"length": float(sc.car_length), "width": float(sc.car_width), "wheel_base": float(sc.wheel_base),
