@@ -46,9 +46,9 @@ from synbench.jobs import Job, passthrough_overrides, plan, status, vista_step
 from synbench.locks import exclusive, lock_path
 
 #: stages whose jobs reproduce.jobs runs side by side (each writes only its own run folder; measured on 2 cores: two
-#: stress jobs on one thread each drove 1.5x the episodes per second of one on two, two VISTA jobs 1.67x the car-steps
-#: of one whose renderer had both cores)
-PARALLEL = ("train", "stress", "vista")
+#: stress jobs on one thread each drove 1.5x the episodes per second of one on two, two simulate jobs 1.51x (the same
+#: tables, to the bit), two VISTA jobs 1.67x the car-steps of one whose renderer had both cores)
+PARALLEL = ("train", "simulate", "stress", "vista")
 #: stages whose jobs a cluster engine runs (reproduce.executor=ray | slurm): every per-run stage the study needs
 REMOTE = ("train", "stress", "evaluate", "simulate", "saliency", "ssim")
 #: the thread counts a local worker's pools take from its environment: OpenMP's (torch), Mesa llvmpipe's (VISTA)
