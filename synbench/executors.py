@@ -17,6 +17,7 @@ import multiprocessing
 import os
 import time
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+from concurrent.futures.process import BrokenProcessPool
 from pathlib import Path
 from typing import Any, Callable
 
@@ -54,17 +55,28 @@ class LocalEngine(Engine):
     """``n`` spawned processes of ``cpus`` threads each (no OpenMP or numba state inherited)."""
 
     def __init__(self, n: int, cpus: int):
-        self.cpus = cpus
-        self.pool = ProcessPoolExecutor(n, mp_context=multiprocessing.get_context("spawn"))
+        self.n, self.cpus = n, cpus
+        self.pool = self._pool()
+
+    def _pool(self) -> ProcessPoolExecutor:
+        return ProcessPoolExecutor(self.n, mp_context=multiprocessing.get_context("spawn"))
 
     def submit(self, fn, *args):
-        return self.pool.submit(fn, *args)
+        try:
+            return self.pool.submit(fn, *args)
+        except BrokenProcessPool:       # a worker died (killed, out of memory): the jobs that were on it are Lost
+            self.pool.shutdown(wait=False)
+            self.pool = self._pool()
+            return self.pool.submit(fn, *args)
 
     def finished(self, handles):
         return list(wait(handles, return_when=FIRST_COMPLETED)[0])
 
     def result(self, handle):
-        return handle.result()
+        try:
+            return handle.result()
+        except BrokenProcessPool as e:  # its worker process ended without a result: submit it again
+            raise Lost(f"a worker process ended abruptly ({e})") from None
 
     def close(self):
         self.pool.shutdown()

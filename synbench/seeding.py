@@ -56,12 +56,15 @@ def set_threads(threads: int) -> None:
 
 
 #: glibc's mallopt parameters (malloc.h) and their defaults
-M_TRIM_THRESHOLD, M_MMAP_MAX = -1, -4
-GLIBC_TRIM_THRESHOLD, GLIBC_MMAP_MAX = 128 * 1024, 65536
+M_TRIM_THRESHOLD, M_MMAP_THRESHOLD, M_MMAP_MAX = -1, -3, -4
+#: what keep_heap(False) sets: glibc's mmap count limit, and its mmap and trim thresholds where its dynamic rule takes
+#: them in a process that has freed big blocks (the mmap threshold rises to each freed mmap'd block's size, up to 32 MiB
+#: on 64 bits, the trim threshold to twice it); any mallopt call turns that rule off for good
+GLIBC_MMAP_MAX, GLIBC_MMAP_THRESHOLD, GLIBC_TRIM_THRESHOLD = 65536, 32 * 2 ** 20, 64 * 2 ** 20
 
 
 @functools.lru_cache(maxsize=None)
-def _glibc():
+def glibc():
     """This process's C library through ctypes where it is glibc (it has gnu_get_libc_version), else None."""
     if not sys.platform.startswith("linux"):
         return None
@@ -78,18 +81,23 @@ def keep_heap(keep: bool = True) -> bool:
 
     A block over glibc's mmap threshold (at most 32 MiB) is otherwise mapped afresh at every allocation and unmapped
     at its free, and the kernel zeroes each of its pages on first touch: a train step's activations (conv1's output
-    alone is 96 MiB for 16 x 16 frames of 78 x 200) then cost ~100 000 page faults a step, 10 % of a one-thread step
-    and 18 % of a two-thread one (docs/design.md §7). Kept, the next step reuses the same pages; the process's
-    resident size stays at its peak, which is higher (memalign'd blocks fragment the heap: 1.0 GiB against 0.74 GiB
-    for a 78 x 200 training, steady over its steps). ``keep=False`` puts glibc's default limits back where this process had set them.
-    The numbers computed are the same either way (PyTorch aligns every block to 64 bytes). Returns whether the heap
-    is kept now (False off glibc: macOS, musl)."""
+    alone is 96 MiB for 16 x 16 frames of 78 x 200) then cost ~80 000 page faults a step, about a tenth of the step
+    (docs/design.md §7). Kept, the next step reuses the same pages; the process's resident size stays at its peak,
+    which is higher (memalign'd blocks fragment the heap: 1.0 GiB against 0.74 GiB for a 78 x 200 training, steady
+    over its steps). ``keep=False`` undoes it where this process had set it, to glibc's limits as its dynamic rule
+    leaves them in a process that has freed big blocks (GLIBC_MMAP_THRESHOLD; the rule itself stays off). The
+    numbers computed are the same either way (PyTorch aligns every block to 64 bytes). Returns whether the heap is
+    kept now (False off glibc: macOS, musl)."""
     global _KEPT
-    libc = _glibc()
+    libc = glibc()
     if libc is None or keep == _KEPT:
         return bool(libc is not None and _KEPT)
-    mmap_max, trim = (0, -1) if keep else (GLIBC_MMAP_MAX, GLIBC_TRIM_THRESHOLD)   # -1: never trim
-    if libc.mallopt(M_MMAP_MAX, mmap_max) and libc.mallopt(M_TRIM_THRESHOLD, trim):
+    if keep:
+        ok = libc.mallopt(M_MMAP_MAX, 0) and libc.mallopt(M_TRIM_THRESHOLD, -1)     # -1: never trim
+    else:
+        ok = (libc.mallopt(M_MMAP_MAX, GLIBC_MMAP_MAX) and libc.mallopt(M_MMAP_THRESHOLD, GLIBC_MMAP_THRESHOLD)
+              and libc.mallopt(M_TRIM_THRESHOLD, GLIBC_TRIM_THRESHOLD))
+    if ok:
         _KEPT = bool(keep)
     return _KEPT
 

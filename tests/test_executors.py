@@ -177,3 +177,25 @@ def test_ray_gives_the_local_executors_tables(local, tmp_path):
     assert {r["job"]: r["status"] for r in out["jobs"] if not r["job"].startswith("ingest")} == \
         {f"{s} {n}": "ran" for s in ("train", "evaluate") for n in RUNS}
     _same_tables(local, root)
+
+
+def _dies_once(marker: str) -> str:
+    """A job whose first run kills its worker process (as the kernel's out-of-memory killer would)."""
+    if not os.path.exists(marker):
+        Path(marker).touch()
+        os._exit(9)
+    return "done"
+
+
+def test_a_local_worker_that_dies_is_lost_and_its_job_runs_again_on_a_new_pool(tmp_path):
+    from synbench.executors import LocalEngine, Lost
+
+    eng = LocalEngine(2, 1)
+    try:
+        first = eng.submit(_dies_once, str(tmp_path / "marker"))
+        with pytest.raises(Lost, match="ended abruptly"):
+            eng.result(eng.finished([first])[0])
+        again = eng.submit(_dies_once, str(tmp_path / "marker"))       # the broken pool is replaced
+        assert eng.result(eng.finished([again])[0]) == "done"
+    finally:
+        eng.close()

@@ -17,16 +17,18 @@ dataset), ``augment`` (photometric factors and the float copy), ``head`` and ``c
 (the cell alone on detached features, timed apart). The head's backward is backward minus the cell's own
 backward (cell fwd+bwd - cell). The head's parts carry their FLOPs (2 x multiply-adds forward, 2 x (2 x
 multiply-adds - the first conv's) backward: no input gradient) and their fraction of this CPU's fp32 FMA peak
-(synbench.bench.head.cpu_peak, which the output states). The step's page faults are counted; with
-perf.keep_heap (synbench.seeding.keep_heap) the same steps are first timed with glibc's default heap, the reference
-of the ratio printed under the parts.
+(synbench.bench.head.cpu_peak, which the output states). The steps run in a fresh process, as a training does, and
+their page faults are counted; with perf.keep_heap (synbench.seeding.keep_heap) the same steps in another fresh
+process with glibc's default heap are the reference of the ratio printed under the parts.
 """
 from __future__ import annotations
 
 import math
+import multiprocessing
 import resource
 import statistics
 import time
+from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
 import numpy as np
@@ -38,7 +40,7 @@ from synbench.bench.timing import interleaved_medians
 from synbench.io import read_meta
 from synbench.networks import network_id
 from synbench.policy import build_policy
-from synbench.seeding import keep_heap, kept_heap, resolve_device
+from synbench.seeding import glibc, kept_heap, resolve_device
 
 FALLBACK_SIZE = (78, 200)
 TARGET = 0.25          # cell overhead over the head-alone step
@@ -151,18 +153,23 @@ def part_rows(med: dict[str, float], macs: int, first: int, frames: int, peak_gf
     return rows
 
 
-def _parts(cfg: DictConfig, h: int, w: int, device) -> dict:
-    """One train step of cfg.networks[0] at h x w by part (module docstring) -> {"parts": {part: {ms, share,
-    gflop, gflops, fraction_of_peak}}, ...}."""
-    from synbench.bench.head import cpu_peak, head_macs
+def _step_times(cfg_c: dict, h: int, w: int, device: str, keep: bool, threads: int) -> dict:
+    """In a process of its own: two warm-up steps (the compile happens in the first) and bench.repeats timed train
+    steps of cfg.networks[0] at h x w with the heap kept or not (synbench.seeding.keep_heap) -> {"times": {part:
+    [seconds a timed step]}, "faults": page faults a timed step, "macs": (the head's multiply-adds a frame, those of
+    its first conv), "compiled", "why", "name"}."""
+    from synbench.bench.head import head_macs
     from synbench.perception.compiled import compile_mode
+    from synbench.seeding import set_threads
     from synbench.training import _frames, _train_step
 
+    cfg = OmegaConf.create(cfg_c)
+    set_threads(threads)
+    device = torch.device(device)
     b, t = int(cfg.train.batch_size), int(cfg.train.seq_len)
     n = bench_networks(cfg)[0]
-    base = OmegaConf.to_container(cfg, resolve=True)
     torch.manual_seed(int(cfg.seed))
-    policy = build_policy(_network_cfg(cfg, base, n), (h, w), device).train()
+    policy = build_policy(_network_cfg(cfg, cfg_c, n), (h, w), device).train()
     data = _synthetic_data(h, w, int(cfg.seed))
     mode = compile_mode(cfg)                     # auto compiles every real training (> perf.auto_min_frames frames)
     compiled, why = mode != "false", f"perf.compile={mode}"
@@ -174,13 +181,10 @@ def _parts(cfg: DictConfig, h: int, w: int, device) -> dict:
     pcfg = cfg.train.photometric if bool(cfg.train.photometric.enabled) else None
     reps = int(cfg.bench.repeats)
     eps = np.arange(EPISODES)
-
-    def steps(first: int) -> tuple[dict[str, list[float]], float]:
-        """Two warm-up steps (the compile happens in the very first) and ``reps`` timed ones from step ``first``:
-        the seconds of each part per timed step, and the page faults a timed step."""
-        times: dict[str, list[float]] = {k: [] for k in (*PARTS, "cell fwd+bwd")}
-        faults = 0
-        for i in range(first, first + reps + 2):
+    times: dict[str, list[float]] = {k: [] for k in (*PARTS, "cell fwd+bwd")}
+    faults = 0
+    with kept_heap(keep):
+        for i in range(reps + 2):
             timer: dict[str, float] = {}
             f0 = resource.getrusage(resource.RUSAGE_SELF).ru_minflt
             w_ = data.train_windows(eps, t, int(cfg.seed), i)[:b]
@@ -198,28 +202,47 @@ def _parts(cfg: DictConfig, h: int, w: int, device) -> dict:
             policy.net(u)[0].sum().backward()
             timer["cell fwd+bwd"] = time.perf_counter() - t0
             opt.zero_grad(set_to_none=True)
-            if i >= first + 2:
+            if i >= 2:
                 for k, v in timer.items():
                     times[k].append(v)
                 faults += resource.getrusage(resource.RUSAGE_SELF).ru_minflt - f0
-        return times, faults / reps
+    return {"times": times, "faults": faults / reps, "macs": head_macs(policy.head), "compiled": compiled, "why": why,
+            "name": network_id(n["model"], n["wiring"], n["size"])}
 
-    kept = bool(cfg.perf.keep_heap) and keep_heap(True)     # True where run() kept it (glibc)
+
+def _in_own_process(fn, *args):
+    """fn(*args) in a fresh spawned process: glibc's heap as a new process has it, no state of this one."""
+    with ProcessPoolExecutor(1, mp_context=multiprocessing.get_context("spawn")) as pool:
+        return pool.submit(fn, *args).result()
+
+
+def _parts(cfg: DictConfig, h: int, w: int, device) -> dict:
+    """One train step of cfg.networks[0] at h x w by part (module docstring) -> {"parts": {part: {ms, share,
+    gflop, gflops, fraction_of_peak}}, ...}. The steps run in a process of their own, as a training does, with the
+    heap as perf.keep_heap says; where it says keep, the same steps in another fresh process with glibc's default
+    heap are the reference of the ratio printed."""
+    from synbench.bench.head import cpu_peak
+
+    b, t = int(cfg.train.batch_size), int(cfg.train.seq_len)
+    base = OmegaConf.to_container(cfg, resolve=True)
+    args = (base, h, w, str(device))
+    kept = bool(cfg.perf.keep_heap)
     heap = None
-    if kept:                                     # the reference: the same steps with glibc's default heap
-        keep_heap(False)
-        ref, ref_faults = steps(0)
-        keep_heap(True)
-        heap = {"default_step_ms": 1e3 * sum(statistics.median(ref[k]) for k in PARTS),
-                "default_faults_per_step": ref_faults}
-    times, faults = steps(reps + 2 if kept else 0)
+    if kept:
+        ref = _in_own_process(_step_times, *args, False, torch.get_num_threads())
+        heap = {"default_step_ms": 1e3 * sum(statistics.median(ref["times"][k]) for k in PARTS),
+                "default_faults_per_step": ref["faults"]}
+    run = _in_own_process(_step_times, *args, kept, torch.get_num_threads())
+    times, faults, compiled, why = run["times"], run["faults"], run["compiled"], run["why"]
+    kept = kept and glibc() is not None
+    reps = int(cfg.bench.repeats)
     med = {k: statistics.median(v) for k, v in times.items()}
     peak = cpu_peak(torch.get_num_threads()) if device.type == "cpu" else {"fp32_gflops": None, "how": str(device)}
     pk = peak["fp32_gflops"]
     frames_n = b * t
-    rows = part_rows(med, *head_macs(policy.head), frames_n, pk)
+    rows = part_rows(med, *run["macs"], frames_n, pk)
     step = sum(med[k] for k in PARTS)
-    name = network_id(n["model"], n["wiring"], n["size"])
+    name = run["name"]
     console.out.print(f"{h}x{w} one train step of {name} by part ({b}x{t} frames, {reps} repeats, "
                       f"head {'compiled' if compiled else 'eager'}: {why}); fp32 peak {pk or float('nan'):.0f} GFLOP/s: {peak['how']}")
     for k, r in rows.items():
