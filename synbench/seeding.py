@@ -91,7 +91,7 @@ def keep_heap(keep: bool = True) -> bool:
     global _KEPT
     libc = glibc()
     if libc is None or keep == _KEPT:
-        return bool(libc is not None and _KEPT)
+        return _KEPT                      # never set off glibc
     if keep:
         ok = libc.mallopt(M_MMAP_MAX, 0) and libc.mallopt(M_TRIM_THRESHOLD, -1)     # -1: never trim
     else:
