@@ -47,12 +47,14 @@ def _faults(*modes: bool) -> list:
 
 
 def test_the_steps_reuse_their_pages_only_while_the_heap_is_kept():
+    block = 48 * 2**20 // 4096               # pages of one 48 MiB activation (4 KiB pages)
     state, off = _faults(False)
     assert state is False
-    assert off >= 3 * 12000                  # each step maps its 48 MiB blocks afresh (4 KiB pages)
+    assert off >= 3 * 2 * block              # each step maps several of its 48 MiB blocks afresh
     on_state, on, back_state, back = _faults(True, False)
-    assert on_state is True and on < off / 20
-    assert back_state is False and back >= 3 * 12000       # undone: the blocks are mapped afresh again
+    # kept: no block is faulted in afresh (3 900-5 900 faults a step on the machines seen, from small allocations)
+    assert on_state is True and on < 3 * block and on < off / 10
+    assert back_state is False and back >= 3 * 2 * block    # undone: the blocks are mapped afresh again
 
 
 def test_training_gives_the_same_bits_with_the_heap_kept_or_not(tmp_path):
