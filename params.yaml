@@ -272,7 +272,10 @@ stress:
   - overexpose
   - dirt
   noise_ladder:
+  - 0.2
+  - 0.25
   - 0.3
+  - 0.35
   - 0.4
   - 0.5
   - 0.6

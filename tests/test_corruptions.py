@@ -43,7 +43,7 @@ def test_registry():
     assert NAMES == ["defocus_blur", "motion_blur", "contrast", "darken", "overexpose", "dirt", "jpeg"]
     for name, fam in FAMILIES.items():
         assert fam.name == name and fam.unit and fam.doc and "\n" not in fam.doc
-        assert len(fam.ladder) == 5 and all(0 < a < b for a, b in zip(fam.ladder, fam.ladder[1:]))
+        assert len(fam.ladder) >= 5 and all(0 < a < b for a, b in zip(fam.ladder, fam.ladder[1:]))
         assert fam.random == (name in ("darken", "overexpose", "dirt"))
 
 

@@ -109,6 +109,7 @@ def test_stress_rows_decide_a_clear_difference_and_state_power_for_a_tie():
         assert r["hi"] < 0
     r = _row(ClaimTest("mce", "ltc-ncp19", "ctrnn-ncp19", "greater", family="corruptions"), far)
     assert r["verdict"] == "supports" and r["lo"] > 0          # a's mCE against b is above 1
+    assert (r["n_a"], r["n_b"]) == (5 * 2 * (len(LEVELS) + 1) * 10,) * 2   # seeds x seasons x (clean + levels) x episodes
     tie = {"ltc-ncp19": _net("ltc-ncp19", 0.4, spread=0.03), "ctrnn-ncp19": _net("ctrnn-ncp19", 0.4, spread=0.03, seed0=1)}
     r = _row(ClaimTest("breaking", "ltc-ncp19", "ctrnn-ncp19", "greater", family="noise"), tie)
     assert r["verdict"] == "cannot tell"

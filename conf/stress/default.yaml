@@ -1,6 +1,6 @@
 # stress settings at the default (README main job) scale: severity ladders driven until the networks break (docs/science.md §5)
 families: [noise, fog, defocus_blur, contrast, darken, overexpose, dirt]   # ladders driven: noise (camera noise, stress.noise_ladder), fog (stress.fog_visibility_m, summer) and camera corruptions (synbench.perception.corruptions; motion_blur and jpeg in stress=paper)
-noise_ladder: [0.3, 0.4, 0.5, 0.6, 0.8, 1.0, 1.5, 2.0]   # camera noise std on [0, 1] pixels, clipped (0, the clean run, is always driven; simulate drives 0.1 and 0.2)
+noise_ladder: [0.2, 0.25, 0.3, 0.35, 0.4, 0.5, 0.6, 0.8, 1.0, 1.5, 2.0]   # camera noise std on [0, 1] pixels, clipped (0, the clean run, is always driven; from 0.2, where CT-RNN fully-64 starts to crash)
 fog_visibility_m: [500, 250, 125, 80, 50, 30]   # fog ladder: summer's scene at these meteorological visibilities, m (level: fog density 1000 / visibility, 1/km)
 ladders: null              # per family, severities replacing its default ladder, e.g. {dirt: [0.1, 0.3]} (null: the defaults, docs/science.md)
 looks: [dusk, autumn]      # roadsim looks training never saw (synbench.roadsim.looks.UNSEEN_LOOKS: fog dusk autumn), each driven clean on the same roads (fog: its ladder)

@@ -10,16 +10,19 @@ Every ladder goes to failure: its top severity crashed (nearly) every episode of
 (five trained instances, seed 0, of the default preset; docs/science.md §5.9 has the measurement). The
 blurs, contrast and exposure ladders go far past ImageNet-C's five severities, which none of the networks
 noticed (0 crashes at ImageNet-C's severity 5 of defocus, motion, contrast, darkening and JPEG).
+And every ladder starts below where they begin to crash, with rungs close enough to place a 50 % crossing: in the
+default study of 645be57 every network crashed 0 % of its winter episodes at 1 EV of over-exposure and 100 % at
+1.5 (hence quarter stops from 1 to 2.5), and 50-70 % at the dirt ladder's old first rung, 0.2 (hence 0.05, 0.1).
 
 =============  ======================================  ============================  =========================
-family         level (unit)                            default ladder (severity 1-5) closed form
+family         level (unit)                            default ladder                closed form
 =============  ======================================  ============================  =========================
 defocus_blur   disk radius, px at 224 px width         30, 60, 100, 150, 224         x * disk(r = level W/224)
 motion_blur    line length, px at 224 px width         60, 120, 180, 240, 320        x * line(L = level W/224)
 contrast       1 - c (contrast kept: c)                0.98, 0.99, 0.993, 0.995, 0.998 q8((x - m) c + m)
 darken         exposure cut, EV stops                  5.5, 6, 6.5, 7, 8             q8(clip(x 2^-EV + n, 0, 1))
-overexpose     exposure push, EV stops                 1, 1.5, 2, 2.5, 3             q8(clip(x 2^EV + n, 0, 1))
-dirt           covered fraction of the image           0.2, 0.35, 0.5, 0.65, 0.8     x (1 - a) + dirt a
+overexpose     exposure push, EV stops                 1, 1.25 ... 2.5 (by 1/4), 3  q8(clip(x 2^EV + n, 0, 1))
+dirt           covered fraction of the image           0.05, 0.1, 0.2, 0.35 ... 0.8  x (1 - a) + dirt a
 jpeg           100 - JPEG quality                      85, 90, 93, 96, 99            decode(encode(x, q))
 =============  ======================================  ============================  =========================
 
@@ -104,9 +107,10 @@ FAMILIES: dict[str, Family] = {f.name: f for f in (
            "flat light: round(255 * ((x - m) * (1 - level) + m)) / 255, m the image's mean over channels and pixels"),
     Family("darken", "EV stops of under-exposure", (5.5, 6.0, 6.5, 7.0, 8.0), True,
            "under-exposure: round(255 * clip(x * 2**-level + n / 255, 0, 1)) / 255, n ~ N(0, 1) read noise per frame"),
-    Family("overexpose", "EV stops of over-exposure", (1.0, 1.5, 2.0, 2.5, 3.0), True,
+    Family("overexpose", "EV stops of over-exposure", (1.0, 1.25, 1.5, 1.75, 2.0, 2.25, 2.5, 3.0), True,
            "over-exposure: round(255 * clip(x * 2**level + n / 255, 0, 1)) / 255, n ~ N(0, 1) read noise per frame"),
-    Family("dirt", "covered fraction of the image (mean of the dirt alpha)", (0.2, 0.35, 0.5, 0.65, 0.8), True,
+    Family("dirt", "covered fraction of the image (mean of the dirt alpha)", (0.05, 0.1, 0.2, 0.35, 0.5, 0.65, 0.8),
+           True,
            "mud on the lens: x * (1 - a) + (0.22, 0.20, 0.18) * a, a nested soft discs fixed per episode, mean(a) = level"),
     Family("jpeg", "100 - JPEG quality", (85.0, 90.0, 93.0, 96.0, 99.0), False,
            "compression: OpenCV JPEG encode/decode of the 8-bit frame at quality round(100 - level)"),
