@@ -1,5 +1,5 @@
 # @package _global_
-# The README's main job: the whole study on a 2-core CPU (~3 h without native bf16: ~1 h 50 min of training, then ~1 h: stress ladders 12 min, VISTA 37 min for all 25 policies, the rest 11 min; 7 epochs took 36 min with bf16).
+# The README's main job: the whole study on a 2-core CPU (~1 h 55 min without native bf16: ~81 min of training, then stress ladders 13 min, VISTA 12 min for all 25 policies, the rest 7 min).
 defaults:
   - override /roadsim: default
   - override /train: default

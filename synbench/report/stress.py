@@ -380,7 +380,7 @@ def crash_curves_figure(data, path, n_boot: int, seed: int):
                 ax.text(0.5, 0.5, f"not driven\nin {season}", ha="center", va="center", fontsize=8, color="0.4",
                         transform=ax.transAxes)
                 continue
-            ax.set_xticks(np.arange(lv.size), [f"{v:g}" for v in lv], fontsize=6, rotation=90 if lv.size > 7 else 0)
+            ax.set_xticks(np.arange(lv.size), [f"{v:.4g}" for v in lv], fontsize=6, rotation=90 if lv.size > 7 else 0)
             ax.axhline(0.5, color="k", lw=0.5, ls=":")
             ax.tick_params(axis="y", labelsize=7)
             ax.set_ylim(-0.02, 1.02)
