@@ -324,7 +324,7 @@ def mce_test(ra, rb, data, alpha: float, n_boot: int, seed: int, interval: str =
     m = r["mce"]
     how = ("Welch t interval over seeds of log mCE" if interval == "welch"
            else "bootstrap (seeds, then episodes) interval of mCE")
-    n_a, n_b = (int(sum(n.sum() for _, n in side)) for side in (fa, fb))   # episodes over every family and level
+    n_a, n_b = (int(sum(n.sum() for _, n in side)) for side in (fa, fb))   # episodes of every family's curve, clean run included
     return {"estimate": m - 1, "lo": r["lo"] - 1, "hi": r["hi"] - 1, "n_a": n_a, "n_b": n_b, "df": r["df"],
             "p": r["p_less"], "p_test": two_sided(r["p_less"], r["p_greater"]),
             "test": f"{how} ({len(ra)} vs {len(rb)} seeds), {1 - alpha:.0%}, as mCE − 1",
