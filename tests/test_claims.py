@@ -235,3 +235,29 @@ def test_the_lineage_claims_join_only_where_both_lrc_networks_ran():
     assert [c.id for c in extra] == ["lrc-ncp", "lrc-fully"]
     assert {(t.a, t.b) for t in extra[0].tests} == {("lrc-ncp19", "ltc-ncp19")}
     assert {t.metric for t in extra[1].tests} >= {"crash", "lipschitz", "similarity", "mse", "breaking", "mce"}
+
+
+def test_the_smooth_claim_also_tests_the_lipschitz_constant_after_the_warm_up():
+    """A start transient that makes A's whole-episode Lipschitz constant as high as B's hides that A steers
+    less smoothly afterwards: the lipschitz row cannot tell, the lipschitz_warm row contradicts "A smoother", with
+    Welch's interval over the per-seed means (scipy's, exactly)."""
+    from scipy.stats import ttest_ind
+
+    from synbench.report.claims import CLAIMS
+    smooth = next(c for c in CLAIMS if c.id == "smooth")
+    assert {t.metric for t in smooth.tests} == {"lipschitz", "lipschitz_warm"}
+    rng = np.random.default_rng(0)
+    warm = {A: 0.012 + 0.001 * rng.standard_normal(5), B: 0.008 + 0.001 * rng.standard_normal(5)}
+    data = {}
+    for net in (A, B):
+        data[net] = []
+        for s in range(5):
+            r = RunData(net, s, Path(f"/nonexistent/{net}-s{s}"))
+            r.episodes = pd.DataFrame({"season": ["summer"] * 8, "noise": [0.0, 0.1] * 4,
+                                       "lipschitz": 0.02 + 0.002 * rng.standard_normal(8), "lipschitz_warm": warm[net][s]})
+            data[net].append(r)
+    whole = run_test(ClaimTest("lipschitz", A, B, "less", (0.0, 0.1)), data, 0.05, "seeds", N_BOOT, 0)
+    after = run_test(ClaimTest("lipschitz_warm", A, B, "less", (0.0, 0.1)), data, 0.05, "seeds", N_BOOT, 0)
+    assert whole["verdict"] == "cannot tell" and after["verdict"] == "contradicts"
+    ci = ttest_ind(warm[A], warm[B], equal_var=False).confidence_interval(0.95)
+    assert (after["lo"], after["hi"]) == pytest.approx((ci.low, ci.high), rel=1e-9)

@@ -67,6 +67,7 @@ MIN_SEEDS = 2       # seeds per side a seed-level crash test needs
 METRICS = {
     "crash": ("episodes", "crash likelihood"),
     "lipschitz": ("episodes", "Lipschitz constant of the output"),
+    "lipschitz_warm": ("episodes", "Lipschitz constant of the output after the warm-up (simulate.lipschitz_warmup_steps)"),
     "similarity": ("episodes", "trajectory similarity clean vs noisy"),
     "activity_corr": ("episodes", "mean |corr| of neural activity with road curvature"),
     "ssim": ("ssim", "SSIM of clean vs noisy saliency"),
@@ -135,7 +136,11 @@ CLAIMS: tuple[Claim, ...] = (
           + _stress(NCP_L, FULL_L) + _stress(NCP_C64, FULL_C)),
     Claim("smooth", "LTC networks steer more smoothly than CT-RNNs (lower Lipschitz constant), noise-free and at noise 0.1",
           "§V-C, Table IV", (Test("lipschitz", NCP_L, NCP_C, "less", (0.0, 0.1)),
-                             Test("lipschitz", FULL_L, FULL_C, "less", (0.0, 0.1)))),
+                             Test("lipschitz", FULL_L, FULL_C, "less", (0.0, 0.1)),
+                             # the same after the first steps, where a network's state settles from zero at the
+                             # spawn (an NCP CT-RNN's command needs ~4 frames to reach its motor neuron)
+                             Test("lipschitz_warm", NCP_L, NCP_C, "less", (0.0, 0.1)),
+                             Test("lipschitz_warm", FULL_L, FULL_C, "less", (0.0, 0.1)))),
     Claim("similarity", "LTCs and NCPs keep their trajectory under noise 0.1 best (higher similarity to the clean run)",
           "Table IV caption", (Test("similarity", NCP_L, NCP_C, "greater", NOISY),
                                Test("similarity", NCP_L, FULL_L, "greater", NOISY),
