@@ -31,6 +31,8 @@ def _cpuinfo(tmp_path, vendor, family, model, flags, mhz=2000.0):
     ("AuthenticAMD", 23, 49, "fma avx2", 32, None),            # Zen 2
     ("GenuineIntel", 6, 143, "fma avx2 avx512f avx512_bf16", 64, 128),
     ("AuthenticAMD", 25, 17, "fma avx2 avx512f avx512_bf16", 32, 64),   # Zen 4 double-pumps 512-bit
+    ("AuthenticAMD", 26, 2, "fma avx2 avx512f avx512_bf16", 64, 128),   # Zen 5 EPYC (Turin): 512-bit pipes
+    ("AuthenticAMD", 26, 36, "fma avx2 avx512f avx512_bf16", 32, 64),   # Zen 5 client (Strix): 2 x 256-bit
 ])
 def test_peak_rule(tmp_path, monkeypatch, vendor, family, model, flags, per_cycle, bf16):
     import synbench.perception.precision as precision

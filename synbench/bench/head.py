@@ -13,8 +13,8 @@ Forward runs under no_grad; forward+backward is head -> sum -> backward (weight 
 layer, no input gradient, as in training). Batch bench.head_batch at bench.head_height x head_width.
 
 Peak estimate (CPU): cores x clock x FLOP/cycle/core, where FLOP/cycle = 2 (an FMA) x fp32 lanes
-x FMA pipes, from /proc/cpuinfo: AVX-512 2 x 16 x 2 = 64 (Intel, 2 FMA ports; Zen 4 runs 512-bit
-as 2 x 256, 32); AVX2+FMA 2 x 8 x 2 = 32 (Zen 1/Zen+, family 23 model < 0x30, pairs 128-bit pipes: 16);
+x FMA pipes, from /proc/cpuinfo: AVX-512 2 x 16 x 2 = 64 (Intel, 2 FMA ports; Zen 5's server cores, family 26
+model < 0x20, have 512-bit pipes; Zen 4 and Zen 5's client cores run 512-bit as 2 x 256, 32); AVX2+FMA 2 x 8 x 2 = 32 (Zen 1/Zen+, family 23 model < 0x30, pairs 128-bit pipes: 16);
 no FMA 8. bf16: 2 x the fp32 rate with avx512_bf16 (VDPBF16PS does two bf16 products per fp32
 lane), 1024 FLOP/cycle/core with AMX; none (emulated) otherwise. Clock: cpufreq's max where
 exposed, else /proc/cpuinfo "cpu MHz". Cores: torch's thread count, capped at the online CPUs.
@@ -76,7 +76,7 @@ def cpu_peak(threads: int, cpuinfo: str = "/proc/cpuinfo", cpufreq: str = CPUFRE
     family, model = int(_cpu_field("cpu family", cpuinfo) or 0), int(_cpu_field("model", cpuinfo) or 0)
     amd = "AMD" in vendor
     if "avx512f" in flags:
-        per_cycle, isa = (32 if amd else 64), "AVX-512"
+        per_cycle, isa = (32 if amd and not (family == 26 and model < 0x20) else 64), "AVX-512"
     elif "avx2" in flags and "fma" in flags:
         per_cycle, isa = (16 if amd and family == 23 and model < 0x30 else 32), "AVX2+FMA"
     else:
