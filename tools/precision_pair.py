@@ -13,9 +13,9 @@ import sys
 from pathlib import Path
 
 import numpy as np
-from scipy import stats
 
 from synbench.config import compose
+from synbench.metrics.stats import t_interval
 from synbench.networks import network_id
 from synbench.report.collect import load_run
 from synbench.report.tables import convergence
@@ -43,9 +43,9 @@ def paired(a, b) -> dict:
         return {"seeds": len(x)}
     d = x[:, 1] - x[:, 0]
     sd_seed = math.sqrt((np.var(x[:, 0], ddof=1) + np.var(x[:, 1], ddof=1)) / 2)
-    half = stats.t.ppf(0.975, len(d) - 1) * np.std(d, ddof=1) / math.sqrt(len(d))
+    lo, hi = t_interval(d)
     return {"seeds": len(d), "mean A": x[:, 0].mean(), "mean B": x[:, 1].mean(), "B - A": d.mean(),
-            "lo": d.mean() - half, "hi": d.mean() + half, "seed sd": sd_seed,
+            "lo": lo, "hi": hi, "seed sd": sd_seed,
             "reseed ratio": np.std(d, ddof=1) / (math.sqrt(2) * sd_seed) if sd_seed > 0 else math.nan}
 
 
