@@ -4,13 +4,19 @@ With a CPU budget of n threads, the per-run stages can run k jobs at once on n /
 that divides n. Which k is fastest depends on the machine (cores, caches, memory bandwidth, the head's path),
 so for each k, k spawned processes time ``STEPS`` train steps of the study's batch (train.batch_size x
 train.seq_len frames of the data's size, random pixels, the first network, the head compiled for training
-unless perf.compile=false, as the trainings run) at the same moment, after one warm-up step each (which
-compiles); the aggregate frames/s decides, and a k within ``TIE`` of the best loses to a smaller one (fewer
-processes, less memory). On a quiet 2-core AVX2 EPYC (Zen 2) with the compiled head: one training on two
-threads 964 frames/s, two on one thread each 1 146 together, so it runs two at a time.
+unless perf.compile=false and the heap kept where perf.keep_heap says, as the trainings run) at the same
+moment, after ``WARMUP`` steps each (the first compiles); a process's rate is its median step. The candidates
+are timed in ``ROUNDS`` alternating rounds (k = 1, 2, 1, 2 ...) and each keeps its best round: a shared
+host's cores slow down and speed up by up to 1.6x within seconds (a 2-core Zen 5 EPYC guest: one training
+on two threads 1 284 then 1 663 frames/s a minute apart), and noise only ever slows a round down. The
+aggregate frames/s decides, and a k within ``TIE`` of the best loses to a smaller one (fewer processes,
+less memory). On that Zen 5 with the compiled head (two measurements): one training on two threads 1 582 and
+1 837 frames/s, two on one thread each 2 228 and 2 284 together, so it runs two at a time (before the heap was
+kept and the rounds alternated, it read 1 068 and 1 185, half of what the trainings then ran at).
 
-The choice is kept in runs/logs/schedule.json under this CPU model, the budget and the step's shape, so a
-machine measures it once (37 s for both candidates at the default size on those 2 cores, inductor's cache warm).
+The choice is kept in runs/logs/schedule.json under this CPU (model name and ISA flags), the budget and the
+step's shape, so a machine measures it once (about a minute for both candidates at the default size on 2
+cores, 46-49 s with inductor's cache warm).
 """
 from __future__ import annotations
 
@@ -23,7 +29,9 @@ from synbench.io import machine, read_json_dict, write_json
 from synbench.perception.compiled import compile_mode
 
 SCHEDULE = "schedule.json"
-STEPS = 3          # timed train steps per process
+WARMUP = 2         # untimed train steps per process first (the first compiles; the second allocates the optimiser's state)
+STEPS = 8          # timed train steps per process (its rate: the median step)
+ROUNDS = 2         # alternating rounds of every candidate (each keeps its best)
 TIE = 0.03         # a k this close (relative) to the best throughput loses to a smaller k
 WAIT_S = 600.0     # the longest a timing process waits for the others (its compile included)
 
@@ -37,6 +45,12 @@ def choose(throughput: dict[int, float], tie: float = TIE) -> int:
     """The k of the highest aggregate frames/s, a smaller k where it is within ``tie`` of the best."""
     best = max(throughput.values())
     return min(k for k, v in throughput.items() if v >= best * (1.0 - tie))
+
+
+def cpu_key() -> str:
+    """This CPU in the record: its model name and ISA flags (a Zen 2 and a Zen 5 EPYC guest both say "AMD EPYC")."""
+    m = machine()
+    return f"{m['cpu']} ({' '.join(m['isa'])})"
 
 
 def key(budget: int, shape: tuple[int, ...]) -> str:
@@ -59,8 +73,10 @@ def _time_steps(cfg: dict, size: tuple[int, int], threads: int, steps: int, barr
     from omegaconf import OmegaConf
 
     from synbench.policy import build_policy
+    from synbench.seeding import keep_heap
     torch.set_num_threads(threads)
     c = OmegaConf.create(cfg)
+    keep_heap(bool(c.get("perf", {}).get("keep_heap", False)))    # as synbench.training does (a spawned process)
     b, t = int(c.train.batch_size), int(c.train.seq_len)
     torch.manual_seed(0)
     policy = build_policy(c, size, "cpu").train()
@@ -74,19 +90,24 @@ def _time_steps(cfg: dict, size: tuple[int, int], threads: int, steps: int, barr
         opt.zero_grad(set_to_none=True)
         ((policy.forward_sequence(x)[0] - y) ** 2).mean().backward()
         opt.step()
-    step()
-    barrier.wait()
-    t0 = time.perf_counter()
-    for _ in range(steps):
+    for _ in range(WARMUP):
         step()
-    return b * t * steps / (time.perf_counter() - t0)
+    barrier.wait()
+    times = []
+    for _ in range(steps):
+        t0 = time.perf_counter()
+        step()
+        times.append(time.perf_counter() - t0)
+    return b * t / sorted(times)[len(times) // 2]
 
 
-def measure(cfg: dict, size: tuple[int, int], budget: int, steps: int = STEPS) -> dict[int, float]:
-    """Aggregate train frames/s of every candidate k (k processes of budget // k threads, at once)."""
+def measure(cfg: dict, size: tuple[int, int], budget: int, steps: int = STEPS,
+            rounds: int = ROUNDS) -> dict[int, float]:
+    """Aggregate train frames/s of every candidate k (k processes of budget // k threads, at once), the best of
+    ``rounds`` alternating rounds."""
     ctx = mp.get_context("spawn")
-    out = {}
-    for k in candidates(budget):
+    out: dict[int, float] = {}
+    for k in candidates(budget) * rounds:
         barrier, results = ctx.Barrier(k, timeout=WAIT_S), ctx.Queue()
         procs = [ctx.Process(target=_worker, args=(cfg, size, budget // k, steps, barrier, results)) for _ in range(k)]
         for p in procs:
@@ -107,7 +128,7 @@ def measure(cfg: dict, size: tuple[int, int], budget: int, steps: int = STEPS) -
             rates.append(r)
         for p in procs:
             p.join()
-        out[k] = float(sum(rates))
+        out[k] = max(out.get(k, 0.0), float(sum(rates)))
     return out
 
 
@@ -118,7 +139,7 @@ def jobs_auto(cfg: dict, size: tuple[int, int], budget: int, logs: Path, may_mea
     if budget <= 1:
         return 1, "reproduce.jobs=auto: a CPU budget of one thread"
     shape = (int(cfg["train"]["batch_size"]), int(cfg["train"]["seq_len"]), *size)
-    cpu, k_ = str(machine()["cpu"]), key(budget, shape)
+    cpu, k_ = cpu_key(), key(budget, shape)
     path = Path(logs) / SCHEDULE
     data = read_json_dict(path)
     mine = data.get(cpu) if isinstance(data.get(cpu), dict) else {}

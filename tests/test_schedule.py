@@ -7,7 +7,6 @@ import pytest
 
 from synbench import schedule
 from synbench.config import compose
-from synbench.io import machine
 from tests.test_train_support import make_dataset, tiny_overrides
 
 
@@ -45,12 +44,21 @@ def test_a_machine_measures_once_and_reads_its_record_after(root, monkeypatch):
     k, why = schedule.jobs_auto(cfg, (16, 24), 2, logs)
     assert k == 1 and calls == [((16, 24), 2, True)] and "measured now" in why and "2 x 1 threads 500" in why
     rec = json.loads((logs / schedule.SCHEDULE).read_text())
-    assert rec[str(machine()["cpu"])]["2 threads, steps of 2x3x16x24"]["throughput"] == {"1": 580.0, "2": 500.0}
+    assert rec[schedule.cpu_key()]["2 threads, steps of 2x3x16x24"]["throughput"] == {"1": 580.0, "2": 500.0}
     k, why = schedule.jobs_auto(cfg, (16, 24), 2, logs)
     assert k == 1 and len(calls) == 1 and "measured before" in why
     schedule.jobs_auto(cfg, (20, 32), 2, logs)                   # another frame size: its own measurement
     assert len(calls) == 2
     assert schedule.jobs_auto(cfg, (16, 24), 1, logs) == (1, "reproduce.jobs=auto: a CPU budget of one thread")
+
+
+def test_two_cpus_of_one_model_name_keep_their_own_records(monkeypatch):
+    zen2 = {"cpu": "AMD EPYC", "isa": ["avx2", "fma"]}
+    zen5 = {"cpu": "AMD EPYC", "isa": ["avx2", "fma", "avx512f", "avx512_bf16"]}
+    monkeypatch.setattr(schedule, "machine", lambda: zen2)
+    a = schedule.cpu_key()
+    monkeypatch.setattr(schedule, "machine", lambda: zen5)
+    assert schedule.cpu_key() != a and a == "AMD EPYC (avx2 fma)"
 
 
 def test_a_real_measurement_times_every_candidate_at_once(root):
@@ -72,7 +80,7 @@ def test_reproduce_runs_the_recorded_count(root, monkeypatch):
     assert reproduce.jobs_of(cfg, jobs, make, measure=True) == 2
     monkeypatch.setattr(schedule, "measure", lambda cfg, size, budget, steps=3: pytest.fail("measured twice"))
     rec = json.loads((root / "runs" / "logs" / schedule.SCHEDULE).read_text())
-    (key, val), = rec[str(machine()["cpu"])].items()
+    (key, val), = rec[schedule.cpu_key()].items()
     val["throughput"] = {"1": 300.0, "2": 100.0}                  # as if this machine had timed one at a time faster
     (root / "runs" / "logs" / schedule.SCHEDULE).write_text(json.dumps(rec))
     assert reproduce.jobs_of(cfg, jobs, make, measure=True) == 1
