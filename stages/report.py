@@ -256,7 +256,7 @@ def _replication_blocks(rc: pd.DataFrame, rt: pd.DataFrame, where: str) -> list:
     fragile = list(rc.loc[rc["status"] == "fragile", "claim"])
     disp = rc.rename(columns={"verdict": "verdict here", "verdict_other": "verdict there", "verdict_adj": "adjusted here",
                               "verdict_adj_other": "adjusted there"}).astype(str)
-    flips = rt[~rt["agree"]]
+    flips = rt[rt["compared"] & ~rt["agree"]]
 
     def iv(r, sfx=""):
         if pd.isna(r.get("estimate" + sfx)):
@@ -269,7 +269,9 @@ def _replication_blocks(rc: pd.DataFrame, rt: pd.DataFrame, where: str) -> list:
     b = [("h", 2, "Replication"),
          ("p", f"Beside the study whose report is in `{where}` (report.compare): {n_rep} of {len(rc)} claims have the "
                "same verdict in both (replicated)" + (f"; fragile: {', '.join(fragile)}" if fragile else "") +
-               f". {int(rt['agree'].sum())} of {len(rt)} test rows agree."),
+               f". {int(rt['agree'].sum())} of {int(rt['compared'].sum())} test rows that both studies tested agree"
+               + (f" (the other {len(rt) - int(rt['compared'].sum())}: not tested in one of them)" if not rt['compared'].all()
+                  else "") + "."),
          ("table", disp, "Each claim's raw and adjusted verdicts in this study and the other; fragile: the raw verdicts "
                          "differ, so the verdict is not a finding of either study alone.")]
     if rows:
@@ -336,7 +338,7 @@ def _document(cfg, st, data, seasons, levels, t1, t2, t3, t4l, t4s, t5, t6, t6ab
               "paper's (VISTA on real recordings), so absolute values differ; the claims section tests the "
               "paper's orderings on our data."),
         *([("p", f"**No runs were found** under `{cfg.paths.runs}` for this preset's networks and seeds: every "
-                 "table below is empty and every claim is \"cannot tell\" for want of data, not of a difference. "
+                 "table below is empty and every claim is \"not tested\". "
                  "Run `synbench reproduce` (or the stages) with this root first.")]
           if not any(r.dir.is_dir() for rs in data.values() for r in rs) else []),
         *([("h", 2, "Missing from this run"), ("ul", [str(n) for n in cfg.report.notes])]
@@ -345,14 +347,16 @@ def _document(cfg, st, data, seasons, levels, t1, t2, t3, t4l, t4s, t5, t6, t6ab
         ("p", f"Rule: a test supports a claim when its {1 - alpha:.0%} interval of the difference A − B excludes 0 on "
               f"the claimed side (closed-loop metrics: {_interval_name(st)}; open-loop MSE: Welch t over seeds); it "
               "contradicts when it excludes 0 on the other side; otherwise we "
-              "cannot tell. " + _crash_rule(st) + "A claim is supported when some test supports it and none "
+              "cannot tell; a test with no data on a side is not tested. " + _crash_rule(st) + "A claim is supported when some test supports it and none "
               "contradicts (mixed: both). " + _multiplicity_rule(st, len(tests.drop_duplicates(TEST_KEYS)))
               + (" With one seed per network the tests compare trained instances: seed-to-seed variation is not "
                  "captured and open-loop claims cannot be tested." if len(seeds) < 2 else "")),
         _flag_block(st, tc),
-        ("table", claims[["claim", "text", "where", "verdict", "verdict_adj", "supports", "contradicts", "cannot_tell"]]
+        ("table", claims[["claim", "text", "where", "verdict", "verdict_adj", "supports", "contradicts", "cannot_tell",
+                 "not_tested"]]
          .rename(columns={"verdict_adj": f"verdict, {ADJ_NAMES[st['multiplicity']]}"}).astype(str),
-         "supports / contradicts / cannot_tell count the raw verdicts of the claim's tests."),
+         "supports / contradicts / cannot_tell / not_tested count the raw verdicts of the claim's tests (not tested: "
+         "no data on a side, e.g. a network not in this experiment)."),
     ]
     rows = []
     for _, r in tests.iterrows():

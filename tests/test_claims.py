@@ -226,6 +226,46 @@ def test_holm_keeps_the_strong_difference_and_drops_the_marginal_one(monkeypatch
         C.evaluate_claims(data, 0.05, "barnard", 200, 0, "sidak")
 
 
+def test_a_test_whose_network_is_missing_is_not_tested_and_counts_in_no_adjustment(monkeypatch):
+    """Three networks of five: the tests naming a missing one are "not tested" (no estimate, no p), Holm adjusts
+    over the tested ones only, a claim of only untested tests is "not tested", and one with a tested test keeps
+    that test's verdict."""
+    from synbench.metrics.stats import adjust_p
+    from synbench.report import claims as C
+    data = {"ltc-ncp19": _runs("ltc-ncp19", [(0, 30)]), "ltc-fully19": _runs("ltc-fully19", [(15, 30)]),
+            "ctrnn-ncp19": _runs("ctrnn-ncp19", [(4, 30)])}
+    tested, other = ClaimTest("crash", "ltc-ncp19", "ltc-fully19", "less"), ClaimTest("crash", "ctrnn-ncp19", "ltc-fully19", "less")
+    gone, gone2 = ClaimTest("crash", "ltc-ncp19", "ctrnn-fully64", "less"), ClaimTest("mse", "ctrnn-ncp64", "ltc-ncp19", "less")
+    monkeypatch.setattr(C, "CLAIMS", (C.Claim("x", "x", "", (tested, gone)), C.Claim("y", "y", "", (gone, gone2)),
+                                      C.Claim("z", "z", "", (other,))))
+    tests, claims = C.evaluate_claims(data, 0.05, "barnard", 200, 0, "holm")
+    row = dict(zip(zip(tests["a"], tests["b"]), tests.to_dict("records")))
+    for a, b in ((gone.a, gone.b), (gone2.a, gone2.b)):
+        r = row[(a, b)]
+        assert r["verdict"] == r["verdict_adj"] == "not tested" and "is not in this experiment" in r["note"]
+        assert math.isnan(r["estimate"]) and math.isnan(r["p_test"]) and math.isnan(r["p_adj"])
+    ps = [barnard_exact(0, 30, 15, 30, "less"), barnard_exact(4, 30, 15, 30, "less")]
+    np.testing.assert_allclose([row[(tested.a, tested.b)]["p_adj"], row[(other.a, other.b)]["p_adj"]], adjust_p(ps, "holm"))
+    v = claims.set_index("claim")
+    assert list(v["verdict"]) == ["supported", "not tested", "supported"]
+    assert list(v["not_tested"]) == [1, 2, 0] and list(v["cannot_tell"]) == [0, 0, 0]
+    assert C.claim_verdict(["not tested", "cannot tell"]) == "cannot tell"
+
+
+def test_replication_compares_only_what_both_studies_tested():
+    from synbench.report.replication import KEYS, compare_claims, compare_tests
+    key = dict(metric="crash", a="x", b="y", direction="less", noise="all", season="both", family="")
+    here = pd.DataFrame([{**key, "claim": c, "verdict": v} for c, v in (("p", "supports"), ("q", "not tested"),
+                                                                        ("r", "cannot tell"), ("s", "supports"))])
+    there = pd.DataFrame([{**key, "claim": c, "verdict": v} for c, v in (("p", "supports"), ("q", "supports"),
+                                                                         ("r", "not tested"), ("s", "cannot tell"))])
+    t = compare_tests(here, there)
+    assert list(t["compared"]) == [True, False, False, True] and list(t["agree"]) == [True, False, False, False]
+    assert set(KEYS) <= set(t.columns)
+    c = compare_claims(here[["claim", "verdict"]], there[["claim", "verdict"]])
+    assert list(c["status"]) == ["replicated", "not tested here", "not tested there", "fragile"]
+
+
 def test_the_lineage_claims_join_only_where_both_lrc_networks_ran():
     from synbench.report.claims import CLAIMS, claims_for
     five = {n: _runs(n, [(0, 20)] * 2) for n in ("ltc-ncp19", "ltc-fully19", "ctrnn-ncp19", "ctrnn-ncp64", "ctrnn-fully64")}

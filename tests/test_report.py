@@ -140,7 +140,9 @@ def test_report_tables_and_claims(root):
     distinct = tests.drop_duplicates(["metric", "a", "b", "direction", "noise", "season", "family"])
     from synbench.metrics.stats import adjust_p
     np.testing.assert_allclose(distinct["p_adj"], adjust_p(distinct["p_test"], "holm"))   # report.multiplicity=holm
-    kept = distinct[distinct.verdict != "cannot tell"]
+    kept = distinct[~distinct.verdict.isin(["cannot tell", "not tested"])]
+    untested = distinct[distinct.verdict == "not tested"]
+    assert len(untested) and (untested.family != "").all() and untested.p_adj.isna().all()  # no stress runs here
     assert ((kept.verdict_adj == kept.verdict) == (kept.p_adj < 0.05)).all()
     assert "Adjusted for the number of tests (report.multiplicity=holm)" in md and "verdict, Holm" in md
     act = verdict("activity", "activity_corr", "ltc-fully19", "ctrnn-fully64")
@@ -262,16 +264,17 @@ def test_report_compare_sets_another_studys_verdicts_beside_and_marks_the_fragil
                   f"report.compare={root / 'results'}", f"paths.results={tmp_path / 'again'}")
     assert set(out["replication"].values()) == {"replicated"}
     rt = read_parquet(tmp_path / "again" / "tables" / "replication_tests.parquet")
-    assert rt["agree"].all() and len(rt) == len(read_parquet(root / "results" / "tables" / "claim_tests.parquet"))
+    assert len(rt) == len(read_parquet(root / "results" / "tables" / "claim_tests.parquet"))
+    assert rt.loc[rt.compared, "agree"].all() and (~rt.compared == (rt.verdict == "not tested")).all()   # stress: none here
     out = _report(root, "report.n_boot=200", "report.figures=false", "report.html=false", "overwrite=true",
                   f"report.compare={other}", f"paths.results={tmp_path / 'again'}")
     assert out["replication"]["ssim"] == "fragile" and out["replication"]["ncp-ltc"] == "replicated"
     rt = read_parquet(tmp_path / "again" / "tables" / "replication_tests.parquet")
-    flip = rt[~rt["agree"]]
+    flip = rt[rt["compared"] & ~rt["agree"]]
     assert list(zip(flip.claim, flip.b, flip.verdict_other)) == [("ssim", "ctrnn-fully64", "contradicts")]
     assert (flip.estimate == flip.estimate_other).all()
     md = (tmp_path / "again" / "report.md").read_text()
-    assert "## Replication" in md and "fragile: ssim" in md and f"{len(rt) - 1} of {len(rt)} test rows agree" in md
+    assert "## Replication" in md and "fragile: ssim" in md and f"{rt.compared.sum() - 1} of {rt.compared.sum()} test rows that both studies tested agree" in md
     r = run_cli("report", "experiment=smoke", f"root={root}", "--overwrite", f"report.compare={tmp_path / 'none'}")
     assert r.returncode == 2 and len(r.stderr.strip().splitlines()) == 1
     assert f"report.compare={tmp_path / 'none'}: no {tmp_path / 'none' / 'tables' / 'claims.parquet'}" in r.stderr

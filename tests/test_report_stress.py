@@ -123,7 +123,7 @@ def test_stress_rows_decide_a_clear_difference_and_state_power_for_a_tie():
 def test_stress_rows_without_stress_runs_say_so():
     runs = [RunData("ltc-ncp19", 0, Path("/nonexistent"))]
     r = _row(ClaimTest("breaking", "ltc-ncp19", "ctrnn-ncp19", "greater", family="noise"), {"ltc-ncp19": runs, "ctrnn-ncp19": runs})
-    assert r["verdict"] == "cannot tell" and "no stress runs" in r["note"]
+    assert r["verdict"] == "not tested" and "no stress runs" in r["note"]
 
 
 def test_crash_rows_without_crashes_state_a_detectable_difference_and_what_the_paper_would_need():

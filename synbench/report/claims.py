@@ -26,8 +26,12 @@ power 0.8, seeds as the unit: synbench.metrics.breaking.detectable_difference; c
 crash_detectable_difference), and a crash row where the paper has Table III numbers, the seeds and episodes
 the paper's own difference would need at our between-seed spread.
 
+A test with no data on a side (a network not in the experiment, no episodes at its conditions, no stress runs)
+is "not tested": it has no p, so it counts in no adjustment, and it says nothing about the claim.
+
 A claim holds several tests; it is "supported" if some test supports it and none contradicts,
-"contradicted" if some contradicts and none supports, "mixed" if both, else "cannot tell".
+"contradicted" if some contradicts and none supports, "mixed" if both, "not tested" if none of its tests
+was, else "cannot tell".
 
 Many tests, controlled (``report.multiplicity``, default holm): every distinct test's ``p_test``, the p whose
 being < alpha decides its raw verdict (two-sided: Welch's t for a Welch interval, 2 min(share <= 0, share >= 0)
@@ -78,6 +82,7 @@ METRICS = {
     "mce": ("stress", "mean corruption error against B"),
 }
 POWER = 0.8   # the power a "cannot tell" row's detectable difference is stated at
+NOT_TESTED = "not tested"   # the verdict of a test with no data on a side
 
 
 @dataclass(frozen=True)
@@ -189,7 +194,7 @@ def run_test(t: Test, data: dict[str, list[RunData]], alpha: float, crash_test: 
            "crash_seeds_a": math.nan, "crash_seeds_b": math.nan, "detectable": math.nan}
     ra, rb = data.get(t.a), data.get(t.b)
     if ra is None or rb is None:
-        row["note"] = f"{t.a if ra is None else t.b} is not in this experiment"
+        row.update(note=f"{t.a if ra is None else t.b} is not in this experiment", verdict=NOT_TESTED)
         return row
     if t.metric == "crash":
         return _with_power(_crash_row(row, t, ra, rb, alpha, crash_test, n_boot, seed, interval), t, ra, rb, alpha)
@@ -198,8 +203,10 @@ def run_test(t: Test, data: dict[str, list[RunData]], alpha: float, crash_test: 
     if t.metric in ("mse", "wmse"):
         va, vb = seed_values(ra, t.metric), seed_values(rb, t.metric)
         row.update(n_a=int(va.size), n_b=int(vb.size), test=f"Welch t interval over seeds, {1 - alpha:.0%}")
-        if va.size and vb.size:
-            row["estimate"] = float(va.mean() - vb.mean())
+        if not (va.size and vb.size):
+            row.update(note="no open-loop evaluation", verdict=NOT_TESTED)
+            return row
+        row["estimate"] = float(va.mean() - vb.mean())
         if va.size < 2 or vb.size < 2:
             row["note"] = "needs >= 2 seeds per network"
             return row
@@ -213,7 +220,7 @@ def run_test(t: Test, data: dict[str, list[RunData]], alpha: float, crash_test: 
         r = seed_interval(ga, gb, t.direction, alpha, interval, n_boot, seed, "frames" if source == "ssim" else "episodes")
         row.update({k: v for k, v in r.items() if k not in ("lo", "hi")})
         if not (r["n_a"] and r["n_b"]):
-            row["note"] = "no data"
+            row.update(note="no data", verdict=NOT_TESTED)
             return row
         lo, hi = r["lo"], r["hi"]
         if t.metric == "activity_corr" and np.isfinite(r["estimate"]):
@@ -228,7 +235,7 @@ def _stress_row(row: dict, t: Test, ra, rb, data, alpha: float, n_boot: int, see
     the interval (mCE: of mCE − 1, "less" = A crashes less than the reference B)."""
     from synbench.report import stress as S
     if not any(r.stress is not None for r in ra) or not any(r.stress is not None for r in rb):
-        row["note"] = "no stress runs (the stress stage has not run for these networks)"
+        row.update(note="no stress runs (the stress stage has not run for these networks)", verdict=NOT_TESTED)
         return row
     target = 0.5
     if t.metric == "breaking":
@@ -324,7 +331,7 @@ def _crash_row(row: dict, t: Test, ra: list[RunData], rb: list[RunData], alpha: 
     seed_level = mode == "seeds" and len(ca) >= MIN_SEEDS and len(cb) >= MIN_SEEDS
     row["test"] = f"{exact} exact on episodes pooled over seeds, one-sided"
     if na == 0 or nb == 0:
-        row["note"] = "no episodes"
+        row.update(note="no episodes", verdict=NOT_TESTED)
         return row
     fn = CRASH_TESTS[exact]
     opposite = "greater" if t.direction == "less" else "less"
@@ -370,6 +377,8 @@ def _crash_row(row: dict, t: Test, ra: list[RunData], rb: list[RunData], alpha: 
 
 def claim_verdict(verdicts: list[str]) -> str:
     s, c = "supports" in verdicts, "contradicts" in verdicts
+    if not (s or c) and all(v == NOT_TESTED for v in verdicts):
+        return NOT_TESTED
     return "mixed" if s and c else "supported" if s else "contradicted" if c else "cannot tell"
 
 
@@ -378,7 +387,8 @@ def evaluate_claims(data: dict[str, list[RunData]], alpha: float = 0.05, crash_t
                     interval: str = "welch") -> tuple[pd.DataFrame, pd.DataFrame]:
     """(per-test rows, per-claim summary) for every claim of claims_for(data). Each row's decision p (``p_test``) is
     adjusted over the distinct tests of all claims (a test two claims share counts once) by ``multiplicity``
-    (ADJUSTMENTS): ``p_adj``, and ``verdict_adj``, the raw verdict where p_adj < alpha, else "cannot tell". Each
+    (ADJUSTMENTS): ``p_adj``, and ``verdict_adj``, the raw verdict where p_adj < alpha (or it is "not tested"), else
+    "cannot tell". Each
     claim has both verdicts, ``verdict`` from its tests' raw verdicts and ``verdict_adj`` from the adjusted."""
     if multiplicity not in ADJUSTMENTS:
         raise ValueError(f"multiplicity must be one of {tuple(ADJUSTMENTS)}, got {multiplicity!r}")
@@ -396,7 +406,7 @@ def evaluate_claims(data: dict[str, list[RunData]], alpha: float = 0.05, crash_t
         r = done[t]
         r["p_adj"] = float(pa)
         keep = multiplicity == "none" or pa < alpha
-        r["verdict_adj"] = r["verdict"] if keep else "cannot tell"
+        r["verdict_adj"] = r["verdict"] if keep or r["verdict"] == NOT_TESTED else "cannot tell"
     tests = pd.DataFrame([{"claim": cid, **done[t]} for cid, t in rows])
     summary = []
     for c in claims:
@@ -404,7 +414,7 @@ def evaluate_claims(data: dict[str, list[RunData]], alpha: float = 0.05, crash_t
         summary.append({"claim": c.id, "text": c.text, "where": c.where, "verdict": claim_verdict(v),
                        "verdict_adj": claim_verdict([done[t]["verdict_adj"] for t in c.tests]),
                        "supports": v.count("supports"), "contradicts": v.count("contradicts"),
-                       "cannot_tell": v.count("cannot tell")})
+                       "cannot_tell": v.count("cannot tell"), "not_tested": v.count(NOT_TESTED)})
     return tests, pd.DataFrame(summary)
 
 

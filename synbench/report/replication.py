@@ -2,7 +2,8 @@
 and in another (for example experiment=replication, the default study at seeds 5-9, against the committed one).
 
 A claim whose raw verdict differs between the two studies is "fragile"; one whose verdict is the same in both
-is "replicated". The adjusted verdicts (report.multiplicity) are set beside them, and per test the estimates and
+is "replicated"; one that either study did not test (synbench.report.claims.NOT_TESTED: its networks or data
+are missing there) is neither, and a test row is compared only where both studies tested it. The adjusted verdicts (report.multiplicity) are set beside them, and per test the estimates and
 intervals of both studies, so a reader sees whether a flip is a verdict at the edge of its interval.
 """
 from __future__ import annotations
@@ -13,6 +14,7 @@ import pandas as pd
 
 from synbench.errors import UserError
 from synbench.io import read_parquet
+from synbench.report.claims import NOT_TESTED
 
 #: the columns that name a test within a claim (an older report without "family" has only non-stress tests)
 KEYS = ["claim", "metric", "a", "b", "direction", "noise", "season", "family"]
@@ -39,7 +41,7 @@ def load_compare(path: str | Path, own_results: str | Path) -> tuple[pd.DataFram
 
 def compare_claims(claims: pd.DataFrame, other: pd.DataFrame) -> pd.DataFrame:
     """One row per claim of this study: its raw and adjusted verdicts here and there, and "replicated" /
-    "fragile" (raw verdicts differ) / "not in the other study"."""
+    "fragile" (raw verdicts differ) / "not in the other study" / "not tested here" / "not tested there"."""
     there = other.set_index("claim")
     rows = []
     for _, r in claims.iterrows():
@@ -48,16 +50,20 @@ def compare_claims(claims: pd.DataFrame, other: pd.DataFrame) -> pd.DataFrame:
                      "verdict_adj": r.get("verdict_adj"),
                      "verdict_adj_other": None if o is None else o.get("verdict_adj"),
                      "status": "not in the other study" if o is None else
+                     "not tested here" if r["verdict"] == NOT_TESTED else
+                     "not tested there" if o["verdict"] == NOT_TESTED else
                      "replicated" if o["verdict"] == r["verdict"] else "fragile"})
     return pd.DataFrame(rows)
 
 
 def compare_tests(tests: pd.DataFrame, other: pd.DataFrame) -> pd.DataFrame:
     """One row per test of this study, beside the same test (same claim, metric, networks, direction, noise,
-    season and ladder) of the other: estimates, intervals and verdicts of both, and whether the verdicts agree."""
+    season and ladder) of the other: estimates, intervals and verdicts of both; ``compared``: both studies tested
+    it, and ``agree``: compared, with the same verdict."""
     cols = ["estimate", "lo", "hi", "verdict", "verdict_adj"]
     mine = tests[KEYS + [c for c in cols if c in tests.columns]]
     theirs = other[KEYS + [c for c in cols if c in other.columns]]
     out = mine.merge(theirs, on=KEYS, how="left", suffixes=("", "_other"))
-    out["agree"] = out["verdict"] == out["verdict_other"]
+    out["compared"] = (out["verdict"] != NOT_TESTED) & out["verdict_other"].notna() & (out["verdict_other"] != NOT_TESTED)
+    out["agree"] = out["compared"] & (out["verdict"] == out["verdict_other"])
     return out
