@@ -60,6 +60,19 @@ def test_bench_simulate_rates_and_target_on_a_known_drive(root, monkeypatch, ste
     assert out["target_s"] == (300.0 if bf16 else 900.0)
 
 
+def test_a_short_run_compiles_the_head_as_its_full_length_grid_would(root):
+    """perf.compile=auto: 2 seasons x 3 noise x 125 episodes x 20 steps is 15 000 frames, under the 20 000 that
+    pay for a compile, but the full-length grid (200 steps) is 150 000: the projection's head is compiled."""
+    from synbench.bench.simulate import full_length_compile
+    base = ["experiment=smoke", f"root={root}", "perf.compile=auto", "simulate.episodes=125", "simulate.seasons=[summer,winter]",
+            "simulate.noise_levels=[0.0,0.1,0.2]", "simulate.seconds=20", "roadsim.dt=0.1"]
+    yes, why = full_length_compile(compose(base + ["simulate.steps=20"]))
+    assert yes is True and "150000 frames >=" in why
+    assert full_length_compile(compose(base + ["simulate.steps=20", "simulate.episodes=1"]))[0] is False   # 1 200 frames
+    assert full_length_compile(compose(base + ["simulate.steps=null"])) == (None, "")       # full length: auto decides
+    assert full_length_compile(compose(base + ["simulate.steps=20", "perf.compile=false"])) == (None, "")
+
+
 def test_steered_policies_compute_their_commands_on_the_experts_trajectory(root):
     """bench.steer=expert: the cars follow the noise-free expert exactly (same trajectory as the expert
     alone, no crash in 20 s), while every policy step still runs and its neurons are recorded."""

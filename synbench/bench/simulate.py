@@ -13,7 +13,9 @@ CPU with native bf16 (or a GPU), 15 without (the head then runs in float32).
 With ``simulate.steps`` set (short episodes, a quick measurement) ``projected_full_length_s`` is the
 time of the same grid at full length (simulate.seconds / dt steps, no early crashes) at the measured
 car-steps/s — a projection, labelled as such, never a measurement; so is a full-length run in which
-some car crashed or ended early (it drove fewer car-steps than the grid has). With another world given
+some car crashed or ended early (it drove fewer car-steps than the grid has). Under perf.compile=auto a
+short run compiles the head where the full-length run would (:func:`full_length_compile`), so the projection
+is of the head that run would drive with, not of the eager one a 20-step run alone would get. With another world given
 (``sim=vista sim.traces=[...]``) each network is also driven there, in the same run, and timed
 beside roadsim (``other_sims``: car-steps/s in each; totals stay roadsim's). ``bench.simulate_vista`` (auto: where
 VISTA imports, else one line saying why) adds ``vista``: the first network on a small grid in roadsim, in VISTA
@@ -66,6 +68,20 @@ class Steered:
         """-> the reference's kappa (B,) 1/m, the policy's state (B, neurons)."""
         _, x = self.policy.step(frames, noise_std=noise_std, generators=generators)
         return self.reference.step(frames)[0], x
+
+
+def full_length_compile(cfg: DictConfig) -> tuple[bool | None, str]:
+    """(perf.compile to drive with, why): under perf.compile=auto with simulate.steps set, what
+    synbench.perception.compiled.decide gives the same grid at full length (simulate.seconds); else (None, '')
+    and the setting stands."""
+    from synbench.perception.compiled import compile_mode, decide
+    from synbench.sim.closedloop import closed_loop_frames
+    if compile_mode(cfg) != "auto" or not cfg.simulate.get("steps"):
+        return None, ""
+    full = OmegaConf.create(OmegaConf.to_container(cfg.simulate, resolve=True))
+    full.steps = None
+    yes, why = decide(cfg, closed_loop_frames(OmegaConf.create({"simulate": full, "roadsim": {"dt": cfg.roadsim.dt}})))
+    return yes, f"as at full length, {why}"
 
 
 def network_cfg(cfg: DictConfig, model: str, wiring: str, size: int) -> DictConfig:
@@ -121,6 +137,9 @@ def run(cfg: DictConfig) -> dict:
     for net in networks:
         ncfg = network_cfg(cfg, str(net["model"]), str(net["wiring"]), int(net["size"]))
         ncfg.sim.name = "roadsim"
+        compile_full, _ = full_length_compile(ncfg)
+        if compile_full is not None:
+            ncfg.perf.compile = compile_full
         policy = build_policy(ncfg, (int(cam.height), int(cam.width)), device=device).eval()
         driver = Steered(policy, ReferenceDriver("expert", policy.input_size)) if steer == "expert" else policy
         parts: dict = {}
