@@ -60,6 +60,26 @@ def test_bench_simulate_rates_and_target_on_a_known_drive(root, monkeypatch, ste
     assert out["target_s"] == (300.0 if bf16 else 900.0)
 
 
+def test_the_projection_counts_each_compile_once(root, monkeypatch):
+    """Two networks, each 10 s on the clock of which 4 s compile its head, 20 car-steps of 16 episodes x 3 steps: the
+    full-length grid (16 x 40 = 640 car-steps) is projected as the 8 s of compiles plus 640 car-steps at the
+    40 / 12 s driven, 200 s, not 640 / (40 / 20 s) = 320 s."""
+    clock = types.SimpleNamespace(t=0.0)
+    clock.perf_counter = lambda: clock.t
+
+    def fake_drive(cfg, policy, device, parts=None):
+        clock.t += 10.0
+        return None, pd.DataFrame({"crashed": [False] * 8}), None, {"episodes": 8, "car_steps": 20, "compile_s": 4.0}
+    monkeypatch.setattr(bench_simulate, "time", clock)
+    monkeypatch.setattr("synbench.sim.closedloop.simulate_policy", fake_drive)
+    cfg = compose(["experiment=smoke", "device=cpu", f"root={root}", "simulate.episodes=2", "simulate.steps=3",
+                   "simulate.noise_levels=[0.0,0.1]", "bench.simulate_vista=false",
+                   "networks=[{model:ltc,wiring:ncp,size:19},{model:ctrnn,wiring:fully,size:8}]"])
+    out = bench_simulate.run(cfg)
+    assert out["compile_s"] == 8.0 and out["full_length_car_steps"] == 640
+    assert out["projected_full_length_s"] == pytest.approx(200.0)
+
+
 def test_a_short_run_compiles_the_head_as_its_full_length_grid_would(root):
     """perf.compile=auto: 2 seasons x 3 noise x 125 episodes x 20 steps is 15 000 frames, under the 20 000 that
     pay for a compile, but the full-length grid (200 steps) is 150 000: the projection's head is compiled."""

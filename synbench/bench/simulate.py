@@ -11,8 +11,8 @@ the paper grid: 5 networks x 2 seasons x 3 noise levels x 125 episodes at 78x200
 time per network and in total, episodes/s and car-steps/s, and whether it meets the target: 5 minutes on a
 CPU with native bf16 (or a GPU), 15 without (the head then runs in float32).
 With ``simulate.steps`` set (short episodes, a quick measurement) ``projected_full_length_s`` is the
-time of the same grid at full length (simulate.seconds / dt steps, no early crashes) at the measured
-car-steps/s — a projection, labelled as such, never a measurement; so is a full-length run in which
+time of the same grid at full length (simulate.seconds / dt steps, no early crashes): the heads' compiles
+once, as measured, and the rest at the car-steps/s measured without them — a projection, labelled as such, never a measurement; so is a full-length run in which
 some car crashed or ended early (it drove fewer car-steps than the grid has). Under perf.compile=auto a
 short run compiles the head where the full-length run would (:func:`full_length_compile`), so the projection
 is of the head that run would drive with, not of the eager one a 20-step run alone would get. With another world given
@@ -181,7 +181,9 @@ def run(cfg: DictConfig) -> dict:
     full_steps = max(1, int(round(float(sc.seconds) / dt)))     # episode length without simulate.steps
     full_car_steps = episodes * full_steps                        # upper bound: no car crashes or ends early
     truncated = car_steps < full_car_steps          # short episodes, or cars that crashed or ended early
-    expected_s = full_car_steps / (car_steps / total) if truncated else total   # projection when episodes were cut short
+    # the projection when episodes were cut short: the compiles once, the driving at its measured rate
+    projected_s = compile_s + full_car_steps * max(total - compile_s, 0.0) / car_steps if car_steps else float("inf")
+    expected_s = projected_s if truncated else total
     target, target_why = target_s(device)
     grid = f"{len(networks)} networks x {len(sc.seasons)} seasons x {len(sc.noise_levels)} noise x {int(sc.episodes)} episodes"
     summary = {"grid": grid, "steer": steer, "full_length_car_steps": full_car_steps, "networks": rows,
@@ -189,7 +191,7 @@ def run(cfg: DictConfig) -> dict:
                "episodes_per_s": episodes / total, "car_steps_per_s": car_steps / total,
                "steps_per_episode": int(sc.steps) if sc.steps else full_steps,
                # what the same grid with full-length episodes (simulate.seconds) would take at the measured rate
-               "projected_full_length_s": full_car_steps / (car_steps / total),
+               "projected_full_length_s": projected_s,
                "is_paper_grid": (len(networks), len(sc.seasons), len(sc.noise_levels), int(sc.episodes)) == (5, 2, 3, 125),
                "resolution": [int(cam.height), int(cam.width)], "device": str(device),
                "threads": torch.get_num_threads(), "target_s": target, "target_why": target_why, "compile_s": compile_s,
