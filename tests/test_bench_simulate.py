@@ -86,11 +86,10 @@ def test_a_short_run_compiles_the_head_as_its_full_length_grid_would(root):
     from synbench.bench.simulate import full_length_compile
     base = ["experiment=smoke", f"root={root}", "perf.compile=auto", "simulate.episodes=125", "simulate.seasons=[summer,winter]",
             "simulate.noise_levels=[0.0,0.1,0.2]", "simulate.seconds=20", "roadsim.dt=0.1"]
-    yes, why = full_length_compile(compose(base + ["simulate.steps=20"]))
-    assert yes is True and "150000 frames >=" in why
-    assert full_length_compile(compose(base + ["simulate.steps=20", "simulate.episodes=1"]))[0] is False   # 1 200 frames
-    assert full_length_compile(compose(base + ["simulate.steps=null"])) == (None, "")       # full length: auto decides
-    assert full_length_compile(compose(base + ["simulate.steps=20", "perf.compile=false"])) == (None, "")
+    assert full_length_compile(compose(base + ["simulate.steps=20"])) is True
+    assert full_length_compile(compose(base + ["simulate.steps=20", "simulate.episodes=1"])) is False   # 1 200 frames
+    assert full_length_compile(compose(base + ["simulate.steps=null"])) is None       # full length: auto decides
+    assert full_length_compile(compose(base + ["simulate.steps=20", "perf.compile=false"])) is None
 
 
 def test_steered_policies_compute_their_commands_on_the_experts_trajectory(root):

@@ -70,18 +70,17 @@ class Steered:
         return self.reference.step(frames)[0], x
 
 
-def full_length_compile(cfg: DictConfig) -> tuple[bool | None, str]:
-    """(perf.compile to drive with, why): under perf.compile=auto with simulate.steps set, what
-    synbench.perception.compiled.decide gives the same grid at full length (simulate.seconds); else (None, '')
-    and the setting stands."""
+def full_length_compile(cfg: DictConfig) -> bool | None:
+    """perf.compile to drive with: under perf.compile=auto with simulate.steps set, what
+    synbench.perception.compiled.decide gives the same grid at full length (simulate.seconds); else None (the
+    setting stands)."""
     from synbench.perception.compiled import compile_mode, decide
     from synbench.sim.closedloop import closed_loop_frames
     if compile_mode(cfg) != "auto" or not cfg.simulate.get("steps"):
-        return None, ""
+        return None
     full = OmegaConf.create(OmegaConf.to_container(cfg.simulate, resolve=True))
     full.steps = None
-    yes, why = decide(cfg, closed_loop_frames(OmegaConf.create({"simulate": full, "roadsim": {"dt": cfg.roadsim.dt}})))
-    return yes, f"as at full length, {why}"
+    return decide(cfg, closed_loop_frames(OmegaConf.create({"simulate": full, "roadsim": {"dt": cfg.roadsim.dt}})))[0]
 
 
 def network_cfg(cfg: DictConfig, model: str, wiring: str, size: int) -> DictConfig:
@@ -137,7 +136,7 @@ def run(cfg: DictConfig) -> dict:
     for net in networks:
         ncfg = network_cfg(cfg, str(net["model"]), str(net["wiring"]), int(net["size"]))
         ncfg.sim.name = "roadsim"
-        compile_full, _ = full_length_compile(ncfg)
+        compile_full = full_length_compile(ncfg)
         if compile_full is not None:
             ncfg.perf.compile = compile_full
         policy = build_policy(ncfg, (int(cam.height), int(cam.width)), device=device).eval()
