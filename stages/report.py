@@ -257,6 +257,7 @@ def _replication_blocks(rc: pd.DataFrame, rt: pd.DataFrame, where: str) -> list:
     disp = rc.rename(columns={"verdict": "verdict here", "verdict_other": "verdict there", "verdict_adj": "adjusted here",
                               "verdict_adj_other": "adjusted there"}).astype(str)
     flips = rt[rt["compared"] & ~rt["agree"]]
+    n_cmp = int(rt["compared"].sum())
 
     def iv(r, sfx=""):
         if pd.isna(r.get("estimate" + sfx)):
@@ -269,9 +270,8 @@ def _replication_blocks(rc: pd.DataFrame, rt: pd.DataFrame, where: str) -> list:
     b = [("h", 2, "Replication"),
          ("p", f"Beside the study whose report is in `{where}` (report.compare): {n_rep} of {len(rc)} claims have the "
                "same verdict in both (replicated)" + (f"; fragile: {', '.join(fragile)}" if fragile else "") +
-               f". {int(rt['agree'].sum())} of {int(rt['compared'].sum())} test rows that both studies tested agree"
-               + (f" (the other {len(rt) - int(rt['compared'].sum())}: not tested in one of them)" if not rt['compared'].all()
-                  else "") + "."),
+               f". {int(rt['agree'].sum())} of {n_cmp} test rows that both studies tested agree"
+               + (f" (the other {len(rt) - n_cmp}: not tested in one of them)" if n_cmp < len(rt) else "") + "."),
          ("table", disp, "Each claim's raw and adjusted verdicts in this study and the other; fragile: the raw verdicts "
                          "differ, so the verdict is not a finding of either study alone.")]
     if rows:

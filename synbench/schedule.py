@@ -105,31 +105,36 @@ def measure(cfg: dict, size: tuple[int, int], budget: int, steps: int = STEPS,
             rounds: int = ROUNDS) -> dict[int, float]:
     """Aggregate train frames/s of every candidate k (k processes of budget // k threads, at once), the best of
     ``rounds`` alternating rounds."""
-    ctx = mp.get_context("spawn")
     out: dict[int, float] = {}
     for k in candidates(budget) * rounds:
-        barrier, results = ctx.Barrier(k, timeout=WAIT_S), ctx.Queue()
-        procs = [ctx.Process(target=_worker, args=(cfg, size, budget // k, steps, barrier, results)) for _ in range(k)]
-        for p in procs:
-            p.start()
-        rates = []
-        while len(rates) < k:
-            try:
-                r = results.get(timeout=5)
-            except queue.Empty:
-                if any(p.is_alive() for p in procs):
-                    continue
-                r = f"a timing process ended without a result (exit codes {[p.exitcode for p in procs]})"
-            if isinstance(r, str):
-                for p in procs:
-                    p.kill()
-                raise OSError(f"reproduce.jobs=auto: timing {k} train steps at once failed: {r}; "
-                              "set reproduce.jobs to a number instead")
-            rates.append(r)
-        for p in procs:
-            p.join()
-        out[k] = max(out.get(k, 0.0), float(sum(rates)))
+        out[k] = max(out.get(k, 0.0), _round(cfg, size, budget, k, steps))
     return out
+
+
+def _round(cfg: dict, size: tuple[int, int], budget: int, k: int, steps: int) -> float:
+    """One round of candidate k: k spawned processes of budget // k threads at once; their frames/s summed."""
+    ctx = mp.get_context("spawn")
+    barrier, results = ctx.Barrier(k, timeout=WAIT_S), ctx.Queue()
+    procs = [ctx.Process(target=_worker, args=(cfg, size, budget // k, steps, barrier, results)) for _ in range(k)]
+    for p in procs:
+        p.start()
+    rates = []
+    while len(rates) < k:
+        try:
+            r = results.get(timeout=5)
+        except queue.Empty:
+            if any(p.is_alive() for p in procs):
+                continue
+            r = f"a timing process ended without a result (exit codes {[p.exitcode for p in procs]})"
+        if isinstance(r, str):
+            for p in procs:
+                p.kill()
+            raise OSError(f"reproduce.jobs=auto: timing {k} train steps at once failed: {r}; "
+                          "set reproduce.jobs to a number instead")
+        rates.append(r)
+    for p in procs:
+        p.join()
+    return float(sum(rates))
 
 
 def jobs_auto(cfg: dict, size: tuple[int, int], budget: int, logs: Path, may_measure: bool = True,

@@ -61,6 +61,20 @@ def test_two_cpus_of_one_model_name_keep_their_own_records(monkeypatch):
     assert schedule.cpu_key() != a and a == "AMD EPYC (avx2 fma)"
 
 
+def test_the_rounds_alternate_and_each_candidate_keeps_its_best(monkeypatch):
+    """Rounds of k = 1, 2, 1, 2 in that order; a round slowed by the host (k=2's first, k=1's second) does not
+    decide: each k keeps its fastest round."""
+    script = iter([1000.0, 900.0, 700.0, 1300.0])
+    order = []
+
+    def fake(cfg, size, budget, k, steps):
+        order.append(k)
+        return next(script)
+    monkeypatch.setattr(schedule, "_round", fake)
+    assert schedule.measure({}, (16, 24), 2, rounds=2) == {1: 1000.0, 2: 1300.0}
+    assert order == [1, 2, 1, 2]
+
+
 def test_a_real_measurement_times_every_candidate_at_once(root):
     cfg = _cfg(root)
     tp = schedule.measure({**cfg, "perf": {**cfg["perf"], "compile": False}}, (16, 24), 2, steps=2)

@@ -78,9 +78,7 @@ def full_length_compile(cfg: DictConfig) -> bool | None:
     from synbench.sim.closedloop import closed_loop_frames
     if compile_mode(cfg) != "auto" or not cfg.simulate.get("steps"):
         return None
-    full = OmegaConf.create(OmegaConf.to_container(cfg.simulate, resolve=True))
-    full.steps = None
-    return decide(cfg, closed_loop_frames(OmegaConf.create({"simulate": full, "roadsim": {"dt": cfg.roadsim.dt}})))[0]
+    return decide(cfg, closed_loop_frames(cfg, full_length=True))[0]
 
 
 def network_cfg(cfg: DictConfig, model: str, wiring: str, size: int) -> DictConfig:

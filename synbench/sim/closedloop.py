@@ -287,11 +287,12 @@ def conditions_table(episodes: pd.DataFrame) -> pd.DataFrame:
     return pd.DataFrame(out)
 
 
-def closed_loop_frames(cfg) -> int:
-    """Frames the head sees in cfg's closed loop at most: seasons x noise levels x episodes x steps."""
+def closed_loop_frames(cfg, full_length: bool = False) -> int:
+    """Frames the head sees in cfg's closed loop at most: seasons x noise levels x episodes x steps (with
+    ``full_length``, the steps of simulate.seconds whatever simulate.steps says)."""
     sc = cfg.simulate
     dt = float(cfg.get("roadsim", {}).get("dt", 0.1))
-    steps = int(sc.steps) if sc.get("steps") else max(1, int(round(float(sc.seconds) / dt)))
+    steps = int(sc.steps) if sc.get("steps") and not full_length else max(1, int(round(float(sc.seconds) / dt)))
     return len(sc.seasons) * len(sc.noise_levels) * int(sc.episodes) * steps
 
 
